@@ -1,0 +1,20 @@
+# Runs clang-format over the tracked C++ sources. MODE=check fails on the first difference.
+execute_process(COMMAND git -C ${SOURCE_DIR} ls-files *.h *.cc
+                OUTPUT_VARIABLE files OUTPUT_STRIP_TRAILING_WHITESPACE)
+string(REPLACE "\n" ";" files "${files}")
+set(bad "")
+foreach(f IN LISTS files)
+  if(MODE STREQUAL "check")
+    execute_process(COMMAND ${CLANG_FORMAT} --dry-run -Werror ${SOURCE_DIR}/${f}
+                    RESULT_VARIABLE rc OUTPUT_QUIET ERROR_QUIET)
+    if(NOT rc EQUAL 0)
+      list(APPEND bad ${f})
+    endif()
+  else()
+    execute_process(COMMAND ${CLANG_FORMAT} -i ${SOURCE_DIR}/${f})
+  endif()
+endforeach()
+if(bad)
+  string(REPLACE ";" "\n  " bad_lines "${bad}")
+  message(FATAL_ERROR "clang-format would change:\n  ${bad_lines}\nRun: cmake --build build --target format")
+endif()

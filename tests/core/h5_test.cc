@@ -1,0 +1,190 @@
+#include "core/h5.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <limits>
+#include <numeric>
+
+#include "core/error.h"
+#include "tests/support/test_support.h"
+
+namespace ct2dem {
+namespace {
+
+using ::ct2dem::testing::ListFiles;
+using ::ct2dem::testing::TempDir;
+
+template <typename T>
+class H5RoundTrip : public ::testing::Test {};
+
+using ElementTypes = ::testing::Types<int8_t, uint8_t, int16_t, uint16_t, int32_t, uint32_t,
+                                      int64_t, uint64_t, float, double>;
+TYPED_TEST_SUITE(H5RoundTrip, ElementTypes);
+
+TYPED_TEST(H5RoundTrip, EveryShapeAndAttributeSurvives) {
+  using T = TypeParam;
+  TempDir dir;
+  const auto path = dir / "types.h5";
+  // Shapes from scalar to 4-D, including an empty extent; values cover the type's extremes.
+  const std::vector<h5::Dims> shapes = {{}, {1}, {7}, {3, 5}, {2, 3, 4}, {2, 1, 3, 2}, {0}, {0, 3}};
+  {
+    h5::File f = h5::File::Create(path);
+    for (size_t s = 0; s < shapes.size(); ++s) {
+      std::vector<T> data(h5::ElementCount(shapes[s]));
+      for (size_t i = 0; i < data.size(); ++i) data[i] = static_cast<T>(i * 3 + s);
+      if (!data.empty()) data[0] = std::numeric_limits<T>::max();
+      if (data.size() > 1) data[1] = std::numeric_limits<T>::lowest();
+      h5::DatasetOptions opt;
+      if (s % 2 == 1) opt.deflate = 6;
+      f.CreateDataset<T>("g/d" + std::to_string(s), shapes[s], opt).Write(std::span<const T>(data));
+    }
+    f.SetAttribute("scalar", std::numeric_limits<T>::max());
+    f.SetAttribute("array", std::vector<T>{T(1), T(2), std::numeric_limits<T>::lowest()});
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(path);
+  for (size_t s = 0; s < shapes.size(); ++s) {
+    h5::Dims dims;
+    std::vector<T> data = f.Read<T>("g/d" + std::to_string(s), &dims);
+    EXPECT_EQ(dims, shapes[s]);
+    ASSERT_EQ(data.size(), h5::ElementCount(shapes[s]));
+    for (size_t i = 2; i < data.size(); ++i) EXPECT_EQ(data[i], static_cast<T>(i * 3 + s));
+    if (!data.empty()) EXPECT_EQ(data[0], std::numeric_limits<T>::max());
+    if (data.size() > 1) EXPECT_EQ(data[1], std::numeric_limits<T>::lowest());
+    EXPECT_EQ(f.OpenDataset("g/d" + std::to_string(s)).type(), h5::TypeOf<T>());
+  }
+  EXPECT_EQ(f.Get<T>("scalar"), std::numeric_limits<T>::max());
+  EXPECT_EQ(f.GetArray<T>("array"), (std::vector<T>{T(1), T(2), std::numeric_limits<T>::lowest()}));
+}
+
+TEST(H5, HyperslabsWriteAndReadBlocks) {
+  TempDir dir;
+  const auto path = dir / "slab.h5";
+  {
+    h5::File f = h5::File::Create(path);
+    h5::DatasetOptions opt;
+    opt.chunk = {4, 4, 4};
+    opt.deflate = 4;
+    h5::Dataset ds = f.CreateDataset<uint32_t>("vol", {6, 5, 7}, opt);
+    // Write slice by slice, as imaging does.
+    for (uint64_t z = 0; z < 6; ++z) {
+      std::vector<uint32_t> slice(5 * 7);
+      std::iota(slice.begin(), slice.end(), static_cast<uint32_t>(z * 35));
+      ds.WriteSlab<uint32_t>({z, 0, 0}, {1, 5, 7}, slice);
+    }
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(path);
+  h5::Dataset ds = f.OpenDataset("vol");
+  std::vector<uint32_t> block(2 * 3 * 4);
+  ds.ReadSlab<uint32_t>({1, 2, 3}, {2, 3, 4}, std::span<uint32_t>(block));
+  for (uint64_t z = 0; z < 2; ++z)
+    for (uint64_t y = 0; y < 3; ++y)
+      for (uint64_t x = 0; x < 4; ++x)
+        EXPECT_EQ(block[(z * 3 + y) * 4 + x], ((z + 1) * 5 + (y + 2)) * 7 + (x + 3));
+  // Type conversion on read: uint32 read as double.
+  std::vector<double> as_double = ds.Read<double>();
+  EXPECT_DOUBLE_EQ(as_double.back(), 6 * 5 * 7 - 1);
+  // A slab outside the dataset is refused with the shapes in the message.
+  try {
+    ds.ReadSlab<uint32_t>({5, 0, 0}, {2, 1, 1}, std::span<uint32_t>(block.data(), 2));
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("outside shape [6][5][7]"), std::string::npos) << e.what();
+  }
+}
+
+TEST(H5, StringAttributesAndListing) {
+  TempDir dir;
+  const auto path = dir / "attr.h5";
+  {
+    h5::File f = h5::File::Create(path);
+    f.SetAttribute("schema", "ct2dem/test");
+    f.SetAttribute("empty", "");
+    f.SetAttribute("unicode", "µCT — grain");
+    f.SetAttribute("schema", "ct2dem/replaced");  // replacing an attribute works
+    f.CreateGroup("b");
+    f.CreateGroup("a/deep/er");
+    f.Write<double>("c", std::vector<double>{1, 2});
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(path);
+  EXPECT_EQ(f.GetString("schema"), "ct2dem/replaced");
+  EXPECT_EQ(f.GetString("empty"), "");
+  EXPECT_EQ(f.GetString("unicode"), "µCT — grain");
+  EXPECT_EQ(f.List(), (std::vector<std::string>{"a", "b", "c"}));
+  EXPECT_TRUE(f.Exists("a/deep/er"));
+  EXPECT_FALSE(f.Exists("a/nope/er"));
+  EXPECT_THROW(f.GetString("missing"), SchemaError);
+  EXPECT_THROW(f.Get<double>("schema"), SchemaError);
+}
+
+TEST(H5, ErrorsNameFileAndObject) {
+  TempDir dir;
+  try {
+    h5::File::Open(dir / "missing.h5");
+    FAIL();
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("missing.h5: no such file"), std::string::npos);
+  }
+  {
+    std::FILE* f = std::fopen((dir / "text.h5").c_str(), "w");
+    std::fputs("not hdf5", f);
+    std::fclose(f);
+  }
+  EXPECT_THROW(h5::File::Open(dir / "text.h5"), IoError);
+  {
+    h5::File f = h5::File::Create(dir / "x.h5");
+    f.Write<int32_t>("grains/id", std::vector<int32_t>{1, 2, 3});
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(dir / "x.h5");
+  try {
+    f.OpenDataset("grains/volume");
+    FAIL();
+  } catch (const SchemaError& e) {
+    EXPECT_NE(std::string(e.what()).find("x.h5: dataset '/grains/volume' not found"),
+              std::string::npos)
+        << e.what();
+  }
+  try {
+    f.ReadChecked<int32_t>("grains/id", {4});
+    FAIL();
+  } catch (const SchemaError& e) {
+    EXPECT_NE(std::string(e.what()).find("expected [4]"), std::string::npos) << e.what();
+  }
+}
+
+TEST(H5, ExceptionDuringWriteLeavesNoFile) {
+  TempDir dir;
+  const auto path = dir / "out.h5";
+  try {
+    h5::File f = h5::File::Create(path);
+    f.Write<double>("data", std::vector<double>(1000, 1.0));
+    throw std::runtime_error("simulated failure mid-write");
+  } catch (const std::runtime_error&) {
+  }
+  EXPECT_FALSE(std::filesystem::exists(path));
+  EXPECT_TRUE(ListFiles(dir.path()).empty()) << "temporary file left behind";
+}
+
+TEST(H5, CommitReplacesExistingFileAtomically) {
+  TempDir dir;
+  const auto path = dir / "out.h5";
+  for (int version = 1; version <= 2; ++version) {
+    h5::File f = h5::File::Create(path);
+    f.SetAttribute("version", version);
+    f.Commit();
+  }
+  EXPECT_EQ(h5::File::Open(path).Get<int>("version"), 2);
+  EXPECT_EQ(ListFiles(dir.path()), std::vector<std::string>{"out.h5"});
+}
+
+TEST(H5, CreateInMissingDirectoryIsAnIoError) {
+  TempDir dir;
+  EXPECT_THROW(h5::File::Create(dir / "no" / "such" / "dir.h5"), IoError);
+}
+
+}  // namespace
+}  // namespace ct2dem
