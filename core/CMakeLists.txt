@@ -29,3 +29,9 @@ add_library(ct2dem_vtkio vtk_io.cc)
 add_library(ct2dem::vtkio ALIAS ct2dem_vtkio)
 target_link_libraries(ct2dem_vtkio PUBLIC ct2dem_core PRIVATE VTK::CommonCore VTK::CommonDataModel
                       VTK::IOXML ct2dem_warnings)
+
+# ct2dem_plot: PNG plots drawn with OpenCV (reports, benchmarks, crushing and compression curves).
+add_library(ct2dem_plot plot.cc)
+add_library(ct2dem::plot ALIAS ct2dem_plot)
+target_link_libraries(ct2dem_plot PUBLIC ct2dem_core PRIVATE opencv_core opencv_imgproc
+                      opencv_imgcodecs ct2dem_warnings)

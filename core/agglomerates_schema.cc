@@ -68,7 +68,8 @@ void WriteAgglomerates(h5::Group& root, const std::vector<Agglomerate>& aggs,
   table::Write(g, "bond_offset", poff);
   table::Write(g, "centroid", column(&Agglomerate::centroid));
   auto rot = column(&Agglomerate::rotation);
-  g.Write<double>("rotation", std::span<const double>(rot.empty() ? nullptr : rot[0].data(), n * 9), {n, 3, 3});
+  g.Write<double>("rotation", std::span<const double>(rot.empty() ? nullptr : rot[0].data(), n * 9),
+                  {n, 3, 3});
   table::Write(g, "grain_volume", column(&Agglomerate::grain_volume));
   table::Write(g, "equivalent_diameter", column(&Agglomerate::equivalent_diameter));
   table::Write(g, "solid_fraction", column(&Agglomerate::solid_fraction));
@@ -101,8 +102,8 @@ std::vector<Agglomerate> ReadAgglomerates(const h5::Group& root, const std::vect
   }
   for (uint32_t w : ids) {
     if (!found.count(w)) {
-      throw InvalidArgument(fmt::format("{}: grain {} has no agglomerate in the file ({} agglomerates)",
-                                        root.file_path(), w, n));
+      throw InvalidArgument(fmt::format(
+          "{}: grain {} has no agglomerate in the file ({} agglomerates)", root.file_path(), w, n));
     }
   }
   auto centroid = table::ReadArray<double, 3>(g, "centroid", n);
@@ -168,8 +169,8 @@ std::vector<Agglomerate> ReadAgglomerates(const h5::Group& root, const std::vect
     }
     for (auto& b : a.bonds) {
       if (b[0] < b0 || b[1] < b0 || b[0] - b0 >= bn || b[1] - b0 >= bn) {
-        throw SchemaError(fmt::format("{}: grain {} has a bond to a ball outside it",
-                                      root.file_path(), a.id));
+        throw SchemaError(
+            fmt::format("{}: grain {} has a bond to a ball outside it", root.file_path(), a.id));
       }
       b[0] -= static_cast<uint32_t>(b0);
       b[1] -= static_cast<uint32_t>(b0);

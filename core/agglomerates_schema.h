@@ -12,7 +12,8 @@
 ///                     `radius_multiplier` λ on /bonds
 ///   /grains/id                 uint32 [N] grain id of shapes.h5
 ///   /grains/control_of         uint32 [N] 0 for a real-shape agglomerate; for a spherical control
-///                              agglomerate, the id of the grain it controls (then id == control_of)
+///                              agglomerate, the id of the grain it controls (then id ==
+///                              control_of)
 ///   /grains/ball_offset        uint64 [N+1] CSR: agglomerate i owns balls [off[i], off[i+1])
 ///   /grains/bond_offset        uint64 [N+1] CSR over bonds
 ///   /grains/centroid           double [N][3] m, world position of the grain frame origin

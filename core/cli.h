@@ -4,7 +4,6 @@
 /// exit codes (DESIGN.md: 0 ok, 1 runtime/numerical, 2 usage/input, 3 I/O/schema).
 
 #include <CLI/CLI.hpp>
-
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -17,13 +16,13 @@ namespace ct2dem {
 
 /// Flags every executable has.
 struct CommonOptions {
-  int threads = 0;            ///< OpenMP threads; 0 = all cores
-  uint64_t seed = 1;          ///< seed of the run's one random generator
-  int verbose = 0;            ///< count of -v
-  bool quiet = false;         ///< -q: errors only
+  int threads = 0;                ///< OpenMP threads; 0 = all cores
+  uint64_t seed = 1;              ///< seed of the run's one random generator
+  int verbose = 0;                ///< count of -v
+  bool quiet = false;             ///< -q: errors only
   std::string progress = "auto";  ///< auto|bar|plain|json|none
-  bool json = false;          ///< --json: print the result summary as one JSON object
-  std::string fingerprint;    ///< set by the pipeline driver; stored in the output's provenance
+  bool json = false;              ///< --json: print the result summary as one JSON object
+  std::string fingerprint;        ///< set by the pipeline driver; stored in the output's provenance
 
   /// The progress mode after parsing (throws InvalidArgument for a bad --progress).
   ProgressMode progress_mode() const { return ParseProgressMode(progress); }

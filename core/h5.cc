@@ -23,8 +23,16 @@ struct FileState {
 
 namespace {
 
-enum Kind { kKindNone = 0, kKindGroup, kKindDataset, kKindAttribute, kKindSpace, kKindType,
-            kKindPlist, kKindFile };
+enum Kind {
+  kKindNone = 0,
+  kKindGroup,
+  kKindDataset,
+  kKindAttribute,
+  kKindSpace,
+  kKindType,
+  kKindPlist,
+  kKindFile
+};
 
 void SilenceHdf5() {
   static std::once_flag once;
@@ -54,16 +62,26 @@ R Check(R result, std::string_view where, std::string_view what) {
 
 hid_t MemoryType(Type type) {
   switch (type) {
-    case Type::kInt8: return H5T_NATIVE_INT8;
-    case Type::kUInt8: return H5T_NATIVE_UINT8;
-    case Type::kInt16: return H5T_NATIVE_INT16;
-    case Type::kUInt16: return H5T_NATIVE_UINT16;
-    case Type::kInt32: return H5T_NATIVE_INT32;
-    case Type::kUInt32: return H5T_NATIVE_UINT32;
-    case Type::kInt64: return H5T_NATIVE_INT64;
-    case Type::kUInt64: return H5T_NATIVE_UINT64;
-    case Type::kFloat: return H5T_NATIVE_FLOAT;
-    case Type::kDouble: return H5T_NATIVE_DOUBLE;
+    case Type::kInt8:
+      return H5T_NATIVE_INT8;
+    case Type::kUInt8:
+      return H5T_NATIVE_UINT8;
+    case Type::kInt16:
+      return H5T_NATIVE_INT16;
+    case Type::kUInt16:
+      return H5T_NATIVE_UINT16;
+    case Type::kInt32:
+      return H5T_NATIVE_INT32;
+    case Type::kUInt32:
+      return H5T_NATIVE_UINT32;
+    case Type::kInt64:
+      return H5T_NATIVE_INT64;
+    case Type::kUInt64:
+      return H5T_NATIVE_UINT64;
+    case Type::kFloat:
+      return H5T_NATIVE_FLOAT;
+    case Type::kDouble:
+      return H5T_NATIVE_DOUBLE;
   }
   return -1;
 }
@@ -71,16 +89,26 @@ hid_t MemoryType(Type type) {
 // Files store little-endian standard types so they read the same on any machine.
 hid_t FileType(Type type) {
   switch (type) {
-    case Type::kInt8: return H5T_STD_I8LE;
-    case Type::kUInt8: return H5T_STD_U8LE;
-    case Type::kInt16: return H5T_STD_I16LE;
-    case Type::kUInt16: return H5T_STD_U16LE;
-    case Type::kInt32: return H5T_STD_I32LE;
-    case Type::kUInt32: return H5T_STD_U32LE;
-    case Type::kInt64: return H5T_STD_I64LE;
-    case Type::kUInt64: return H5T_STD_U64LE;
-    case Type::kFloat: return H5T_IEEE_F32LE;
-    case Type::kDouble: return H5T_IEEE_F64LE;
+    case Type::kInt8:
+      return H5T_STD_I8LE;
+    case Type::kUInt8:
+      return H5T_STD_U8LE;
+    case Type::kInt16:
+      return H5T_STD_I16LE;
+    case Type::kUInt16:
+      return H5T_STD_U16LE;
+    case Type::kInt32:
+      return H5T_STD_I32LE;
+    case Type::kUInt32:
+      return H5T_STD_U32LE;
+    case Type::kInt64:
+      return H5T_STD_I64LE;
+    case Type::kUInt64:
+      return H5T_STD_U64LE;
+    case Type::kFloat:
+      return H5T_IEEE_F32LE;
+    case Type::kDouble:
+      return H5T_IEEE_F64LE;
   }
   return -1;
 }
@@ -91,9 +119,7 @@ std::string JoinPath(const std::string& base, std::string_view name) {
   return base + "/" + std::string(name);
 }
 
-std::string ShapeText(const Dims& dims) {
-  return fmt::format("[{}]", fmt::join(dims, "]["));
-}
+std::string ShapeText(const Dims& dims) { return fmt::format("[{}]", fmt::join(dims, "][")); }
 
 }  // namespace
 
@@ -115,14 +141,29 @@ void Id::Close() {
   if (id_ < 0) return;
   // Errors on close are ignored: an id may already be closed by a strong file close.
   switch (kind_) {
-    case kKindGroup: H5Gclose(id_); break;
-    case kKindDataset: H5Dclose(id_); break;
-    case kKindAttribute: H5Aclose(id_); break;
-    case kKindSpace: H5Sclose(id_); break;
-    case kKindType: H5Tclose(id_); break;
-    case kKindPlist: H5Pclose(id_); break;
-    case kKindFile: H5Fclose(id_); break;
-    default: break;
+    case kKindGroup:
+      H5Gclose(id_);
+      break;
+    case kKindDataset:
+      H5Dclose(id_);
+      break;
+    case kKindAttribute:
+      H5Aclose(id_);
+      break;
+    case kKindSpace:
+      H5Sclose(id_);
+      break;
+    case kKindType:
+      H5Tclose(id_);
+      break;
+    case kKindPlist:
+      H5Pclose(id_);
+      break;
+    case kKindFile:
+      H5Fclose(id_);
+      break;
+    default:
+      break;
   }
   H5Eclear2(H5E_DEFAULT);
   id_ = -1;
@@ -134,16 +175,26 @@ using internal::Id;
 
 std::string_view TypeName(Type type) {
   switch (type) {
-    case Type::kInt8: return "int8";
-    case Type::kUInt8: return "uint8";
-    case Type::kInt16: return "int16";
-    case Type::kUInt16: return "uint16";
-    case Type::kInt32: return "int32";
-    case Type::kUInt32: return "uint32";
-    case Type::kInt64: return "int64";
-    case Type::kUInt64: return "uint64";
-    case Type::kFloat: return "float";
-    case Type::kDouble: return "double";
+    case Type::kInt8:
+      return "int8";
+    case Type::kUInt8:
+      return "uint8";
+    case Type::kInt16:
+      return "int16";
+    case Type::kUInt16:
+      return "uint16";
+    case Type::kInt32:
+      return "int32";
+    case Type::kUInt32:
+      return "uint32";
+    case Type::kInt64:
+      return "int64";
+    case Type::kUInt64:
+      return "uint64";
+    case Type::kFloat:
+      return "float";
+    case Type::kDouble:
+      return "double";
   }
   return "?";
 }
@@ -272,9 +323,9 @@ std::vector<std::string> Object::AttributeNames() const {
   H5O_info_t info;
   Check(H5Oget_info(id(), &info), Where(), "H5Oget_info");
   for (hsize_t i = 0; i < info.num_attrs; ++i) {
-    ssize_t len = Check(H5Aget_name_by_idx(id(), ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0,
-                                           H5P_DEFAULT),
-                        Where(), "H5Aget_name_by_idx");
+    ssize_t len =
+        Check(H5Aget_name_by_idx(id(), ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT),
+              Where(), "H5Aget_name_by_idx");
     std::string name(static_cast<size_t>(len) + 1, '\0');
     H5Aget_name_by_idx(id(), ".", H5_INDEX_NAME, H5_ITER_INC, i, name.data(), name.size(),
                        H5P_DEFAULT);
@@ -303,11 +354,16 @@ Type Dataset::type() const {
   if (cls == H5T_INTEGER) {
     bool is_signed = H5Tget_sign(t.get()) == H5T_SGN_2;
     switch (size) {
-      case 1: return is_signed ? Type::kInt8 : Type::kUInt8;
-      case 2: return is_signed ? Type::kInt16 : Type::kUInt16;
-      case 4: return is_signed ? Type::kInt32 : Type::kUInt32;
-      case 8: return is_signed ? Type::kInt64 : Type::kUInt64;
-      default: break;
+      case 1:
+        return is_signed ? Type::kInt8 : Type::kUInt8;
+      case 2:
+        return is_signed ? Type::kInt16 : Type::kUInt16;
+      case 4:
+        return is_signed ? Type::kInt32 : Type::kUInt32;
+      case 8:
+        return is_signed ? Type::kInt64 : Type::kUInt64;
+      default:
+        break;
     }
   }
   throw SchemaError(fmt::format("{}: dataset has an unsupported element type", Where()));
@@ -318,8 +374,8 @@ void Dataset::SlabRaw(bool write, const Dims& offset, const Dims& count, Type ty
   const std::string where = Where();
   Dims d = dims();
   if (offset.size() != d.size() || count.size() != d.size()) {
-    throw Error(fmt::format("{}: slab of rank {} on a dataset of rank {}", where, count.size(),
-                            d.size()));
+    throw Error(
+        fmt::format("{}: slab of rank {} on a dataset of rank {}", where, count.size(), d.size()));
   }
   for (size_t i = 0; i < d.size(); ++i) {
     if (offset[i] + count[i] > d[i]) {
@@ -445,8 +501,8 @@ Dataset Group::CreateDatasetRaw(std::string_view path, Type type, const Dims& di
       }
     }
     if (chunk.size() != dims.size()) {
-      throw Error(fmt::format("{}: chunk rank {} differs from rank {}", where, chunk.size(),
-                              dims.size()));
+      throw Error(
+          fmt::format("{}: chunk rank {} differs from rank {}", where, chunk.size(), dims.size()));
     }
     std::vector<hsize_t> c(chunk.size());
     for (size_t i = 0; i < chunk.size(); ++i) c[i] = std::clamp<uint64_t>(chunk[i], 1, dims[i]);
@@ -549,7 +605,8 @@ File File::Create(const std::filesystem::path& path) {
 }
 
 void File::Commit() {
-  if (!atomic_) throw IoError(fmt::format("{}: Commit on a file not opened by Create", file_->path));
+  if (!atomic_)
+    throw IoError(fmt::format("{}: Commit on a file not opened by Create", file_->path));
   Check(H5Fflush(file_->id.get(), H5F_SCOPE_GLOBAL), file_->path, "flushing");
   id_.Close();
   hid_t f = file_->id.release();

@@ -24,7 +24,18 @@ namespace ct2dem::h5 {
 using Dims = std::vector<uint64_t>;
 
 /// Element types the wrapper stores.
-enum class Type { kInt8, kUInt8, kInt16, kUInt16, kInt32, kUInt32, kInt64, kUInt64, kFloat, kDouble };
+enum class Type {
+  kInt8,
+  kUInt8,
+  kInt16,
+  kUInt16,
+  kInt32,
+  kUInt32,
+  kInt64,
+  kUInt64,
+  kFloat,
+  kDouble
+};
 
 /// Name of a type ("uint16").
 std::string_view TypeName(Type type);
@@ -39,12 +50,12 @@ constexpr Type TypeOf() {
   } else if constexpr (std::is_same_v<T, bool>) {
     return Type::kUInt8;
   } else if constexpr (std::is_signed_v<T>) {
-    return sizeof(T) == 1 ? Type::kInt8
+    return sizeof(T) == 1   ? Type::kInt8
            : sizeof(T) == 2 ? Type::kInt16
            : sizeof(T) == 4 ? Type::kInt32
                             : Type::kInt64;
   } else {
-    return sizeof(T) == 1 ? Type::kUInt8
+    return sizeof(T) == 1   ? Type::kUInt8
            : sizeof(T) == 2 ? Type::kUInt16
            : sizeof(T) == 4 ? Type::kUInt32
                             : Type::kUInt64;
@@ -56,9 +67,9 @@ uint64_t ElementCount(const Dims& dims);
 
 /// Storage options of a new dataset.
 struct DatasetOptions {
-  Dims chunk;          ///< chunk shape; empty = contiguous (or automatic when deflate > 0)
-  int deflate = 0;     ///< gzip level 0..9; needs chunking (chosen automatically if unset)
-  bool shuffle = true; ///< byte shuffle before deflate (better compression of numbers)
+  Dims chunk;           ///< chunk shape; empty = contiguous (or automatic when deflate > 0)
+  int deflate = 0;      ///< gzip level 0..9; needs chunking (chosen automatically if unset)
+  bool shuffle = true;  ///< byte shuffle before deflate (better compression of numbers)
 };
 
 class Group;
@@ -113,7 +124,7 @@ class Object {
   }
   /// Writes (or replaces) a numeric scalar attribute.
   template <typename T>
-    requires std::is_arithmetic_v<T>
+  requires std::is_arithmetic_v<T>
   void SetAttribute(std::string_view name, T value) {
     SetAttributeRaw(name, TypeOf<T>(), &value, 1, true);
   }
@@ -218,7 +229,8 @@ class Group : public Object {
 
   /// Creates a dataset of element type T and shape `dims` (intermediate groups are created).
   template <typename T>
-  Dataset CreateDataset(std::string_view path, const Dims& dims, const DatasetOptions& options = {}) {
+  Dataset CreateDataset(std::string_view path, const Dims& dims,
+                        const DatasetOptions& options = {}) {
     return CreateDatasetRaw(path, TypeOf<T>(), dims, options);
   }
   Dataset CreateDataset(std::string_view path, Type type, const Dims& dims,

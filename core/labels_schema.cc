@@ -13,8 +13,8 @@ namespace ct2dem {
 void VolumeGeometry::Validate() const {
   for (int i = 0; i < 3; ++i) {
     if (!(std::isfinite(voxel_size[i]) && voxel_size[i] > 0)) {
-      throw InvalidArgument(fmt::format("voxel size {} must be finite and > 0 (metres)",
-                                        voxel_size[i]));
+      throw InvalidArgument(
+          fmt::format("voxel size {} must be finite and > 0 (metres)", voxel_size[i]));
     }
     if (shape[i] == 0) throw InvalidArgument("volume has a zero dimension");
   }
@@ -40,8 +40,8 @@ VolumeGeometry ReadVolumeGeometry(const h5::Group& root, std::string_view name) 
   h5::Dataset ds = root.OpenDataset(name);
   h5::Dims d = ds.dims();
   if (d.size() != 3) {
-    throw SchemaError(fmt::format("{}: expected a 3-D volume [z][y][x], got rank {}", ds.Where(),
-                                  d.size()));
+    throw SchemaError(
+        fmt::format("{}: expected a 3-D volume [z][y][x], got rank {}", ds.Where(), d.size()));
   }
   VolumeGeometry g;
   g.shape = {d[0], d[1], d[2]};

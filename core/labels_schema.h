@@ -10,8 +10,9 @@
 ///   /grains/voxel_count         int64  [N]
 ///   /grains/bbox_min, bbox_max  int64  [N][3] voxel indices, (x, y, z) order, inclusive
 ///   /grains/centroid            double [N][3] metres, world (x, y, z)
-///   /grains/equivalent_diameter double [N] metres, (6 V / π)^(1/3) with V = voxel_count · voxel volume
-///   /grains/touches_border      uint8  [N] 1 if the grain touches the volume (or field-of-view) border
+///   /grains/equivalent_diameter double [N] metres, (6 V / π)^(1/3) with V = voxel_count · voxel
+///   volume /grains/touches_border      uint8  [N] 1 if the grain touches the volume (or
+///   field-of-view) border
 ///
 /// Conventions: arrays are stored slowest axis first (z, y, x); every 3-vector of physical or
 /// index coordinates is (x, y, z). Voxel (i_x, i_y, i_z) has its centre at
@@ -32,7 +33,7 @@ inline constexpr SchemaVersion kLabelsVersion{1, 0};
 
 /// Shape and placement of a voxel volume.
 struct VolumeGeometry {
-  std::array<uint64_t, 3> shape{0, 0, 0};         ///< voxels (z, y, x)
+  std::array<uint64_t, 3> shape{0, 0, 0};           ///< voxels (z, y, x)
   std::array<double, 3> voxel_size{1.0, 1.0, 1.0};  ///< metres (x, y, z)
   std::array<double, 3> origin{0.0, 0.0, 0.0};      ///< metres (x, y, z), centre of voxel 0
 
@@ -42,7 +43,9 @@ struct VolumeGeometry {
   uint64_t voxel_count() const { return shape[0] * shape[1] * shape[2]; }
   double voxel_volume() const { return voxel_size[0] * voxel_size[1] * voxel_size[2]; }
   /// Linear index of voxel (x, y, z) in a z-y-x array.
-  uint64_t Index(uint64_t x, uint64_t y, uint64_t z) const { return (z * shape[1] + y) * shape[2] + x; }
+  uint64_t Index(uint64_t x, uint64_t y, uint64_t z) const {
+    return (z * shape[1] + y) * shape[2] + x;
+  }
   /// World position (m) of the centre of voxel (x, y, z); fractional indices allowed.
   std::array<double, 3> WorldFromVoxel(double x, double y, double z) const {
     return {origin[0] + x * voxel_size[0], origin[1] + y * voxel_size[1],

@@ -86,8 +86,8 @@ void Progress::Start(std::string_view task, uint64_t total) {
   running_ = true;
   if (mode_ == ProgressMode::kBar) internal::SetBarActive(true);
   if (mode_ == ProgressMode::kJson) {
-    sink_(fmt::format("{{\"event\":\"start\",\"task\":\"{}\",\"total\":{}}}\n",
-                      JsonEscape(task_), total_));
+    sink_(fmt::format("{{\"event\":\"start\",\"task\":\"{}\",\"total\":{}}}\n", JsonEscape(task_),
+                      total_));
   }
 }
 
@@ -124,8 +124,8 @@ void Progress::Report(bool final) {
   const double fraction =
       total_ ? std::min(1.0, static_cast<double>(done) / static_cast<double>(total_)) : 0.0;
   const double rate = elapsed > 0 ? static_cast<double>(done) / elapsed : 0.0;
-  const double eta = (rate > 0 && total_) ? static_cast<double>(total_ - std::min(done, total_)) / rate
-                                          : NAN;
+  const double eta =
+      (rate > 0 && total_) ? static_cast<double>(total_ - std::min(done, total_)) / rate : NAN;
   switch (mode_) {
     case ProgressMode::kBar: {
       constexpr int kWidth = 30;

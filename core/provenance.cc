@@ -76,9 +76,9 @@ void WriteProvenance(h5::Group& root, const Provenance& p) {
 ProvenanceInfo ReadProvenance(const h5::Group& root) {
   ProvenanceInfo info;
   if (!root.HasAttribute("schema") || !root.HasAttribute("schema_version")) {
-    throw SchemaError(fmt::format(
-        "{}: no 'schema'/'schema_version' attributes; not a file written by ct2dem",
-        root.file_path()));
+    throw SchemaError(
+        fmt::format("{}: no 'schema'/'schema_version' attributes; not a file written by ct2dem",
+                    root.file_path()));
   }
   info.schema = root.GetString("schema");
   try {
@@ -101,8 +101,8 @@ SchemaVersion CheckSchema(const h5::File& file, std::string_view expected,
                           SchemaVersion supported) {
   ProvenanceInfo info = ReadProvenance(file);
   if (info.schema != expected) {
-    throw SchemaError(fmt::format("{}: schema is '{}', expected '{}'", file.file_path(),
-                                  info.schema, expected));
+    throw SchemaError(
+        fmt::format("{}: schema is '{}', expected '{}'", file.file_path(), info.schema, expected));
   }
   if (info.version.major > supported.major) {
     throw SchemaError(fmt::format(

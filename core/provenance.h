@@ -35,12 +35,12 @@ InputRef DescribeInput(const std::filesystem::path& path);
 
 /// Everything written to the root of an output file.
 struct Provenance {
-  std::string schema;          ///< e.g. "ct2dem/labels"
-  SchemaVersion version;       ///< version of that schema this code writes
-  std::string tool;            ///< e.g. "ct2dem-imaging"
-  Json options;                ///< every option that affects the output
+  std::string schema;     ///< e.g. "ct2dem/labels"
+  SchemaVersion version;  ///< version of that schema this code writes
+  std::string tool;       ///< e.g. "ct2dem-imaging"
+  Json options;           ///< every option that affects the output
   std::vector<InputRef> inputs;
-  std::string fingerprint;     ///< from --fingerprint (pipeline driver); may be empty
+  std::string fingerprint;  ///< from --fingerprint (pipeline driver); may be empty
 };
 
 /// Writes the provenance attributes to `root` (normally the file root).
@@ -63,8 +63,7 @@ ProvenanceInfo ReadProvenance(const h5::Group& root);
 
 /// Checks that `file` has schema `expected` and a major version not newer than `supported`.
 /// Throws SchemaError naming the file, what it has and what was expected. Returns its version.
-SchemaVersion CheckSchema(const h5::File& file, std::string_view expected,
-                          SchemaVersion supported);
+SchemaVersion CheckSchema(const h5::File& file, std::string_view expected, SchemaVersion supported);
 
 /// Current UTC time, ISO 8601 ("2026-12-13T17:55:00Z").
 std::string UtcNow();

@@ -5,8 +5,7 @@
 
 namespace ct2dem::sh {
 
-void NormalizedLegendre(int degree, double theta, std::span<double> out,
-                        std::span<double> dtheta) {
+void NormalizedLegendre(int degree, double theta, std::span<double> out, std::span<double> dtheta) {
   const double x = std::cos(theta);
   const double s = std::sin(theta);
   const int L = degree;
@@ -18,8 +17,10 @@ void NormalizedLegendre(int degree, double theta, std::span<double> out,
     if (m + 1 <= L) out[LegendreIndex(m + 1, m)] = std::sqrt(2.0 * m + 3.0) * x * diag;
     for (int l = m + 2; l <= L; ++l) {
       const double a = std::sqrt((4.0 * l * l - 1.0) / (static_cast<double>(l) * l - m * m));
-      const double b = std::sqrt(((l - 1.0) * (l - 1.0) - m * m) / (4.0 * (l - 1.0) * (l - 1.0) - 1.0));
-      out[LegendreIndex(l, m)] = a * (x * out[LegendreIndex(l - 1, m)] - b * out[LegendreIndex(l - 2, m)]);
+      const double b =
+          std::sqrt(((l - 1.0) * (l - 1.0) - m * m) / (4.0 * (l - 1.0) * (l - 1.0) - 1.0));
+      out[LegendreIndex(l, m)] =
+          a * (x * out[LegendreIndex(l - 1, m)] - b * out[LegendreIndex(l - 2, m)]);
     }
   }
   if (dtheta.empty()) return;
@@ -55,8 +56,7 @@ double Evaluate(int degree, std::span<const double> c, double theta, double phi)
   return EvaluateWithGradient(degree, c, theta, phi).r;
 }
 
-RadialSample EvaluateWithGradient(int degree, std::span<const double> c, double theta,
-                                  double phi) {
+RadialSample EvaluateWithGradient(int degree, std::span<const double> c, double theta, double phi) {
   const size_t n = static_cast<size_t>(LegendreCount(degree));
   std::vector<double> p(n), dp(n);
   const bool at_pole = std::sin(theta) < 1e-300;

@@ -3,7 +3,8 @@
 ///
 /// Convention (fixed by schema; every file's `/sh/coefficients` uses it):
 ///  - θ is the colatitude from +z (0..π), φ the azimuth from +x towards +y (0..2π).
-///  - Y_lm(θ,φ) = √2 ŷ_lm(θ) cos(mφ) for m > 0, ŷ_l0(θ) for m = 0, √2 ŷ_l|m|(θ) sin(|m|φ) for m < 0,
+///  - Y_lm(θ,φ) = √2 ŷ_lm(θ) cos(mφ) for m > 0, ŷ_l0(θ) for m = 0, √2 ŷ_l|m|(θ) sin(|m|φ) for m <
+///  0,
 ///    where ŷ_lm = sqrt((2l+1)/(4π) (l-m)!/(l+m)!) P_l^m(cos θ) WITHOUT the Condon–Shortley phase.
 ///    So ∫ Y_lm Y_l'm' dΩ = δ_ll' δ_mm' over the unit sphere (SHTOOLS "ortho", csphase = 1).
 ///  - Coefficient of (l, m) is at index l² + l + m; degree L has (L+1)² coefficients.

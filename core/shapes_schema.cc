@@ -34,7 +34,8 @@ void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
     degree[i] = g.degree;
     centroid[i] = g.centroid;
     lengths[i] = g.principal_lengths;
-    std::copy(g.rotation.begin(), g.rotation.end(), rotation.begin() + static_cast<std::ptrdiff_t>(i * 9));
+    std::copy(g.rotation.begin(), g.rotation.end(),
+              rotation.begin() + static_cast<std::ptrdiff_t>(i * 9));
     fit[i] = g.fit_rms;
     star[i] = g.star_shaped ? 1 : 0;
     volume[i] = g.volume;
@@ -45,7 +46,8 @@ void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
     flat[i] = g.flatness;
     conv[i] = g.convexity;
     round[i] = g.roundness;
-    std::copy(g.coefficients.begin(), g.coefficients.end(), coef.begin() + static_cast<std::ptrdiff_t>(i * ncoef));
+    std::copy(g.coefficients.begin(), g.coefficients.end(),
+              coef.begin() + static_cast<std::ptrdiff_t>(i * ncoef));
     voff[i + 1] = voff[i] + g.mesh.vertices.size();
     foff[i + 1] = foff[i] + g.mesh.faces.size();
   }
@@ -74,7 +76,8 @@ void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
   table::Write(t, "convexity", conv);
   table::Write(t, "roundness", round);
   h5::Group s = root.RequireGroup("sh");
-  h5::Dataset cds = s.Write<double>("coefficients", coef, {n, ncoef}, table::ColumnOptions(n * ncoef));
+  h5::Dataset cds =
+      s.Write<double>("coefficients", coef, {n, ncoef}, table::ColumnOptions(n * ncoef));
   cds.SetAttribute("degree", static_cast<int32_t>(max_degree));
   h5::Group m = root.RequireGroup("meshes");
   table::Write(m, "vertices", vertices);
@@ -96,8 +99,8 @@ std::vector<ShapeRecord> ReadShapes(const h5::Group& root, const std::vector<uin
     for (uint32_t want : ids) {
       auto it = row_of.find(want);
       if (it == row_of.end()) {
-        throw InvalidArgument(fmt::format("{}: grain {} is not in the file ({} grains)",
-                                          root.file_path(), want, n));
+        throw InvalidArgument(
+            fmt::format("{}: grain {} is not in the file ({} grains)", root.file_path(), want, n));
       }
       rows.push_back(it->second);
     }
@@ -154,13 +157,18 @@ std::vector<ShapeRecord> ReadShapes(const h5::Group& root, const std::vector<uin
     g.coefficients.resize(nc);
     cds.ReadSlab<double>({i, 0}, {1, nc}, std::span<double>(g.coefficients));
     if (voff[i + 1] < voff[i] || foff[i + 1] < foff[i]) {
-      throw SchemaError(fmt::format("{}: mesh offsets decrease at grain {}", root.file_path(), g.id));
+      throw SchemaError(
+          fmt::format("{}: mesh offsets decrease at grain {}", root.file_path(), g.id));
     }
     const uint64_t nv = voff[i + 1] - voff[i], nf = foff[i + 1] - foff[i];
     g.mesh.vertices.resize(nv);
     g.mesh.faces.resize(nf);
-    if (nv) vds.ReadSlab<double>({voff[i], 0}, {nv, 3}, std::span<double>(g.mesh.vertices[0].data(), nv * 3));
-    if (nf) fds.ReadSlab<int32_t>({foff[i], 0}, {nf, 3}, std::span<int32_t>(g.mesh.faces[0].data(), nf * 3));
+    if (nv)
+      vds.ReadSlab<double>({voff[i], 0}, {nv, 3},
+                           std::span<double>(g.mesh.vertices[0].data(), nv * 3));
+    if (nf)
+      fds.ReadSlab<int32_t>({foff[i], 0}, {nf, 3},
+                            std::span<int32_t>(g.mesh.faces[0].data(), nf * 3));
     for (const auto& f : g.mesh.faces) {
       for (int32_t v : f) {
         if (v < 0 || static_cast<uint64_t>(v) >= nv) {

@@ -39,7 +39,9 @@ void WriteTruthGrains(h5::Group& root, const std::vector<TruthGrain>& grains) {
   table::Write(t, "id", id);
   table::Write(t, "centroid", centroid);
   table::Write(t, "volume_centroid", vcentroid);
-  t.Write<double>("rotation", std::span<const double>(rotation.empty() ? nullptr : rotation[0].data(), n * 9), {n, 3, 3});
+  t.Write<double>("rotation",
+                  std::span<const double>(rotation.empty() ? nullptr : rotation[0].data(), n * 9),
+                  {n, 3, 3});
   table::Write(t, "volume", volume);
   table::Write(t, "area", area);
   table::Write(t, "equivalent_diameter", eqd);

@@ -37,14 +37,14 @@ inline constexpr SchemaVersion kTruthVersion{1, 0};
 /// One true grain.
 struct TruthGrain {
   uint32_t id = 0;
-  std::array<double, 3> centroid{};         ///< m, world, SH expansion centre
-  std::array<double, 3> volume_centroid{};  ///< m, world, centroid of the solid
+  std::array<double, 3> centroid{};                           ///< m, world, SH expansion centre
+  std::array<double, 3> volume_centroid{};                    ///< m, world, centroid of the solid
   std::array<double, 9> rotation{1, 0, 0, 0, 1, 0, 0, 0, 1};  ///< world_from_grain, row-major
-  double volume = 0;                        ///< m³
-  double area = 0;                          ///< m²
-  double equivalent_diameter = 0;           ///< m
-  std::array<double, 3> semi_axes{};        ///< m
-  std::vector<double> coefficients;         ///< (L+1)² SH coefficients of r (m)
+  double volume = 0;                                          ///< m³
+  double area = 0;                                            ///< m²
+  double equivalent_diameter = 0;                             ///< m
+  std::array<double, 3> semi_axes{};                          ///< m
+  std::vector<double> coefficients;                           ///< (L+1)² SH coefficients of r (m)
 };
 
 /// Writes /truth and /sh (degree L = the largest of the grains; shorter sets are zero-padded).

@@ -36,10 +36,11 @@ vtkNew<vtkDoubleArray> MakeArray(const Field& f, size_t tuples, size_t first = 0
   for (size_t t = 0; t < total; ++t) {
     for (int c = 0; c < f.components; ++c) {
       const bool inside = t >= first && t < first + tuples;
-      a->SetComponent(static_cast<vtkIdType>(t), c,
-                      inside ? f.values[(t - first) * static_cast<size_t>(f.components) +
-                                        static_cast<size_t>(c)]
-                             : -1.0);
+      a->SetComponent(
+          static_cast<vtkIdType>(t), c,
+          inside
+              ? f.values[(t - first) * static_cast<size_t>(f.components) + static_cast<size_t>(c)]
+              : -1.0);
     }
   }
   return a;
@@ -74,8 +75,8 @@ void WriteTriangleMesh(const std::filesystem::path& path,
   for (const auto& f : faces) {
     for (int32_t v : f) {
       if (v < 0 || static_cast<size_t>(v) >= vertices.size()) {
-        throw InvalidArgument(fmt::format("vtk: {}: face refers to vertex {} of {}",
-                                          path.string(), v, vertices.size()));
+        throw InvalidArgument(fmt::format("vtk: {}: face refers to vertex {} of {}", path.string(),
+                                          v, vertices.size()));
       }
     }
     vtkIdType ids[3] = {f[0], f[1], f[2]};
@@ -98,8 +99,8 @@ void WriteBalls(const std::filesystem::path& path,
                 const std::vector<Field>& line_fields) {
   const size_t n = positions.size();
   if (radii.size() != n) {
-    throw InvalidArgument(fmt::format("vtk: {}: {} radii for {} balls", path.string(),
-                                      radii.size(), n));
+    throw InvalidArgument(
+        fmt::format("vtk: {}: {} radii for {} balls", path.string(), radii.size(), n));
   }
   vtkNew<vtkPoints> points;
   points->SetDataTypeToDouble();

@@ -21,8 +21,7 @@ int Throwing(int argc, char** argv) {
 
 int CallMain(const std::string& what) {
   return testing::CallWithArgs(
-      [](int argc, char** argv) { return RunMain("test", argc, argv, Throwing); },
-      {"test", what});
+      [](int argc, char** argv) { return RunMain("test", argc, argv, Throwing); }, {"test", what});
 }
 
 TEST(RunMain, MapsErrorsToDesignExitCodes) {
@@ -62,7 +61,8 @@ TEST(RunMain, CommonFlagsHelpVersionAndUsageErrors) {
   ::testing::internal::CaptureStdout();
   EXPECT_EQ(CallParse({"--help"}), 0);
   std::string help = ::testing::internal::GetCapturedStdout();
-  for (const char* flag : {"--threads", "--seed", "--verbose", "--quiet", "--progress", "--version"}) {
+  for (const char* flag :
+       {"--threads", "--seed", "--verbose", "--quiet", "--progress", "--version"}) {
     EXPECT_NE(help.find(flag), std::string::npos) << flag;
   }
   ::testing::internal::CaptureStdout();

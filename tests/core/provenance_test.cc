@@ -13,7 +13,8 @@ namespace {
 
 using ::ct2dem::testing::TempDir;
 
-void WriteFile(const std::filesystem::path& path, std::string_view schema, std::string_view version) {
+void WriteFile(const std::filesystem::path& path, std::string_view schema,
+               std::string_view version) {
   h5::File f = h5::File::Create(path);
   Provenance p;
   p.schema = std::string(schema);
@@ -66,7 +67,8 @@ TEST(Provenance, RefusesWrongSchemaAndNewerMajor) {
   } catch (const SchemaError& e) {
     const std::string m = e.what();
     EXPECT_NE(m.find("shapes.h5"), std::string::npos) << m;
-    EXPECT_NE(m.find("schema is 'ct2dem/shapes', expected 'ct2dem/labels'"), std::string::npos) << m;
+    EXPECT_NE(m.find("schema is 'ct2dem/shapes', expected 'ct2dem/labels'"), std::string::npos)
+        << m;
   }
   try {
     CheckSchema(h5::File::Open(dir / "future.h5"), "ct2dem/labels", {1, 0});

@@ -19,9 +19,9 @@ TEST(ShBasis, OrthonormalAtDegree150) {
   const int nphi = 2 * L + 2;
   const int n = CoefficientCount(L);
   // Check a sample of index pairs (the full Gram matrix at L=150 is 5e8 entries).
-  std::vector<int> sample = {Index(0, 0), Index(1, -1), Index(1, 1), Index(10, 3), Index(75, -40),
-                             Index(149, 149), Index(150, -150), Index(150, 0), Index(150, 1),
-                             Index(150, 150), Index(120, -119)};
+  std::vector<int> sample = {Index(0, 0),    Index(1, -1),    Index(1, 1),      Index(10, 3),
+                             Index(75, -40), Index(149, 149), Index(150, -150), Index(150, 0),
+                             Index(150, 1),  Index(150, 150), Index(120, -119)};
   std::vector<std::vector<double>> gram(sample.size(), std::vector<double>(sample.size(), 0.0));
   std::vector<double> y(static_cast<size_t>(n));
   for (size_t i = 0; i < x.size(); ++i) {

@@ -31,7 +31,8 @@ TEST(VtkIo, WritesMeshBallsAndCollection) {
   vtkio::WritePvd(dir / "s.pvd", {{0.0, "b.vtu"}, {1e-3, "b.vtu"}});
   EXPECT_NE(ReadText(dir / "s.pvd").find("timestep=\"0.001\""), std::string::npos);
   EXPECT_EQ(testing::ListFiles(dir.path()), (std::vector<std::string>{"b.vtu", "m.vtp", "s.pvd"}));
-  EXPECT_THROW(vtkio::WriteTriangleMesh(dir / "bad.vtp", {{0, 0, 0}}, {{0, 1, 2}}), InvalidArgument);
+  EXPECT_THROW(vtkio::WriteTriangleMesh(dir / "bad.vtp", {{0, 0, 0}}, {{0, 1, 2}}),
+               InvalidArgument);
   EXPECT_FALSE(std::filesystem::exists(dir / "bad.vtp"));
 }
 
