@@ -1,0 +1,5 @@
+# Oedometer tests have their own folder; keep these lines when editing this file.
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/oedometer/CMakeLists.txt)
+  add_subdirectory(oedometer)
+endif()
+# DEM engine tests follow.
