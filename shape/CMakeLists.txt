@@ -1,0 +1,17 @@
+# ct2dem_shape: SH fit per grain (FFTW in φ, Gauss–Legendre in θ), closed meshes (CGAL checks),
+# descriptors; ct2dem-shape is its command.
+add_library(ct2dem_shape
+  cli.cc
+  descriptors.cc
+  grain_fit.cc
+  mesh.cc
+  mesh_io.cc
+  sh_transform.cc
+)
+add_library(ct2dem::shape ALIAS ct2dem_shape)
+target_link_libraries(ct2dem_shape
+  PUBLIC ct2dem_core
+  PRIVATE PkgConfig::FFTW3 CGAL::CGAL ct2dem_vtkio ct2dem_warnings)
+
+add_executable(ct2dem-shape main.cc)
+target_link_libraries(ct2dem-shape PRIVATE ct2dem_shape ct2dem_warnings)

@@ -1,0 +1,489 @@
+#include "shape/cli.h"
+
+#include <fmt/format.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <atomic>
+#include <charconv>
+#include <chrono>
+#include <exception>
+#include <set>
+#include <unordered_map>
+
+#include "core/cli.h"
+#include "core/error.h"
+#include "core/labels_schema.h"
+#include "core/log.h"
+#include "core/progress.h"
+#include "core/provenance.h"
+#include "core/shapes_schema.h"
+#include "core/table.h"
+#include "core/vtk_io.h"
+#include "shape/mesh_io.h"
+
+namespace ct2dem::shape {
+namespace {
+
+bool IsMeshFile(const std::filesystem::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
+  return ext == ".stl" || ext == ".obj" || ext == ".ply";
+}
+
+int64_t ParseInt(std::string_view s, std::string_view option, std::string_view whole) {
+  int64_t v = 0;
+  auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size() || s.empty()) {
+    throw InvalidArgument(fmt::format("shape: {} '{}': '{}' is not a number", option, whole, s));
+  }
+  return v;
+}
+
+// Where each grain's result goes and how its box is cut.
+struct Job {
+  size_t slot = 0;  // index in the output
+  GrainRecord grain;
+};
+
+}  // namespace
+
+std::vector<uint32_t> ParseGrainList(std::string_view text) {
+  std::set<uint32_t> ids;
+  size_t start = 0;
+  while (start <= text.size()) {
+    size_t end = text.find(',', start);
+    if (end == std::string_view::npos) end = text.size();
+    std::string_view item = text.substr(start, end - start);
+    const size_t dash = item.find('-');
+    int64_t lo, hi;
+    if (dash == std::string_view::npos) {
+      lo = hi = ParseInt(item, "--grains", text);
+    } else {
+      lo = ParseInt(item.substr(0, dash), "--grains", text);
+      hi = ParseInt(item.substr(dash + 1), "--grains", text);
+    }
+    if (lo < 1 || hi < lo || hi > 0xffffffffLL || hi - lo > 10000000) {
+      throw InvalidArgument(
+          fmt::format("shape: --grains '{}': bad range '{}' (ids are ≥ 1)", text, item));
+    }
+    for (int64_t i = lo; i <= hi; ++i) ids.insert(static_cast<uint32_t>(i));
+    start = end + 1;
+  }
+  return {ids.begin(), ids.end()};
+}
+
+std::pair<int, int> ParseShard(std::string_view text) {
+  const size_t slash = text.find('/');
+  if (slash == std::string_view::npos) {
+    throw InvalidArgument(fmt::format("shape: --shard '{}' must be i/n", text));
+  }
+  const int64_t i = ParseInt(text.substr(0, slash), "--shard", text);
+  const int64_t n = ParseInt(text.substr(slash + 1), "--shard", text);
+  if (n < 1 || i < 0 || i >= n || n > 1000000) {
+    throw InvalidArgument(fmt::format("shape: --shard '{}' needs 0 ≤ i < n", text));
+  }
+  return {static_cast<int>(i), static_cast<int>(n)};
+}
+
+void ShapeOptions::Validate() const {
+  fit.Validate();
+  if (output.empty()) throw InvalidArgument("shape: -o OUTPUT is required");
+  if (!grains.empty()) ParseGrainList(grains);
+  if (!shard.empty()) ParseShard(shard);
+  if ((stl_grain >= 0) != !stl.empty()) {
+    throw InvalidArgument("shape: --stl-grain and --stl go together");
+  }
+  if (!(lambda >= 0) || !std::isfinite(lambda)) {
+    throw InvalidArgument(fmt::format("shape: --lambda {} must be ≥ 0", lambda));
+  }
+}
+
+Json ShapeOptions::ToJson() const {
+  Json j = fit.ToJson();
+  j["grains"] = grains;
+  j["shard"] = shard;
+  j["keep_border"] = keep_border;
+  j["skip_bad"] = skip_bad;
+  if (IsMeshFile(input)) j["lambda"] = lambda;
+  return j;
+}
+
+namespace {
+
+// Reads the grain boxes of a batch from one slab of the volume (the union of their boxes), so
+// each compressed chunk is decoded once per batch instead of once per grain.
+std::vector<GrainBox> ReadBatch(const h5::Dataset& labels, const h5::Dataset* gray,
+                                const VolumeGeometry& geo, double threshold, bool bright,
+                                const std::vector<Job>& jobs, int margin) {
+  std::array<int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
+  const std::array<int64_t, 3> dims{static_cast<int64_t>(geo.nx()), static_cast<int64_t>(geo.ny()),
+                                    static_cast<int64_t>(geo.nz())};
+  auto box_of = [&](const GrainRecord& g, std::array<int64_t, 3>& a, std::array<int64_t, 3>& b) {
+    for (size_t k = 0; k < 3; ++k) {
+      a[k] = std::clamp<int64_t>(g.bbox_min[k] - margin, 0, dims[k] - 1);
+      b[k] = std::clamp<int64_t>(g.bbox_max[k] + margin, 0, dims[k] - 1);
+    }
+  };
+  for (const Job& j : jobs) {
+    std::array<int64_t, 3> a, b;
+    box_of(j.grain, a, b);
+    for (size_t k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], a[k]);
+      hi[k] = std::max(hi[k], b[k]);
+    }
+  }
+  const std::array<uint64_t, 3> n{static_cast<uint64_t>(hi[0] - lo[0] + 1),
+                                  static_cast<uint64_t>(hi[1] - lo[1] + 1),
+                                  static_cast<uint64_t>(hi[2] - lo[2] + 1)};
+  const h5::Dims off{static_cast<uint64_t>(lo[2]), static_cast<uint64_t>(lo[1]),
+                     static_cast<uint64_t>(lo[0])};
+  const h5::Dims cnt{n[2], n[1], n[0]};
+  std::vector<uint32_t> slab(n[0] * n[1] * n[2]);
+  labels.ReadSlab<uint32_t>(off, cnt, std::span<uint32_t>(slab));
+  std::vector<float> gslab;
+  if (gray) {
+    gslab.resize(slab.size());
+    gray->ReadSlab<float>(off, cnt, std::span<float>(gslab));
+  }
+  std::vector<GrainBox> boxes(jobs.size());
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    GrainBox& box = boxes[i];
+    std::array<int64_t, 3> a, b;
+    box_of(jobs[i].grain, a, b);
+    box.id = jobs[i].grain.id;
+    box.offset = a;
+    for (size_t k = 0; k < 3; ++k) box.size[k] = b[k] - a[k] + 1;
+    box.voxel_size = geo.voxel_size;
+    box.origin = geo.origin;
+    box.threshold = threshold;
+    box.solid_is_bright = bright;
+    const size_t bn = static_cast<size_t>(box.size[0] * box.size[1] * box.size[2]);
+    box.labels.resize(bn);
+    if (gray) box.gray.resize(bn);
+    size_t k = 0;
+    for (int64_t z = a[2]; z <= b[2]; ++z) {
+      for (int64_t y = a[1]; y <= b[1]; ++y) {
+        const size_t row = static_cast<size_t>(
+            ((z - lo[2]) * static_cast<int64_t>(n[1]) + (y - lo[1])) * static_cast<int64_t>(n[0]) +
+            (a[0] - lo[0]));
+        std::copy_n(slab.begin() + static_cast<std::ptrdiff_t>(row), box.size[0],
+                    box.labels.begin() + static_cast<std::ptrdiff_t>(k));
+        if (gray) {
+          std::copy_n(gslab.begin() + static_cast<std::ptrdiff_t>(row), box.size[0],
+                      box.gray.begin() + static_cast<std::ptrdiff_t>(k));
+        }
+        k += static_cast<size_t>(box.size[0]);
+      }
+    }
+  }
+  return boxes;
+}
+
+}  // namespace
+
+int RunShape(int argc, char** argv) {
+  CLI::App app(
+      "Fits spherical harmonics to every grain of labels.h5 (or a closed mesh file), "
+      "rebuilds closed surface meshes and computes shape descriptors → shapes.h5");
+  CommonOptions common;
+  ShapeOptions o;
+  std::string input, output, vtp, stl;
+  app.add_option("input", input, "labels.h5, or a closed mesh (.stl, .obj, .ply)")->required();
+  app.add_option("-o,--output", output, "Output shapes.h5")->required();
+  app.add_option("--degree", o.fit.degree, "SH degree L")->capture_default_str();
+  app.add_option("--target-error", o.fit.target_error,
+                 "Pick per grain the smallest degree whose RMS radial error is below this many "
+                 "voxels (0 = use --degree)")
+      ->capture_default_str();
+  app.add_option("--max-degree", o.fit.max_degree, "Largest degree with --target-error")
+      ->capture_default_str();
+  app.add_option("--rings", o.fit.rings, "θ rings of the ray grid (0 = auto, 1.5 (L+1))")
+      ->capture_default_str();
+  app.add_option("--mesh-level", o.fit.mesh_level, "Icosphere subdivision level of the meshes")
+      ->capture_default_str();
+  app.add_option("--smoothing", o.fit.smoothing,
+                 "Gaussian σ (voxels) applied to the label mask when there is no /gray")
+      ->capture_default_str();
+  app.add_option("--grains", o.grains, "Only these grains, e.g. 3,17,40-45");
+  app.add_option("--shard", o.shard, "Only the i-th of n interleaved parts of the grains, i/n");
+  app.add_flag("--keep-border", o.keep_border, "Also fit grains that touch the volume border");
+  app.add_flag("--skip-bad", o.skip_bad, "Report and skip bad grains instead of failing");
+  app.add_option("--vtp", vtp, "Also write all meshes (world coordinates) as .vtp");
+  app.add_option("--stl-grain", o.stl_grain, "Grain id to export as STL (with --stl)");
+  app.add_option("--stl", stl, "STL file for --stl-grain (world coordinates, metres)");
+  app.add_flag("--stl-ascii", o.stl_ascii, "Write ASCII STL instead of binary");
+  app.add_option("--lambda", o.lambda,
+                 "Regularisation of the least-squares fit of mesh input (penalty λ l²(l+1)²)")
+      ->capture_default_str();
+  bool no_self_check = false;
+  app.add_flag("--no-self-intersection-check", no_self_check,
+               "Skip CGAL's self-intersection test (the radial-graph test still runs)");
+  AddCommonOptions(app, common, "ct2dem-shape");
+  ParseCommandLine(app, argc, argv, common);
+  o.input = input;
+  o.output = output;
+  o.vtp = vtp;
+  o.stl = stl;
+  o.fit.check_self_intersection = !no_self_check;
+  o.Validate();
+  if (!std::filesystem::exists(o.input)) {
+    throw InvalidArgument(fmt::format("shape: input {} does not exist", o.input.string()));
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  TransformCache transforms;
+  std::vector<ShapeRecord> records;
+  std::vector<FitInfo> infos;
+  int failed = 0, skipped_border = 0, selected = 0;
+
+  if (IsMeshFile(o.input)) {
+    // One grain, id 1 (or the --grains id if one is given).
+    uint32_t id = 1;
+    if (!o.grains.empty()) {
+      auto ids = ParseGrainList(o.grains);
+      if (ids.size() != 1) throw InvalidArgument("shape: --grains must name one id for mesh input");
+      id = ids[0];
+    }
+    if (o.stl_grain >= 0 && static_cast<uint32_t>(o.stl_grain) != id) {
+      throw InvalidArgument(
+          fmt::format("shape: --stl-grain {} is not grain {} of the mesh input", o.stl_grain, id));
+    }
+    TriangleMesh mesh = ReadMeshFile(o.input);
+    try {
+      GrainFit f = FitMesh(mesh, id, o.fit, o.lambda, transforms);
+      records.push_back(std::move(f.record));
+      infos.push_back(f.info);
+    } catch (const InvalidArgument& e) {
+      throw InvalidArgument(fmt::format("{} (in {})", e.what(), o.input.string()));
+    }
+    selected = 1;
+  } else {
+    h5::File in = OpenLabelsFile(o.input);
+    const VolumeGeometry geo = ReadVolumeGeometry(in);
+    const std::vector<GrainRecord> table = ReadGrainTable(in);
+    h5::Dataset labels = in.OpenDataset("labels");
+    std::unique_ptr<h5::Dataset> gray;
+    double threshold = 0;
+    bool bright = true;
+    if (in.Exists("gray")) {
+      gray = std::make_unique<h5::Dataset>(in.OpenDataset("gray"));
+      if (gray->dims() != labels.dims()) {
+        throw SchemaError(
+            fmt::format("shape: {}: /gray has another shape than /labels", o.input.string()));
+      }
+      threshold = gray->Get<double>("threshold");
+      if (gray->HasAttribute("solid_is_bright")) bright = gray->Get<int>("solid_is_bright") != 0;
+      if (!std::isfinite(threshold)) {
+        throw InvalidArgument(
+            fmt::format("shape: {}: /gray threshold is {}", o.input.string(), threshold));
+      }
+    }
+    // Selection → border filter → shard, in the order of the grain table.
+    std::vector<GrainRecord> chosen;
+    if (!o.grains.empty()) {
+      std::unordered_map<uint32_t, size_t> row;
+      for (size_t i = 0; i < table.size(); ++i) row[table[i].id] = i;
+      std::vector<size_t> rows;
+      for (uint32_t id : ParseGrainList(o.grains)) {
+        auto it = row.find(id);
+        if (it == row.end()) {
+          throw InvalidArgument(fmt::format("shape: --grains: grain {} is not in {} ({} grains)",
+                                            id, o.input.string(), table.size()));
+        }
+        rows.push_back(it->second);
+      }
+      std::sort(rows.begin(), rows.end());
+      for (size_t r : rows) chosen.push_back(table[r]);
+    } else {
+      chosen = table;
+    }
+    std::vector<GrainRecord> kept;
+    for (const GrainRecord& g : chosen) {
+      if (g.touches_border && !o.keep_border) {
+        ++skipped_border;
+        continue;
+      }
+      kept.push_back(g);
+    }
+    if (!o.shard.empty()) {
+      auto [si, sn] = ParseShard(o.shard);
+      std::vector<GrainRecord> part;
+      for (size_t i = static_cast<size_t>(si); i < kept.size(); i += static_cast<size_t>(sn)) {
+        part.push_back(kept[i]);
+      }
+      kept = std::move(part);
+    }
+    if (o.stl_grain >= 0 && std::none_of(kept.begin(), kept.end(), [&](const GrainRecord& g) {
+          return g.id == static_cast<uint32_t>(o.stl_grain);
+        })) {
+      throw InvalidArgument(fmt::format(
+          "shape: --stl-grain {} is not among the grains to fit (unknown, on the border without "
+          "--keep-border, or outside --grains/--shard)",
+          o.stl_grain));
+    }
+    selected = static_cast<int>(kept.size());
+    if (kept.empty()) {
+      throw InvalidArgument(
+          fmt::format("shape: no grains to fit in {} ({} in the table, {} on the "
+                      "border; use --keep-border to fit those)",
+                      o.input.string(), table.size(), skipped_border));
+    }
+    LogInfo("fitting {} of {} grains ({} on the border skipped), degree {}", kept.size(),
+            table.size(), skipped_border,
+            o.fit.target_error > 0
+                ? fmt::format("≤ {} for {} voxel RMS", o.fit.max_degree, o.fit.target_error)
+                : std::to_string(o.fit.degree));
+    // Batches in z order, each read as one slab bounded by the memory budget.
+    std::vector<size_t> order(kept.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(),
+                     [&](size_t a, size_t b) { return kept[a].bbox_min[2] < kept[b].bbox_min[2]; });
+    const int margin = BoxMargin(o.fit);
+    const uint64_t plane = geo.nx() * geo.ny();
+    std::vector<GrainFit> fits(kept.size());
+    std::vector<std::exception_ptr> errors(kept.size());
+    std::atomic<bool> stop{false};
+    Progress progress(common.progress_mode());
+    progress.Start("fitting grains", kept.size());
+    for (size_t b = 0; b < order.size() && !stop;) {
+      std::vector<Job> jobs;
+      int64_t z0 = kept[order[b]].bbox_min[2] - margin, z1 = z0;
+      while (b < order.size()) {
+        const GrainRecord& g = kept[order[b]];
+        const int64_t nz1 = std::max(z1, g.bbox_max[2] + margin);
+        if (!jobs.empty() && static_cast<uint64_t>(nz1 - z0 + 1) * plane > o.read_budget_voxels)
+          break;
+        z1 = nz1;
+        jobs.push_back({order[b], g});
+        ++b;
+      }
+      std::vector<GrainBox> boxes =
+          ReadBatch(labels, gray.get(), geo, threshold, bright, jobs, margin);
+#pragma omp parallel for schedule(dynamic, 1)
+      for (size_t j = 0; j < jobs.size(); ++j) {
+        if (stop.load(std::memory_order_relaxed)) continue;
+        const size_t slot = jobs[j].slot;
+        try {
+          fits[slot] = FitGrain(boxes[j], o.fit, transforms);
+        } catch (...) {
+          errors[slot] = std::current_exception();
+          if (!o.skip_bad) stop = true;
+        }
+        boxes[j] = GrainBox{};  // free memory early
+        if (!progress.Advance()) stop = true;
+      }
+    }
+    progress.End();
+    if (CancelRequested()) throw Cancelled("shape: cancelled");
+    for (size_t i = 0; i < kept.size(); ++i) {
+      if (errors[i]) {
+        if (!o.skip_bad) std::rethrow_exception(errors[i]);
+        try {
+          std::rethrow_exception(errors[i]);
+        } catch (const Error& e) {
+          LogWarning("skipped: {}", e.what());
+        }
+        ++failed;
+        continue;
+      }
+      records.push_back(std::move(fits[i].record));
+      infos.push_back(fits[i].info);
+    }
+    if (records.empty()) {
+      throw InvalidArgument(
+          fmt::format("shape: every one of the {} grains was bad; nothing to write", kept.size()));
+    }
+  }
+
+  // Side files first: if one fails, shapes.h5 is not committed.
+  if (!o.vtp.empty()) {
+    std::vector<std::array<double, 3>> vertices;
+    std::vector<std::array<int32_t, 3>> faces;
+    vtkio::Field grain{"grain", 1, {}};
+    for (const ShapeRecord& r : records) {
+      const auto base = static_cast<int32_t>(vertices.size());
+      for (const auto& v : r.mesh.vertices) {
+        std::array<double, 3> w = r.centroid;
+        for (size_t a = 0; a < 3; ++a) {
+          w[a] += r.rotation[a * 3] * v[0] + r.rotation[a * 3 + 1] * v[1] +
+                  r.rotation[a * 3 + 2] * v[2];
+        }
+        vertices.push_back(w);
+      }
+      for (const auto& f : r.mesh.faces) {
+        faces.push_back({f[0] + base, f[1] + base, f[2] + base});
+        grain.values.push_back(r.id);
+      }
+    }
+    vtkio::WriteTriangleMesh(o.vtp, vertices, faces, {}, {grain});
+  }
+  if (o.stl_grain >= 0) {
+    auto it = std::find_if(records.begin(), records.end(), [&](const ShapeRecord& r) {
+      return r.id == static_cast<uint32_t>(o.stl_grain);
+    });
+    if (it == records.end()) {
+      throw InvalidArgument(fmt::format("shape: --stl-grain {} was skipped as bad", o.stl_grain));
+    }
+    TriangleMesh world = it->mesh;
+    for (auto& v : world.vertices) {
+      std::array<double, 3> w = it->centroid;
+      for (size_t a = 0; a < 3; ++a) {
+        w[a] += it->rotation[a * 3] * v[0] + it->rotation[a * 3 + 1] * v[1] +
+                it->rotation[a * 3 + 2] * v[2];
+      }
+      v = w;
+    }
+    WriteStl(o.stl, world, !o.stl_ascii);
+  }
+  h5::File out = h5::File::Create(o.output);
+  Provenance prov;
+  prov.schema = std::string(kShapesSchema);
+  prov.version = kShapesVersion;
+  prov.tool = "ct2dem-shape";
+  prov.options = o.ToJson();
+  prov.options["common"] = common.ToJson();
+  prov.inputs.push_back(DescribeInput(o.input));
+  prov.fingerprint = common.fingerprint;
+  WriteProvenance(out, prov);
+  WriteShapes(out, records);
+  // Diagnostics beyond the schema (additive columns; readers of ct2dem/shapes 1.x ignore them).
+  {
+    h5::Group g = out.OpenGroup("grains");
+    std::vector<int64_t> voxels;
+    std::vector<double> vol_err;
+    std::vector<int32_t> multi;
+    for (const FitInfo& f : infos) {
+      voxels.push_back(f.voxel_count);
+      vol_err.push_back(f.volume_vs_voxels);
+      multi.push_back(f.multi_crossing_rays);
+    }
+    table::Write(g, "voxel_count", voxels);
+    table::Write(g, "volume_vs_voxels", vol_err);
+    table::Write(g, "multi_crossing_rays", multi);
+  }
+  out.Commit();
+
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  int non_star = 0;
+  for (const ShapeRecord& r : records) non_star += r.star_shaped ? 0 : 1;
+  Json j = Json::MakeObject();
+  j["output"] = o.output.string();
+  j["selected"] = selected;
+  j["fitted"] = static_cast<int64_t>(records.size());
+  j["non_star"] = non_star;
+  j["failed"] = failed;
+  j["skipped_border"] = skipped_border;
+  j["seconds"] = seconds;
+  j["grains_per_second"] = seconds > 0 ? static_cast<double>(records.size()) / seconds : 0.0;
+  PrintSummary(common, j,
+               fmt::format("shape: {} grains fitted ({} not star-shaped, {} bad skipped, {} on the "
+                           "border skipped) in {:.2f} s ({:.0f} grains/s) → {}",
+                           records.size(), non_star, failed, skipped_border, seconds,
+                           seconds > 0 ? static_cast<double>(records.size()) / seconds : 0.0,
+                           o.output.string()));
+  return 0;
+}
+
+}  // namespace ct2dem::shape

@@ -1,0 +1,539 @@
+#include "shape/grain_fit.h"
+
+#include <fmt/format.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "core/error.h"
+#include "core/log.h"
+#include "core/sh_basis.h"
+#include "shape/descriptors.h"
+#include "shape/mesh.h"
+
+namespace ct2dem::shape {
+
+void FitOptions::Validate() const {
+  if (degree < 0 || degree > 150) {
+    throw InvalidArgument(fmt::format("shape: --degree {} is outside 0..150", degree));
+  }
+  if (!(target_error >= 0) || !std::isfinite(target_error)) {
+    throw InvalidArgument(fmt::format("shape: --target-error {} must be ≥ 0 voxels", target_error));
+  }
+  if (max_degree < 1 || max_degree > 150) {
+    throw InvalidArgument(fmt::format("shape: --max-degree {} is outside 1..150", max_degree));
+  }
+  if (rings < 0 || rings > 1000) {
+    throw InvalidArgument(fmt::format("shape: --rings {} is outside 0..1000", rings));
+  }
+  if (mesh_level < 0 || mesh_level > 7) {
+    throw InvalidArgument(fmt::format("shape: --mesh-level {} is outside 0..7", mesh_level));
+  }
+  if (!(smoothing >= 0.3 && smoothing <= 3.0)) {
+    throw InvalidArgument(fmt::format("shape: --smoothing {} is outside 0.3..3 voxels", smoothing));
+  }
+}
+
+Json FitOptions::ToJson() const {
+  Json j = Json::MakeObject();
+  j["degree"] = degree;
+  j["target_error"] = target_error;
+  j["max_degree"] = max_degree;
+  j["rings"] = rings;
+  j["mesh_level"] = mesh_level;
+  j["smoothing"] = smoothing;
+  j["check_self_intersection"] = check_self_intersection;
+  return j;
+}
+
+int FitOptions::RingsFor(int l) const {
+  // Oversampling by 1.5 keeps the aliasing of unresolved (voxel-scale) detail into the fitted
+  // degrees small at a moderate ray count (see bench/shape/RESULTS.md).
+  if (rings > 0) return std::max(rings, l + 1);
+  return std::max(l + 1, (3 * (l + 1) + 1) / 2);
+}
+
+int BoxMargin(const FitOptions& options) {
+  return static_cast<int>(std::ceil(3.0 * options.smoothing)) + 2;
+}
+
+const ShTransform& TransformCache::Get(int degree, int n_theta, bool second) {
+  std::lock_guard lock(mutex_);
+  auto& slot = cache_[{degree, n_theta, second ? 1 : 0}];
+  if (!slot) slot = std::make_unique<ShTransform>(degree, n_theta, second);
+  return *slot;
+}
+
+void PrincipalFrame(const std::vector<std::array<double, 3>>& points,
+                    std::array<double, 3>& centroid, std::array<double, 9>& rotation,
+                    std::array<double, 3>& variances) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& p : points) mean += Eigen::Vector3d(p[0], p[1], p[2]);
+  mean /= static_cast<double>(points.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& p : points) {
+    const Eigen::Vector3d d = Eigen::Vector3d(p[0], p[1], p[2]) - mean;
+    cov.noalias() += d * d.transpose();
+  }
+  cov /= static_cast<double>(points.size());
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  Eigen::Matrix3d axes;
+  for (int k = 0; k < 3; ++k) {
+    axes.col(k) = eig.eigenvectors().col(2 - k);  // ascending → longest first
+    variances[static_cast<size_t>(k)] = std::max(eig.eigenvalues()(2 - k), 0.0);
+  }
+  const double scale = std::sqrt(std::max(variances[0], 1e-300));
+  for (int k = 0; k < 2; ++k) {
+    double third = 0;
+    for (const auto& p : points) {
+      third += std::pow((Eigen::Vector3d(p[0], p[1], p[2]) - mean).dot(axes.col(k)), 3);
+    }
+    third /= static_cast<double>(points.size()) * scale * scale * scale;
+    bool flip;
+    if (std::abs(third) > 1e-9) {
+      flip = third < 0;
+    } else {
+      Eigen::Index i_max;
+      axes.col(k).cwiseAbs().maxCoeff(&i_max);
+      flip = axes(i_max, k) < 0;
+    }
+    if (flip) axes.col(k) = -axes.col(k);
+  }
+  axes.col(2) = axes.col(0).cross(axes.col(1));
+  for (int r = 0; r < 3; ++r) {
+    centroid[static_cast<size_t>(r)] = mean(r);
+    for (int c = 0; c < 3; ++c) rotation[static_cast<size_t>(r * 3 + c)] = axes(r, c);
+  }
+}
+
+namespace {
+
+constexpr float kOutside = -0.5f;
+
+struct Field {
+  int64_t nx, ny, nz;
+  std::vector<float> v;
+  float At(int64_t x, int64_t y, int64_t z) const {
+    return v[static_cast<size_t>((z * ny + y) * nx + x)];
+  }
+  // Trilinear interpolation; kOutside beyond the box.
+  float Sample(double x, double y, double z) const {
+    if (!(x >= 0 && y >= 0 && z >= 0 && x <= nx - 1 && y <= ny - 1 && z <= nz - 1)) return kOutside;
+    const int64_t x0 = std::min<int64_t>(static_cast<int64_t>(x), nx - 2 < 0 ? 0 : nx - 2);
+    const int64_t y0 = std::min<int64_t>(static_cast<int64_t>(y), ny - 2 < 0 ? 0 : ny - 2);
+    const int64_t z0 = std::min<int64_t>(static_cast<int64_t>(z), nz - 2 < 0 ? 0 : nz - 2);
+    const float fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0),
+                fz = static_cast<float>(z - z0);
+    const size_t sx = nx > 1 ? 1 : 0, sy = ny > 1 ? static_cast<size_t>(nx) : 0,
+                 sz = nz > 1 ? static_cast<size_t>(nx * ny) : 0;
+    const float* p = v.data() + static_cast<size_t>((z0 * ny + y0) * nx + x0);
+    const float c00 = p[0] + fx * (p[sx] - p[0]);
+    const float c10 = p[sy] + fx * (p[sy + sx] - p[sy]);
+    const float c01 = p[sz] + fx * (p[sz + sx] - p[sz]);
+    const float c11 = p[sz + sy] + fx * (p[sz + sy + sx] - p[sz + sy]);
+    const float c0 = c00 + fy * (c10 - c00), c1 = c01 + fy * (c11 - c01);
+    return c0 + fz * (c1 - c0);
+  }
+};
+
+// Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
+// from the box edge, except at the volume border, where outside is background anyway).
+void BlurAxis(std::vector<float>& v, const std::array<int64_t, 3>& n, int axis,
+              const std::vector<float>& kernel) {
+  const int64_t radius = static_cast<int64_t>(kernel.size() / 2);
+  const int64_t stride = axis == 0 ? 1 : axis == 1 ? n[0] : n[0] * n[1];
+  const int64_t len = n[static_cast<size_t>(axis)];
+  std::vector<float> line(static_cast<size_t>(len)), out(static_cast<size_t>(len));
+  const int64_t total = n[0] * n[1] * n[2];
+  for (int64_t start = 0; start < total; ++start) {
+    // Visit each line once, from its first element.
+    const int64_t coord = (start / stride) % len;
+    if (coord != 0) continue;
+    for (int64_t i = 0; i < len; ++i)
+      line[static_cast<size_t>(i)] = v[static_cast<size_t>(start + i * stride)];
+    for (int64_t i = 0; i < len; ++i) {
+      float s = 0;
+      const int64_t lo = std::max<int64_t>(0, i - radius),
+                    hi = std::min<int64_t>(len - 1, i + radius);
+      for (int64_t j = lo; j <= hi; ++j)
+        s += kernel[static_cast<size_t>(j - i + radius)] * line[static_cast<size_t>(j)];
+      out[static_cast<size_t>(i)] = s;
+    }
+    for (int64_t i = 0; i < len; ++i)
+      v[static_cast<size_t>(start + i * stride)] = out[static_cast<size_t>(i)];
+  }
+}
+
+[[noreturn]] void Bad(uint32_t id, const std::string& what) {
+  throw InvalidArgument(fmt::format("shape: grain {}: {}", id, what));
+}
+
+}  // namespace
+
+void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& transforms) {
+  const uint32_t id = rec.id;
+  const int degree = rec.degree;
+  const std::vector<double>& c = rec.coefficients;
+  // Descriptors of the SH surface.
+  const ShTransform& dgrid = transforms.Get(degree, DescriptorRings(degree), true);
+  const SurfaceDescriptors d = DescribeSurface(c, dgrid);
+  if (!(d.min_radius > 0)) {
+    throw NumericalError(
+        fmt::format("shape: grain {}: the SH surface of degree {} has r = {:.3g} m ≤ 0 somewhere",
+                    id, degree, d.min_radius));
+  }
+  rec.volume = d.volume;
+  rec.area = d.area;
+  rec.sphericity = d.sphericity;
+  rec.roundness = d.roundness;
+  rec.equivalent_diameter = std::cbrt(6 * d.volume / std::numbers::pi);
+
+  // Mesh, checked before it can be written.
+  rec.mesh = BuildShMesh(c, options.mesh_level);
+  if (!IsRadialGraph(rec.mesh)) {
+    throw NumericalError(fmt::format(
+        "shape: grain {}: the mesh of the SH surface folds over (a face turns away from the "
+        "centroid); try a lower --degree or a finer --mesh-level",
+        id));
+  }
+  const MeshCheck check = CheckMesh(rec.mesh, options.check_self_intersection);
+  if (!check.ok()) {
+    throw NumericalError(fmt::format("shape: grain {}: mesh rejected: {}", id, check.problem));
+  }
+  std::array<double, 3> lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+  for (const auto& v : rec.mesh.vertices) {
+    for (size_t a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], v[a]);
+      hi[a] = std::max(hi[a], v[a]);
+    }
+  }
+  for (size_t a = 0; a < 3; ++a) rec.principal_lengths[a] = hi[a] - lo[a];
+  std::sort(rec.principal_lengths.begin(), rec.principal_lengths.end(), std::greater<>());
+  rec.elongation = rec.principal_lengths[1] / rec.principal_lengths[0];
+  rec.flatness = rec.principal_lengths[2] / rec.principal_lengths[1];
+  const double hull = ConvexHullVolume(rec.mesh.vertices);
+  rec.convexity = hull > 0 ? std::min(1.0, check.volume / hull) : 0.0;
+}
+
+GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache& transforms) {
+  const uint32_t id = box.id;
+  const int64_t nx = box.size[0], ny = box.size[1], nz = box.size[2];
+  const size_t n = static_cast<size_t>(nx * ny * nz);
+  if (box.labels.size() != n || (!box.gray.empty() && box.gray.size() != n)) {
+    throw Error(fmt::format("shape: grain {}: box of {}x{}x{} has {} labels", id, nx, ny, nz,
+                            box.labels.size()));
+  }
+  const auto& s = box.voxel_size;
+  const double h = std::cbrt(s[0] * s[1] * s[2]);  // voxel scale for tolerances in voxels
+
+  // Moments of the voxel centres, in metres relative to the box's first voxel.
+  std::vector<std::array<double, 3>> pts;
+  pts.reserve(n / 4);
+  double gray_sum = 0;
+  for (int64_t z = 0; z < nz; ++z) {
+    for (int64_t y = 0; y < ny; ++y) {
+      for (int64_t x = 0; x < nx; ++x) {
+        const size_t k = static_cast<size_t>((z * ny + y) * nx + x);
+        if (box.labels[k] != id) continue;
+        pts.push_back({x * s[0], y * s[1], z * s[2]});
+        if (!box.gray.empty()) gray_sum += box.gray[k];
+      }
+    }
+  }
+  GrainFit fit;
+  fit.info.voxel_count = static_cast<int64_t>(pts.size());
+  if (pts.empty()) Bad(id, "has no voxels in /labels");
+  std::array<double, 3> c_rel{}, var{};
+  ShapeRecord& rec = fit.record;
+  rec.id = id;
+  PrincipalFrame(pts, c_rel, rec.rotation, var);
+  for (int a = 0; a < 3; ++a) {
+    const size_t k = static_cast<size_t>(a);
+    rec.centroid[k] = box.origin[k] + static_cast<double>(box.offset[k]) * s[k] + c_rel[k];
+  }
+
+  // Resolution checks. For a solid ellipsoid the variance along a semi-axis a is a²/5, so
+  // 2√(5λ) estimates the full extent along that principal axis.
+  const double len_a = 2 * std::sqrt(5 * var[0]) / h, len_b = 2 * std::sqrt(5 * var[1]) / h,
+               len_c = 2 * std::sqrt(5 * var[2]) / h;
+  if (len_c < 3.0 || len_c < len_a / 12.0) {
+    Bad(id, fmt::format("is {} ({:.1f} x {:.1f} x {:.1f} voxels along its principal axes); a "
+                        "radial function cannot represent it at this resolution",
+                        len_b < 3.0 || len_b < len_a / 12.0 ? "needle-like" : "flat", len_a, len_b,
+                        len_c));
+  }
+  // An SH fit of degree L has (L+1)² unknowns; the grain's surface offers about 4π R² voxel-sized
+  // independent samples (R its equivalent radius in voxels), so L ≤ √(4π)·R − 1.
+  const double r_eq = std::cbrt(3.0 * static_cast<double>(pts.size()) / (4 * std::numbers::pi));
+  const int supported = static_cast<int>(std::floor(std::sqrt(4 * std::numbers::pi) * r_eq)) - 1;
+  int analysis_degree;
+  if (options.target_error > 0) {
+    analysis_degree = std::min(options.max_degree, supported);
+    if (analysis_degree < 1) {
+      Bad(id, fmt::format("has {} voxels, too few for any SH fit", pts.size()));
+    }
+  } else {
+    analysis_degree = options.degree;
+    if (analysis_degree > supported) {
+      const double need_r = (analysis_degree + 1) / std::sqrt(4 * std::numbers::pi);
+      const double need = 4.0 / 3.0 * std::numbers::pi * need_r * need_r * need_r;
+      Bad(id, fmt::format("has {} voxels, too few for SH degree {} (needs ≥ {:.0f}); use a lower "
+                          "--degree or --target-error",
+                          pts.size(), analysis_degree, std::ceil(need)));
+    }
+  }
+  fit.info.analysis_degree = analysis_degree;
+
+  // Scalar field, > 0 inside, < 0 outside, surface at 0.
+  Field field{nx, ny, nz, std::vector<float>(n)};
+  if (!box.gray.empty()) {
+    const double sign = box.solid_is_bright ? 1.0 : -1.0;
+    const double mean = gray_sum / static_cast<double>(pts.size());
+    const double contrast = sign * (mean - box.threshold);
+    if (!(contrast > 0)) {
+      Bad(id, fmt::format("mean grey value {:.4g} is on the pore side of the threshold {:.4g}",
+                          mean, box.threshold));
+    }
+    for (size_t k = 0; k < n; ++k) {
+      const float g = box.gray[k];
+      if (std::isnan(g)) {
+        const int64_t x = static_cast<int64_t>(k) % nx, y = (static_cast<int64_t>(k) / nx) % ny,
+                      z = static_cast<int64_t>(k) / (nx * ny);
+        Bad(id, fmt::format("/gray is NaN at voxel ({}, {}, {})", x + box.offset[0],
+                            y + box.offset[1], z + box.offset[2]));
+      }
+      const uint32_t l = box.labels[k];
+      field.v[k] = (l == 0 || l == id)
+                       ? static_cast<float>(0.5 * sign * (g - box.threshold) / contrast)
+                       : kOutside;
+    }
+  } else {
+    for (size_t k = 0; k < n; ++k) field.v[k] = box.labels[k] == id ? 1.0f : 0.0f;
+    const double sigma = options.smoothing;
+    const int radius = static_cast<int>(std::ceil(3 * sigma));
+    std::vector<float> kernel(static_cast<size_t>(2 * radius + 1));
+    double ksum = 0;
+    for (int i = -radius; i <= radius; ++i) ksum += std::exp(-0.5 * i * i / (sigma * sigma));
+    for (int i = -radius; i <= radius; ++i) {
+      kernel[static_cast<size_t>(i + radius)] =
+          static_cast<float>(std::exp(-0.5 * i * i / (sigma * sigma)) / ksum);
+    }
+    for (int axis = 0; axis < 3; ++axis) BlurAxis(field.v, box.size, axis, kernel);
+    for (float& v : field.v) v -= 0.5f;
+  }
+
+  // Rays from the centroid along u(θ_i, φ_j) of the grain frame.
+  const ShTransform& grid =
+      transforms.Get(analysis_degree, options.RingsFor(analysis_degree), false);
+  std::vector<double> samples(grid.size());
+  const double q0[3] = {c_rel[0] / s[0], c_rel[1] / s[1], c_rel[2] / s[2]};
+  const auto& R = rec.rotation;
+  int multi = 0;
+  const bool centre_outside = field.Sample(q0[0], q0[1], q0[2]) <= 0;
+  for (int i = 0; i < grid.n_theta(); ++i) {
+    const double st = std::sin(grid.theta(i)), ct = std::cos(grid.theta(i));
+    for (int j = 0; j < grid.n_phi(); ++j) {
+      const double u[3] = {st * std::cos(grid.phi(j)), st * std::sin(grid.phi(j)), ct};
+      double dq[3];
+      for (int a = 0; a < 3; ++a) {
+        dq[a] = (R[static_cast<size_t>(a * 3)] * u[0] + R[static_cast<size_t>(a * 3 + 1)] * u[1] +
+                 R[static_cast<size_t>(a * 3 + 2)] * u[2]) /
+                s[static_cast<size_t>(a)];
+      }
+      const double len = std::sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]);
+      const double dt = 0.5 / len;  // ≤ half a voxel per step
+      double t_max = INFINITY;
+      const double extent[3] = {static_cast<double>(nx - 1), static_cast<double>(ny - 1),
+                                static_cast<double>(nz - 1)};
+      for (int a = 0; a < 3; ++a) {
+        if (dq[a] > 0) t_max = std::min(t_max, (extent[a] - q0[a]) / dq[a]);
+        if (dq[a] < 0) t_max = std::min(t_max, -q0[a] / dq[a]);
+      }
+      auto f_at = [&](double t) {
+        return field.Sample(q0[0] + t * dq[0], q0[1] + t * dq[1], q0[2] + t * dq[2]);
+      };
+      bool inside = !centre_outside;
+      int crossings = 0;
+      double t_in = 0, t_out = 0;
+      const int steps = static_cast<int>(std::ceil(t_max / dt)) + 1;
+      for (int k = 1; k <= steps; ++k) {
+        const double t = k * dt;
+        const bool now_inside = f_at(t) > 0;
+        if (inside && !now_inside) {
+          ++crossings;
+          t_in = t - dt;
+          t_out = t;
+        }
+        inside = now_inside;
+      }
+      if (crossings == 0) {
+        throw NumericalError(fmt::format(
+            "shape: grain {}: a ray from the centroid never leaves the grain's surface (the "
+            "centroid lies outside the grain)",
+            id));
+      }
+      if (crossings > 1 || centre_outside) ++multi;
+      // Bisection, then a linear (regula falsi) step between the bracketing values.
+      double a = t_in, b = t_out;
+      for (int it = 0; it < 10; ++it) {
+        const double m = 0.5 * (a + b);
+        if (f_at(m) > 0) {
+          a = m;
+        } else {
+          b = m;
+        }
+      }
+      const double fa = f_at(a), fb = f_at(b);
+      const double t_s = fa - fb > 0 ? a + (b - a) * fa / (fa - fb) : 0.5 * (a + b);
+      samples[static_cast<size_t>(i) * static_cast<size_t>(grid.n_phi()) + static_cast<size_t>(j)] =
+          t_s;
+    }
+  }
+  fit.info.multi_crossing_rays = multi;
+  rec.star_shaped = multi == 0;
+
+  // Analysis and degree choice. On the Gauss–Legendre grid the samples split discretely
+  // orthogonally into the degree-L_a fit and a residual, so the weighted RMS error of the fit
+  // truncated at L is sqrt(res² + Σ_{l>L} c_lm² / 4π), exactly, without re-synthesis.
+  std::vector<double> c = grid.Analyze(samples);
+  std::vector<double> synth = grid.Synthesize(c);
+  for (size_t k = 0; k < samples.size(); ++k) synth[k] = samples[k] - synth[k];
+  const double res = grid.WeightedRms(synth);
+  int degree = analysis_degree;
+  double rms = res;
+  if (options.target_error > 0) {
+    std::vector<double> tail(static_cast<size_t>(analysis_degree) + 2, 0.0);
+    for (int l = analysis_degree; l >= 0; --l) {
+      double e = 0;
+      for (int m = -l; m <= l; ++m)
+        e += c[static_cast<size_t>(sh::Index(l, m))] * c[static_cast<size_t>(sh::Index(l, m))];
+      tail[static_cast<size_t>(l)] = tail[static_cast<size_t>(l) + 1] + e;
+    }
+    const double target = options.target_error * h;
+    for (int l = 1; l <= analysis_degree; ++l) {
+      const double e =
+          std::sqrt(res * res + tail[static_cast<size_t>(l) + 1] / (4 * std::numbers::pi));
+      if (e <= target || l == analysis_degree) {
+        degree = l;
+        rms = e;
+        break;
+      }
+    }
+    if (rms > target) {
+      LogWarning(
+          "grain {}: RMS error {:.3f} voxels at the largest allowed degree {} is above "
+          "--target-error {}",
+          id, rms / h, degree, options.target_error);
+    }
+  }
+  c.resize(static_cast<size_t>(sh::CoefficientCount(degree)));
+  rec.degree = degree;
+  rec.coefficients = c;
+  rec.fit_rms = rms;
+
+  FinishRecord(rec, options, transforms);
+
+  const double v_vox = static_cast<double>(pts.size()) * s[0] * s[1] * s[2];
+  fit.info.volume_vs_voxels = (rec.volume - v_vox) / v_vox;
+  if (!rec.star_shaped) {
+    LogWarning(
+        "grain {}: not star-shaped ({} of {} rays cross the surface more than once); "
+        "fitted to the outermost crossing, SH volume differs from the voxel volume by "
+        "{:+.1f} %",
+        id, multi, grid.size(), 100 * fit.info.volume_vs_voxels);
+  }
+  return fit;
+}
+
+GrainFit FitMesh(const TriangleMesh& mesh, uint32_t id, const FitOptions& options, double lambda,
+                 TransformCache& transforms) {
+  const MeshCheck check = CheckMesh(mesh, false);
+  if (!check.ok()) Bad(id, check.problem);
+  // Volume moments by tetrahedra from a reference point o: a tetrahedron (0, a, b, c) of
+  // volume v has first moment v (a + b + c)/4 and second moment v/20 (Σ p pᵀ + s sᵀ),
+  // s = a + b + c, summed over its corners.
+  Eigen::Vector3d o = Eigen::Vector3d::Zero();
+  for (const auto& v : mesh.vertices) o += Eigen::Vector3d(v[0], v[1], v[2]);
+  o /= static_cast<double>(mesh.vertices.size());
+  double vol = 0;
+  Eigen::Vector3d m1 = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d m2 = Eigen::Matrix3d::Zero();
+  for (const auto& f : mesh.faces) {
+    Eigen::Vector3d p[3];
+    for (int k = 0; k < 3; ++k) {
+      const auto& v = mesh.vertices[static_cast<size_t>(f[static_cast<size_t>(k)])];
+      p[k] = Eigen::Vector3d(v[0], v[1], v[2]) - o;
+    }
+    const double v = p[0].dot(p[1].cross(p[2])) / 6.0;
+    const Eigen::Vector3d sum = p[0] + p[1] + p[2];
+    vol += v;
+    m1 += v * sum / 4.0;
+    m2 += v / 20.0 *
+          (p[0] * p[0].transpose() + p[1] * p[1].transpose() + p[2] * p[2].transpose() +
+           sum * sum.transpose());
+  }
+  const Eigen::Vector3d c_rel = m1 / vol;
+  const Eigen::Matrix3d cov = m2 / vol - c_rel * c_rel.transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  Eigen::Matrix3d axes;
+  for (int k = 0; k < 3; ++k) axes.col(k) = eig.eigenvectors().col(2 - k);
+  // Same sign convention as PrincipalFrame, with the vertices standing in for the voxels.
+  for (int k = 0; k < 2; ++k) {
+    double third = 0;
+    for (const auto& v : mesh.vertices) {
+      third += std::pow((Eigen::Vector3d(v[0], v[1], v[2]) - o - c_rel).dot(axes.col(k)), 3);
+    }
+    Eigen::Index i_max;
+    axes.col(k).cwiseAbs().maxCoeff(&i_max);
+    const bool flip = std::abs(third) > 1e-12 * std::pow(std::sqrt(eig.eigenvalues()(2)), 3) *
+                                            static_cast<double>(mesh.vertices.size())
+                          ? third < 0
+                          : axes(i_max, k) < 0;
+    if (flip) axes.col(k) = -axes.col(k);
+  }
+  axes.col(2) = axes.col(0).cross(axes.col(1));
+  GrainFit fit;
+  ShapeRecord& rec = fit.record;
+  rec.id = id;
+  for (int r = 0; r < 3; ++r) {
+    rec.centroid[static_cast<size_t>(r)] = o(r) + c_rel(r);
+    for (int k = 0; k < 3; ++k) rec.rotation[static_cast<size_t>(r * 3 + k)] = axes(r, k);
+  }
+  const size_t nv = mesh.vertices.size();
+  std::vector<double> theta(nv), phi(nv), radius(nv);
+  TriangleMesh local;
+  local.faces = mesh.faces;
+  local.vertices.resize(nv);
+  for (size_t i = 0; i < nv; ++i) {
+    const auto& v = mesh.vertices[i];
+    const Eigen::Vector3d q = axes.transpose() * (Eigen::Vector3d(v[0], v[1], v[2]) - o - c_rel);
+    local.vertices[i] = {q(0), q(1), q(2)};
+    radius[i] = q.norm();
+    theta[i] = std::acos(std::clamp(q(2) / radius[i], -1.0, 1.0));
+    phi[i] = std::atan2(q(1), q(0));
+  }
+  rec.star_shaped = IsRadialGraph(local);
+  const int degree = options.degree;
+  if (lambda == 0 && nv < static_cast<size_t>(sh::CoefficientCount(degree))) {
+    Bad(id,
+        fmt::format("mesh has {} vertices, too few for SH degree {} without --lambda", nv, degree));
+  }
+  rec.degree = degree;
+  rec.coefficients = FitLeastSquares(degree, theta, phi, radius, lambda);
+  double sum = 0;
+  for (size_t i = 0; i < nv; ++i) {
+    const double e = sh::Evaluate(degree, rec.coefficients, theta[i], phi[i]) - radius[i];
+    sum += e * e;
+  }
+  rec.fit_rms = std::sqrt(sum / static_cast<double>(nv));
+  fit.info.voxel_count = 0;
+  fit.info.analysis_degree = degree;
+  FinishRecord(rec, options, transforms);
+  fit.info.volume_vs_voxels = (rec.volume - vol) / vol;  // against the input mesh's volume
+  fit.info.multi_crossing_rays = rec.star_shaped ? 0 : 1;
+  return fit;
+}
+
+}  // namespace ct2dem::shape

@@ -1,0 +1,254 @@
+#include "shape/mesh.h"
+
+#include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+#include <CGAL/Polygon_mesh_processing/self_intersections.h>
+#include <CGAL/Surface_mesh.h>
+#include <CGAL/convex_hull_3.h>
+#include <fmt/format.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <unordered_map>
+
+#include "core/error.h"
+#include "core/sh_basis.h"
+
+namespace ct2dem::shape {
+namespace {
+
+using Kernel = CGAL::Exact_predicates_inexact_constructions_kernel;
+using Point = Kernel::Point_3;
+using SurfaceMesh = CGAL::Surface_mesh<Point>;
+
+using Vec3 = std::array<double, 3>;
+
+Vec3 Normalized(Vec3 v) {
+  const double n = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  return {v[0] / n, v[1] / n, v[2] / n};
+}
+
+double Det(const Vec3& a, const Vec3& b, const Vec3& c) {
+  return a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) +
+         a[2] * (b[0] * c[1] - b[1] * c[0]);
+}
+
+TriangleMesh BuildIcosphere(int level) {
+  const double t = (1.0 + std::sqrt(5.0)) / 2.0;
+  TriangleMesh m;
+  const Vec3 base[12] = {{-1, t, 0},  {1, t, 0},  {-1, -t, 0}, {1, -t, 0}, {0, -1, t},  {0, 1, t},
+                         {0, -1, -t}, {0, 1, -t}, {t, 0, -1},  {t, 0, 1},  {-t, 0, -1}, {-t, 0, 1}};
+  for (const Vec3& v : base) m.vertices.push_back(Normalized(v));
+  m.faces = {{0, 11, 5},  {0, 5, 1},  {0, 1, 7},  {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
+             {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
+             {3, 8, 9},   {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
+  for (int k = 0; k < level; ++k) {
+    std::unordered_map<uint64_t, int32_t> midpoint;
+    auto mid = [&](int32_t a, int32_t b) {
+      const uint64_t key =
+          (static_cast<uint64_t>(std::min(a, b)) << 32) | static_cast<uint64_t>(std::max(a, b));
+      auto it = midpoint.find(key);
+      if (it != midpoint.end()) return it->second;
+      const Vec3& p = m.vertices[static_cast<size_t>(a)];
+      const Vec3& q = m.vertices[static_cast<size_t>(b)];
+      m.vertices.push_back(Normalized({p[0] + q[0], p[1] + q[1], p[2] + q[2]}));
+      const auto id = static_cast<int32_t>(m.vertices.size() - 1);
+      midpoint.emplace(key, id);
+      return id;
+    };
+    std::vector<std::array<int32_t, 3>> faces;
+    faces.reserve(m.faces.size() * 4);
+    for (const auto& f : m.faces) {
+      const int32_t a = mid(f[0], f[1]), b = mid(f[1], f[2]), c = mid(f[2], f[0]);
+      faces.push_back({f[0], a, c});
+      faces.push_back({f[1], b, a});
+      faces.push_back({f[2], c, b});
+      faces.push_back({a, b, c});
+    }
+    m.faces = std::move(faces);
+  }
+  return m;
+}
+
+// Basis at the icosphere vertices, [vertex][coefficient], tabulated once per (level, degree).
+struct MeshBasis {
+  TriangleMesh sphere;
+  Eigen::MatrixXd basis;
+};
+
+const MeshBasis& GetMeshBasis(int level, int degree) {
+  static std::mutex mutex;
+  static std::map<std::pair<int, int>, std::unique_ptr<MeshBasis>> cache;
+  std::lock_guard lock(mutex);
+  auto& slot = cache[{level, degree}];
+  if (!slot) {
+    auto b = std::make_unique<MeshBasis>();
+    b->sphere = BuildIcosphere(level);
+    const int nc = sh::CoefficientCount(degree);
+    b->basis.resize(static_cast<Eigen::Index>(b->sphere.vertices.size()), nc);
+    std::vector<double> y(static_cast<size_t>(nc));
+    for (size_t i = 0; i < b->sphere.vertices.size(); ++i) {
+      const Vec3& u = b->sphere.vertices[i];
+      const double theta = std::acos(std::clamp(u[2], -1.0, 1.0));
+      const double phi = std::atan2(u[1], u[0]);
+      sh::EvaluateBasis(degree, theta, phi, y);
+      for (int k = 0; k < nc; ++k)
+        b->basis(static_cast<Eigen::Index>(i), k) = y[static_cast<size_t>(k)];
+    }
+    slot = std::move(b);
+  }
+  return *slot;
+}
+
+void CheckLevel(int level) {
+  if (level < 0 || level > 7) {
+    throw InvalidArgument(fmt::format("shape: --mesh-level {} is outside 0..7", level));
+  }
+}
+
+}  // namespace
+
+TriangleMesh Icosphere(int level) {
+  CheckLevel(level);
+  return BuildIcosphere(level);
+}
+
+TriangleMesh BuildShMesh(std::span<const double> coefficients, int level) {
+  CheckLevel(level);
+  const int degree = static_cast<int>(std::lround(std::sqrt(coefficients.size()))) - 1;
+  if (degree < 0 || static_cast<size_t>(sh::CoefficientCount(degree)) != coefficients.size()) {
+    throw InvalidArgument(
+        fmt::format("shape: {} is not a number of SH coefficients", coefficients.size()));
+  }
+  const MeshBasis& b = GetMeshBasis(level, degree);
+  Eigen::Map<const Eigen::VectorXd> c(coefficients.data(),
+                                      static_cast<Eigen::Index>(coefficients.size()));
+  Eigen::VectorXd r = b.basis * c;
+  TriangleMesh m;
+  m.faces = b.sphere.faces;
+  m.vertices.resize(b.sphere.vertices.size());
+  for (size_t i = 0; i < m.vertices.size(); ++i) {
+    const Vec3& u = b.sphere.vertices[i];
+    const double ri = r(static_cast<Eigen::Index>(i));
+    m.vertices[i] = {ri * u[0], ri * u[1], ri * u[2]};
+  }
+  return m;
+}
+
+double MeshVolume(const TriangleMesh& mesh) {
+  double v = 0;
+  for (const auto& f : mesh.faces) {
+    v += Det(mesh.vertices[static_cast<size_t>(f[0])], mesh.vertices[static_cast<size_t>(f[1])],
+             mesh.vertices[static_cast<size_t>(f[2])]);
+  }
+  return v / 6.0;
+}
+
+bool IsRadialGraph(const TriangleMesh& mesh) {
+  for (const auto& f : mesh.faces) {
+    if (Det(mesh.vertices[static_cast<size_t>(f[0])], mesh.vertices[static_cast<size_t>(f[1])],
+            mesh.vertices[static_cast<size_t>(f[2])]) <= 0) {
+      return false;
+    }
+  }
+  return true;
+}
+
+MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection) {
+  MeshCheck out;
+  const auto nv = static_cast<int64_t>(mesh.vertices.size());
+  if (mesh.faces.empty()) {
+    out.problem = "mesh has no faces";
+    return out;
+  }
+  // Directed edges: a closed, consistently oriented 2-manifold has each undirected edge exactly
+  // twice, once in each direction.
+  std::vector<std::pair<uint64_t, int>> edges;
+  edges.reserve(mesh.faces.size() * 3);
+  for (size_t fi = 0; fi < mesh.faces.size(); ++fi) {
+    const auto& f = mesh.faces[fi];
+    for (int k = 0; k < 3; ++k) {
+      const int64_t a = f[static_cast<size_t>(k)], b = f[static_cast<size_t>((k + 1) % 3)];
+      if (a < 0 || a >= nv || b < 0 || b >= nv) {
+        out.problem =
+            fmt::format("face {} refers to vertex {} of {}", fi, a < 0 || a >= nv ? a : b, nv);
+        return out;
+      }
+      if (a == b) {
+        out.problem = fmt::format("face {} repeats vertex {}", fi, a);
+        return out;
+      }
+      const uint64_t lo = static_cast<uint64_t>(std::min(a, b)),
+                     hi = static_cast<uint64_t>(std::max(a, b));
+      edges.emplace_back((lo << 32) | hi, a < b ? 1 : -1);
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  out.closed = true;
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    int balance = 0;
+    while (j < edges.size() && edges[j].first == edges[i].first) balance += edges[j++].second;
+    if (j - i != 2 || balance != 0) {
+      out.closed = false;
+      out.problem = fmt::format(
+          "mesh is not closed: edge ({}, {}) is used by {} face(s){}", edges[i].first >> 32,
+          edges[i].first & 0xffffffffu, j - i,
+          j - i == 2 ? " with the same orientation (faces are not consistently oriented)" : "");
+      return out;
+    }
+    i = j;
+  }
+  out.volume = MeshVolume(mesh);
+  out.outward = out.volume > 0;
+  if (!out.outward) {
+    out.problem = fmt::format("mesh is oriented inwards (signed volume {:.4g} ≤ 0)", out.volume);
+    return out;
+  }
+  if (self_intersection) {
+    SurfaceMesh sm;
+    std::vector<SurfaceMesh::Vertex_index> vid;
+    vid.reserve(mesh.vertices.size());
+    for (const Vec3& v : mesh.vertices) vid.push_back(sm.add_vertex(Point(v[0], v[1], v[2])));
+    for (const auto& f : mesh.faces) {
+      if (sm.add_face(vid[static_cast<size_t>(f[0])], vid[static_cast<size_t>(f[1])],
+                      vid[static_cast<size_t>(f[2])]) == SurfaceMesh::null_face()) {
+        out.problem = "mesh is not a 2-manifold (CGAL refused a face)";
+        return out;
+      }
+    }
+    out.self_intersecting = CGAL::Polygon_mesh_processing::does_self_intersect(sm);
+    if (out.self_intersecting) {
+      out.problem = "mesh intersects itself";
+      return out;
+    }
+  }
+  return out;
+}
+
+double ConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
+  if (points.size() < 4) return 0.0;
+  std::vector<Point> p;
+  p.reserve(points.size());
+  for (const Vec3& v : points) p.emplace_back(v[0], v[1], v[2]);
+  SurfaceMesh hull;
+  CGAL::convex_hull_3(p.begin(), p.end(), hull);
+  if (hull.number_of_faces() < 4) return 0.0;  // coplanar or collinear points
+  double v = 0;
+  for (auto f : hull.faces()) {
+    std::array<Vec3, 3> tri{};
+    int k = 0;
+    for (auto vtx : CGAL::vertices_around_face(hull.halfedge(f), hull)) {
+      if (k == 3) break;  // convex_hull_3 into a Surface_mesh gives triangles
+      const Point& q = hull.point(vtx);
+      tri[static_cast<size_t>(k++)] = {q.x(), q.y(), q.z()};
+    }
+    v += Det(tri[0], tri[1], tri[2]);
+  }
+  return std::abs(v) / 6.0;
+}
+
+}  // namespace ct2dem::shape

@@ -1,0 +1,165 @@
+#include "shape/descriptors.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "core/sh_basis.h"
+#include "shape/mesh.h"
+#include "shape/sh_transform.h"
+#include "tests/shape/shape_test_util.h"
+
+namespace ct2dem::shape {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+// SH coefficients of an ellipsoid's radial function, by transform at degree L.
+std::vector<double> EllipsoidCoefficients(double a, double b, double c, int degree) {
+  ShTransform t(degree, 2 * degree + 2);
+  std::vector<double> r(t.size());
+  for (int i = 0; i < t.n_theta(); ++i) {
+    for (int j = 0; j < t.n_phi(); ++j) {
+      const double st = std::sin(t.theta(i)), ct = std::cos(t.theta(i));
+      const double x = st * std::cos(t.phi(j)), y = st * std::sin(t.phi(j)), z = ct;
+      r[static_cast<size_t>(i * t.n_phi() + j)] =
+          1.0 / std::sqrt(x * x / (a * a) + y * y / (b * b) + z * z / (c * c));
+    }
+  }
+  return t.Analyze(r);
+}
+
+// Exact area of an ellipsoid by dense Gauss–Legendre quadrature of its parametric form (smooth
+// periodic integrand: converged to ~1e-14 with 200 × 400 points).
+double EllipsoidArea(double a, double b, double c) {
+  std::vector<double> x, w;
+  sh::GaussLegendre(200, x, w);
+  double area = 0;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const double ct = x[i], st = std::sqrt(1 - ct * ct);
+    for (int j = 0; j < 400; ++j) {
+      const double p = 2 * kPi * j / 400, cp = std::cos(p), sp = std::sin(p);
+      // |X_θ × X_φ| / sin θ for X = (a sθ cφ, b sθ sφ, c cθ).
+      const double nx = b * c * st * cp, ny = a * c * st * sp, nz = a * b * ct;
+      area += w[i] * std::sqrt(nx * nx + ny * ny + nz * nz) * 2 * kPi / 400;
+    }
+  }
+  return area;
+}
+
+TEST(Descriptors, Sphere) {
+  const double radius = 3e-4;
+  std::vector<double> c = {radius * 2 * std::sqrt(kPi)};
+  ShTransform grid(0, DescriptorRings(0), true);
+  const SurfaceDescriptors d = DescribeSurface(c, grid);
+  // Exact quadrature of constants: only round-off.
+  EXPECT_NEAR(d.volume / (4.0 / 3 * kPi * std::pow(radius, 3)), 1.0, 1e-12);
+  EXPECT_NEAR(d.area / (4 * kPi * radius * radius), 1.0, 1e-12);
+  EXPECT_NEAR(d.sphericity, 1.0, 1e-12);
+  // κ_max = H + sqrt(H² − K) with H² − K = 0 up to round-off ε ~ 1e-17, whose square root
+  // gives a relative error ~ 1e-8 at umbilic points.
+  EXPECT_NEAR(d.roundness, 1.0, 1e-7);
+  EXPECT_NEAR(d.min_radius, radius, 1e-15);
+}
+
+// Ellipsoids of aspect up to 2: the radial function is analytic, its SH series converges
+// geometrically, so at L = 40 the truncation error of volume and area is < 1e-7 relative.
+TEST(Descriptors, EllipsoidsAgainstAnalytic) {
+  const double axes[][3] = {{1.0, 0.8, 0.6}, {1.0, 1.0, 0.5}, {1.2, 0.9, 0.9}};
+  for (const auto& ax : axes) {
+    const auto c = EllipsoidCoefficients(ax[0], ax[1], ax[2], 40);
+    ShTransform grid(40, DescriptorRings(40), true);
+    const SurfaceDescriptors d = DescribeSurface(c, grid);
+    const double v = 4.0 / 3 * kPi * ax[0] * ax[1] * ax[2];
+    const double a = EllipsoidArea(ax[0], ax[1], ax[2]);
+    EXPECT_NEAR(d.volume / v, 1.0, 1e-7);
+    EXPECT_NEAR(d.area / a, 1.0, 1e-7);
+    EXPECT_NEAR(d.sphericity, std::cbrt(36 * kPi * v * v) / a, 1e-7);
+    // The grid misses the exact minimum direction (a pole, not a Gauss–Legendre node): r there
+    // exceeds the semi-axis by O(θ_1²) with θ_1 ≈ 2.4/n_θ.
+    EXPECT_NEAR(d.min_radius, ax[2] < ax[1] ? ax[2] : ax[1], 1e-3);
+    // Core's independent quadrature (φ by explicit trigonometric sums).
+    const auto m = sh::MeasureSurface(40, c);
+    EXPECT_NEAR(d.volume / m.volume, 1.0, 1e-10);
+    EXPECT_NEAR(d.area / m.area, 1.0, 1e-8);
+  }
+}
+
+// Roundness: 1 for a sphere (above), below 1 for an ellipsoid whose sharpest curvature radius
+// (b²/a... here c²/a = 0.36 at the tips) is under r_in = 0.6, and decreasing as the ellipsoid
+// gets sharper.
+TEST(Descriptors, RoundnessDecreasesWithSharperTips) {
+  ShTransform grid(40, DescriptorRings(40), true);
+  const double near_sphere =
+      DescribeSurface(EllipsoidCoefficients(1.0, 0.97, 0.95, 40), grid).roundness;
+  const double mild = DescribeSurface(EllipsoidCoefficients(1.0, 0.8, 0.6, 40), grid).roundness;
+  const double sharp = DescribeSurface(EllipsoidCoefficients(1.0, 0.5, 0.4, 40), grid).roundness;
+  EXPECT_GT(near_sphere, 0.97);  // c²/a = 0.90 vs r_in = 0.95 at the tips
+  EXPECT_LT(mild, near_sphere);
+  EXPECT_LT(sharp, mild);
+  EXPECT_GT(sharp, 0.0);
+}
+
+TEST(Mesh, IcosphereIsClosedOutwardAndRadial) {
+  for (int level = 0; level <= 4; ++level) {
+    const TriangleMesh m = Icosphere(level);
+    EXPECT_EQ(m.vertices.size(), 10u * (1u << (2 * level)) + 2u);
+    EXPECT_EQ(m.faces.size(), 20u * (1u << (2 * level)));
+    const MeshCheck check = CheckMesh(m, level <= 2);
+    EXPECT_TRUE(check.ok()) << check.problem;
+    EXPECT_TRUE(IsRadialGraph(m));
+  }
+  // An inscribed polyhedron: volume below the ball's, converging as h² (level 4: −0.3 %).
+  const double v = MeshVolume(Icosphere(4));
+  EXPECT_LT(v, 4.0 / 3 * kPi);
+  EXPECT_GT(v, 0.995 * 4.0 / 3 * kPi);
+}
+
+TEST(Mesh, CheckFindsOpenFlippedAndSelfIntersectingMeshes) {
+  TriangleMesh open = Icosphere(1);
+  open.faces.pop_back();
+  EXPECT_FALSE(CheckMesh(open).closed);
+  EXPECT_NE(CheckMesh(open).problem.find("not closed"), std::string::npos);
+
+  TriangleMesh flipped = Icosphere(1);
+  for (auto& f : flipped.faces) std::swap(f[1], f[2]);
+  MeshCheck c = CheckMesh(flipped);
+  EXPECT_TRUE(c.closed);
+  EXPECT_FALSE(c.outward);
+
+  // Pull one vertex through the opposite side of the sphere: closed and (still) positive
+  // volume, but it pierces other faces.
+  TriangleMesh pierced = Icosphere(2);
+  pierced.vertices[0] = {-pierced.vertices[0][0] * 1.5, -pierced.vertices[0][1] * 1.5,
+                         -pierced.vertices[0][2] * 1.5};
+  c = CheckMesh(pierced);
+  EXPECT_TRUE(c.closed);
+  EXPECT_TRUE(c.self_intersecting) << c.problem;
+  EXPECT_FALSE(IsRadialGraph(pierced));
+}
+
+TEST(Mesh, ShMeshOfSphereAndHull) {
+  const double radius = 2.0;
+  const std::vector<double> c = {radius * 2 * std::sqrt(kPi)};
+  const TriangleMesh m = BuildShMesh(c, 3);
+  for (const auto& v : m.vertices) {
+    EXPECT_NEAR(std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), radius, 1e-12);
+  }
+  // The hull of a convex polyhedron's vertices is the polyhedron itself.
+  EXPECT_NEAR(ConvexHullVolume(m.vertices) / MeshVolume(m), 1.0, 1e-10);
+  EXPECT_NEAR(ConvexHullVolume({{0, 0, 0},
+                                {1, 0, 0},
+                                {0, 1, 0},
+                                {0, 0, 1},
+                                {1, 1, 1},
+                                {1, 1, 0},
+                                {1, 0, 1},
+                                {0, 1, 1},
+                                {0.5, 0.5, 0.5}}),
+              1.0, 1e-12);
+  EXPECT_EQ(ConvexHullVolume({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}}), 0.0);
+}
+
+}  // namespace
+}  // namespace ct2dem::shape
