@@ -3,3 +3,7 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/oedometer/CMakeLists.txt)
   add_subdirectory(oedometer)
 endif()
 # DEM engine tests follow.
+ct2dem_add_test(NAME dem_tests
+  SOURCES engine_test.cc
+  LIBS ct2dem_dem
+  LABELS unit)

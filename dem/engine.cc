@@ -1,0 +1,1225 @@
+#include "dem/engine.h"
+
+#include <fmt/format.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <random>
+
+#include "core/error.h"
+#include "core/log.h"
+
+namespace ct2dem::dem {
+namespace {
+
+// Fixed block size of every reduction: partial sums per block, then a serial sum over blocks,
+// so energies and counts do not depend on the thread count.
+constexpr size_t kBlock = 2048;
+
+size_t NumBlocks(size_t n) { return (n + kBlock - 1) / kBlock; }
+
+bool Finite(const Vec3& a) {
+  return std::isfinite(a.x) && std::isfinite(a.y) && std::isfinite(a.z);
+}
+
+std::string_view ModelName(ContactModel m) {
+  return m == ContactModel::kLinear ? "linear" : "hertz_mindlin";
+}
+
+std::string_view KindName(Strength::Kind k) {
+  switch (k) {
+    case Strength::Kind::kConstant:
+      return "constant";
+    case Strength::Kind::kNormal:
+      return "normal";
+    case Strength::Kind::kWeibull:
+      return "weibull";
+  }
+  return "?";
+}
+
+// Rotates an old shear vector into the plane normal to n, keeping its magnitude (the contact
+// plane turned with the pair).
+inline Vec3 ToPlane(const Vec3& s, const Vec3& n) {
+  const double s2 = Norm2(s);
+  if (s2 == 0) return s;
+  Vec3 p = s - Dot(s, n) * n;
+  const double p2 = Norm2(p);
+  if (p2 == 0) return Vec3{};
+  return p * std::sqrt(s2 / p2);
+}
+
+inline double Sign(double v) { return v > 0 ? 1.0 : (v < 0 ? -1.0 : 0.0); }
+
+}  // namespace
+
+// --- parameters ---
+
+void ContactParams::Validate(std::string_view prefix) const {
+  auto bad = [&](std::string_view key, double v, std::string_view why) {
+    throw InvalidArgument(fmt::format("dem: {}.{} = {}: {}", prefix, key, v, why));
+  };
+  if (!(modulus > 0)) bad("modulus", modulus, "must be > 0 (Pa)");
+  if (!(stiffness_ratio > 0)) bad("stiffness_ratio", stiffness_ratio, "must be > 0");
+  if (!(poisson > -1 && poisson < 0.5)) bad("poisson", poisson, "must be in (-1, 0.5)");
+  if (!(friction >= 0)) bad("friction", friction, "must be >= 0");
+  if (!(restitution > 0 && restitution <= 1)) bad("restitution", restitution, "must be in (0, 1]");
+}
+
+Json ContactParams::ToJson() const {
+  Json j = Json::MakeObject();
+  j["model"] = ModelName(model);
+  j["modulus"] = modulus;
+  j["stiffness_ratio"] = stiffness_ratio;
+  j["poisson"] = poisson;
+  j["friction"] = friction;
+  j["restitution"] = restitution;
+  return j;
+}
+
+void Strength::Validate(std::string_view prefix) const {
+  if (!(mean > 0)) {
+    throw InvalidArgument(fmt::format("dem: {}.mean = {}: must be > 0 (Pa)", prefix, mean));
+  }
+  if (kind == Kind::kNormal && !(sd >= 0)) {
+    throw InvalidArgument(fmt::format("dem: {}.sd = {}: must be >= 0 (Pa)", prefix, sd));
+  }
+  if (kind == Kind::kWeibull && !(modulus > 0)) {
+    throw InvalidArgument(fmt::format("dem: {}.modulus = {}: must be > 0", prefix, modulus));
+  }
+}
+
+Json Strength::ToJson() const {
+  Json j = Json::MakeObject();
+  j["distribution"] = KindName(kind);
+  j["mean"] = mean;
+  j["sd"] = sd;
+  j["modulus"] = modulus;
+  return j;
+}
+
+void BondParams::Validate(std::string_view prefix) const {
+  auto bad = [&](std::string_view key, double v, std::string_view why) {
+    throw InvalidArgument(fmt::format("dem: {}.{} = {}: {}", prefix, key, v, why));
+  };
+  if (!(modulus > 0)) bad("modulus", modulus, "must be > 0 (Pa)");
+  if (!(stiffness_ratio > 0)) bad("stiffness_ratio", stiffness_ratio, "must be > 0");
+  if (!(radius_multiplier > 0)) bad("radius_multiplier", radius_multiplier, "must be > 0");
+  tensile.Validate(fmt::format("{}.tensile_strength", prefix));
+  shear.Validate(fmt::format("{}.shear_strength", prefix));
+}
+
+Json BondParams::ToJson() const {
+  Json j = Json::MakeObject();
+  j["modulus"] = modulus;
+  j["stiffness_ratio"] = stiffness_ratio;
+  j["radius_multiplier"] = radius_multiplier;
+  j["tensile_strength"] = tensile.ToJson();
+  j["shear_strength"] = shear.ToJson();
+  j["unbreakable"] = unbreakable;
+  return j;
+}
+
+void EngineOptions::Validate() const {
+  auto bad = [&](std::string_view key, double v, std::string_view why) {
+    throw InvalidArgument(fmt::format("dem: time.{} = {}: {}", key, v, why));
+  };
+  if (!(time_step >= 0)) bad("step", time_step, "must be >= 0 (s; 0 = automatic)");
+  if (!(safety_factor > 0 && safety_factor <= 1))
+    bad("safety_factor", safety_factor, "must be in (0, 1]");
+  if (!(local_damping >= 0 && local_damping < 1))
+    bad("local_damping", local_damping, "must be in [0, 1)");
+  if (!(density_scale >= 1)) bad("density_scale", density_scale, "must be >= 1");
+  if (!(skin > 0)) bad("skin", skin, "must be > 0 (fraction of the largest radius)");
+  if (check_interval <= 0) bad("check_interval", check_interval, "must be > 0 (steps)");
+  if (!(blowup_factor > 1)) bad("blowup_factor", blowup_factor, "must be > 1");
+  if (!(hertz_reference_overlap > 0))
+    bad("hertz_reference_overlap", hertz_reference_overlap, "must be > 0");
+}
+
+Json EngineOptions::ToJson() const {
+  Json j = Json::MakeObject();
+  j["time_step"] = time_step;
+  j["safety_factor"] = safety_factor;
+  j["allow_supercritical"] = allow_supercritical;
+  j["local_damping"] = local_damping;
+  j["density_scale"] = density_scale;
+  j["skin"] = skin;
+  j["check_interval"] = check_interval;
+  j["blowup_factor"] = blowup_factor;
+  j["hertz_reference_overlap"] = hertz_reference_overlap;
+  j["gravity"] = std::vector<double>{gravity.x, gravity.y, gravity.z};
+  j["track_energy"] = track_energy;
+  return j;
+}
+
+// --- set-up ---
+
+Engine::Engine(const ContactParams& contact, const BondParams& bond, const EngineOptions& options)
+    : contact_(contact), bond_(bond), options_(options) {
+  contact_.Validate();
+  bond_.Validate();
+  options_.Validate();
+}
+
+uint32_t Engine::AddBall(const Vec3& position, double radius, double density) {
+  if (!(radius > 0)) {
+    throw InvalidArgument(
+        fmt::format("dem: ball {}: radius = {}: must be > 0 (m)", x_.size(), radius));
+  }
+  if (!(density > 0)) {
+    throw InvalidArgument(
+        fmt::format("dem: ball {}: density = {}: must be > 0 (kg/m³)", x_.size(), density));
+  }
+  if (x_.size() >= std::numeric_limits<uint32_t>::max()) throw Error("dem: too many balls");
+  const auto idx = static_cast<uint32_t>(x_.size());
+  x_.push_back(position);
+  v_.push_back({});
+  w_.push_back({});
+  r_.push_back(radius);
+  density_.push_back(density);
+  id_.push_back(idx);
+  driven_.push_back(0);
+  num_owned_ = x_.size();
+  initialized_ = false;
+  return idx;
+}
+
+void Engine::AddBond(uint32_t i, uint32_t j, double radius) {
+  if (i >= x_.size() || j >= x_.size() || i == j) {
+    throw InvalidArgument(fmt::format(
+        "dem: bond ({}, {}): ball index out of range or equal ({} balls)", i, j, x_.size()));
+  }
+  if (i > j) std::swap(i, j);
+  bi_.push_back(i);
+  bj_.push_back(j);
+  brad_.push_back(radius > 0 ? radius : bond_.radius_multiplier * std::min(r_[i], r_[j]));
+  initialized_ = false;
+}
+
+size_t Engine::AddPlane(const PlaneWall& wall) {
+  PlaneWall w = wall;
+  const double n = Norm(w.normal);
+  if (!(n > 0))
+    throw InvalidArgument(fmt::format("dem: wall {}: normal has zero length", planes_.size()));
+  w.normal *= 1.0 / n;
+  if (w.servo.enabled && !(w.servo.area > 0 && w.servo.gain > 0 && w.servo.max_speed > 0)) {
+    throw InvalidArgument(
+        fmt::format("dem: wall {}: servo needs area, gain and max_speed > 0", planes_.size()));
+  }
+  planes_.push_back(w);
+  initialized_ = false;
+  return planes_.size() - 1;
+}
+
+size_t Engine::AddCylinder(const CylinderWall& wall) {
+  CylinderWall w = wall;
+  const double n = Norm(w.axis);
+  if (!(n > 0))
+    throw InvalidArgument(fmt::format("dem: cylinder {}: axis has zero length", cylinders_.size()));
+  if (!(w.radius > 0)) {
+    throw InvalidArgument(
+        fmt::format("dem: cylinder {}: radius = {}: must be > 0 (m)", cylinders_.size(), w.radius));
+  }
+  w.axis *= 1.0 / n;
+  cylinders_.push_back(w);
+  initialized_ = false;
+  return cylinders_.size() - 1;
+}
+
+void Engine::SetDriven(uint32_t i, bool driven) { driven_.at(i) = driven ? 1 : 0; }
+
+void Engine::Initialize(uint64_t seed) {
+  const size_t n = x_.size();
+  num_owned_ = n;
+  m_.resize(n);
+  inv_m_.resize(n);
+  inv_i_.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const double mass = density_[i] * 4.0 / 3.0 * M_PI * r_[i] * r_[i] * r_[i];
+    m_[i] = mass;
+    const double mi = mass * options_.density_scale;
+    inv_m_[i] = 1.0 / mi;
+    inv_i_[i] = 1.0 / (0.4 * mi * r_[i] * r_[i]);
+  }
+  f_.assign(n, {});
+  t_.assign(n, {});
+  acc_f_.assign(n, {});
+  acc_t_.assign(n, {});
+
+  // Bonds: geometry, stiffness, strengths (one seeded generator, drawn in bond order).
+  const size_t nb = bi_.size();
+  bkn_a_.resize(nb);
+  bks_a_.resize(nb);
+  bkn_i_.resize(nb);
+  bks_j_.resize(nb);
+  barea_.resize(nb);
+  bi2_.resize(nb);
+  bj2_.resize(nb);
+  bsig_.resize(nb);
+  btau_.resize(nb);
+  bfn_.assign(nb, 0);
+  bmt_.assign(nb, 0);
+  bfs_.assign(nb, {});
+  bmb_.assign(nb, {});
+  bf_.assign(nb, {});
+  bti_.assign(nb, {});
+  btj_.assign(nb, {});
+  bstate_.assign(nb, 0);
+  bbreak_.assign(nb, -1);
+  broken_tension_ = broken_shear_ = 0;
+  first_break_step_ = -1;
+  std::mt19937_64 rng(seed);
+  auto draw = [&](const Strength& s) {
+    switch (s.kind) {
+      case Strength::Kind::kConstant:
+        return s.mean;
+      case Strength::Kind::kNormal: {
+        std::normal_distribution<double> d(s.mean, s.sd);
+        for (int k = 0; k < 1000; ++k) {
+          const double v = d(rng);
+          if (v > 0) return v;
+        }
+        return s.mean;
+      }
+      case Strength::Kind::kWeibull: {
+        std::weibull_distribution<double> d(s.modulus, s.mean);
+        return d(rng);
+      }
+    }
+    return s.mean;
+  };
+  for (size_t b = 0; b < nb; ++b) {
+    const double rb = brad_[b];
+    const double area = M_PI * rb * rb;
+    const double inertia = M_PI * rb * rb * rb * rb / 4;
+    const double polar = 2 * inertia;
+    const double kn = bond_.modulus / (r_[bi_[b]] + r_[bj_[b]]);
+    const double ks = kn / bond_.stiffness_ratio;
+    barea_[b] = area;
+    bi2_[b] = inertia;
+    bj2_[b] = polar;
+    bkn_a_[b] = kn * area;
+    bks_a_[b] = ks * area;
+    bkn_i_[b] = kn * inertia;
+    bks_j_[b] = ks * polar;
+    bsig_[b] = draw(bond_.tensile);
+    btau_[b] = draw(bond_.shear);
+  }
+  BuildBondGather();
+
+  linear_beta_ = LinearDampingRatio(contact_.restitution);
+  hertz_alpha_ =
+      contact_.model == ContactModel::kHertzMindlin ? HertzDampingAlpha(contact_.restitution) : 0;
+
+  double rmax = 0;
+  for (double r : r_) rmax = std::max(rmax, r);
+  skin_ = options_.skin * rmax;
+
+  // Walls must not start inside balls: a ball overlapping a wall at set-up would be shot out.
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    for (size_t i = 0; i < n; ++i) {
+      const double d = Dot(x_[i] - planes_[k].point, planes_[k].normal);
+      if (d < r_[i]) {
+        throw InvalidArgument(
+            fmt::format("dem: wall {} starts inside ball {} (distance {:.6g} m from the plane, "
+                        "radius {:.6g} m)",
+                        k, id_[i], d, r_[i]));
+      }
+    }
+  }
+  for (size_t k = 0; k < cylinders_.size(); ++k) {
+    const CylinderWall& c = cylinders_[k];
+    for (size_t i = 0; i < n; ++i) {
+      const Vec3 rel = x_[i] - c.point;
+      const Vec3 rho = rel - Dot(rel, c.axis) * c.axis;
+      if (c.radius - Norm(rho) < r_[i]) {
+        throw InvalidArgument(
+            fmt::format("dem: cylinder {} (radius {:.6g} m) starts inside ball {} (axis distance "
+                        "{:.6g} m, radius {:.6g} m)",
+                        k, c.radius, id_[i], Norm(rho), r_[i]));
+      }
+    }
+  }
+  plane_force_.assign(planes_.size(), {});
+  cyl_force_.assign(cylinders_.size(), {});
+  cyl_normal_sum_.assign(cylinders_.size(), 0);
+  plane_lists_.assign(planes_.size(), {});
+  cyl_lists_.assign(cylinders_.size(), {});
+  pi_.clear();
+  pj_.clear();
+  pkey_.clear();
+  pshear_.clear();
+  pfn_.clear();
+  BuildNeighbors();
+
+  dt_crit_ = ComputeCriticalTimeStep();
+  if (options_.time_step > 0) {
+    if (options_.time_step > dt_crit_ && !options_.allow_supercritical) {
+      throw InvalidArgument(fmt::format(
+          "dem: time.step = {:.6g} s is above the critical step {:.6g} s (√(m/k) over balls and "
+          "bonds); use a smaller step or --allow-supercritical",
+          options_.time_step, dt_crit_));
+    }
+    dt_ = options_.time_step;
+  } else {
+    dt_ = options_.safety_factor * dt_crit_;
+  }
+  if (!(dt_ > 0) || !std::isfinite(dt_)) {
+    throw InvalidArgument(fmt::format("dem: no usable time step (critical step {} s)", dt_crit_));
+  }
+
+  // Forces at t = 0 with no increments (dt = 0), so the first half kick uses real forces.
+  const double dt = dt_;
+  dt_ = 0;
+  const bool energy = options_.track_energy;
+  options_.track_energy = false;
+  WallPass();
+  if (contact_.model == ContactModel::kLinear) {
+    PairPass<ContactModel::kLinear, false>();
+  } else {
+    PairPass<ContactModel::kHertzMindlin, false>();
+  }
+  if (!bi_.empty()) BondPass<false>();
+  GatherIntegrate<false>();
+  options_.track_energy = energy;
+  dt_ = dt;
+
+  acc_energy_ = Energy{};
+  const Energy e0 = ComputeEnergy();
+  energy_in_ = e0.kinetic + e0.contact_strain + e0.bond_strain;
+  initialized_ = true;
+  SaveGood();
+  LogDebug("dem: {} balls, {} bonds, {} walls, critical step {:.4g} s, step {:.4g} s", n, nb,
+           planes_.size() + cylinders_.size(), dt_crit_, dt_);
+}
+
+void Engine::BuildBondGather() {
+  const size_t n = x_.size();
+  bgather_off_.assign(n + 1, 0);
+  for (size_t b = 0; b < bi_.size(); ++b) {
+    ++bgather_off_[bi_[b] + 1];
+    ++bgather_off_[bj_[b] + 1];
+  }
+  for (size_t i = 0; i < n; ++i) bgather_off_[i + 1] += bgather_off_[i];
+  bgather_idx_.resize(bgather_off_[n]);
+  std::vector<uint32_t> cursor(bgather_off_.begin(), bgather_off_.end() - 1);
+  for (size_t b = 0; b < bi_.size(); ++b) {
+    bgather_idx_[cursor[bi_[b]]++] = static_cast<uint32_t>(b << 1);
+    bgather_idx_[cursor[bj_[b]]++] = static_cast<uint32_t>((b << 1) | 1);
+  }
+}
+
+void Engine::BuildNeighbors() {
+  const size_t n = x_.size();
+  ++rebuilds_;
+  // Shear history of the old list, by stable key, for carrying over.
+  std::vector<std::pair<uint64_t, Vec3>> old;
+  for (size_t p = 0; p < pkey_.size(); ++p) {
+    if (pfn_[p] != 0 || Norm2(pshear_[p]) != 0) old.emplace_back(pkey_[p], pshear_[p]);
+  }
+  std::sort(old.begin(), old.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+
+  pi_.clear();
+  pj_.clear();
+  if (n > 1) {
+    Vec3 lo = x_[0], hi = x_[0];
+    double rmax = 0;
+    for (size_t i = 0; i < n; ++i) {
+      for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(lo[k], x_[i][k]);
+        hi[k] = std::max(hi[k], x_[i][k]);
+      }
+      rmax = std::max(rmax, r_[i]);
+    }
+    double cell = 2 * rmax + skin_;
+    std::array<int64_t, 3> dims{};
+    for (;;) {
+      int64_t total = 1;
+      for (int k = 0; k < 3; ++k) {
+        dims[k] = static_cast<int64_t>((hi[k] - lo[k]) / cell) + 1;
+        total *= dims[k];
+      }
+      // Balls flung far away must not make the grid huge.
+      if (total <= static_cast<int64_t>(8 * n + 64)) break;
+      cell *= 1.5;
+    }
+    const int64_t ncell = dims[0] * dims[1] * dims[2];
+    std::vector<uint32_t> cell_of(n), start(ncell + 1, 0), sorted(n);
+    for (size_t i = 0; i < n; ++i) {
+      int64_t c[3];
+      for (int k = 0; k < 3; ++k) {
+        c[k] = std::clamp<int64_t>(static_cast<int64_t>((x_[i][k] - lo[k]) / cell), 0, dims[k] - 1);
+      }
+      cell_of[i] = static_cast<uint32_t>((c[2] * dims[1] + c[1]) * dims[0] + c[0]);
+      ++start[cell_of[i] + 1];
+    }
+    for (int64_t c = 0; c < ncell; ++c) start[c + 1] += start[c];
+    {
+      std::vector<uint32_t> cur(start.begin(), start.end() - 1);
+      for (size_t i = 0; i < n; ++i) sorted[cur[cell_of[i]]++] = static_cast<uint32_t>(i);
+    }
+    // Two passes (count, fill) over balls; each ball's row is sorted by j, so the list is
+    // ordered by (i, j) whatever the thread count.
+    std::vector<uint32_t> row(n + 1, 0);
+    auto visit = [&](size_t i, auto&& emit) {
+      const uint32_t c = cell_of[i];
+      const int64_t cx = c % dims[0], cy = (c / dims[0]) % dims[1], cz = c / (dims[0] * dims[1]);
+      for (int64_t dz = -1; dz <= 1; ++dz) {
+        const int64_t z = cz + dz;
+        if (z < 0 || z >= dims[2]) continue;
+        for (int64_t dy = -1; dy <= 1; ++dy) {
+          const int64_t y = cy + dy;
+          if (y < 0 || y >= dims[1]) continue;
+          for (int64_t dx = -1; dx <= 1; ++dx) {
+            const int64_t xx = cx + dx;
+            if (xx < 0 || xx >= dims[0]) continue;
+            const int64_t cc = (z * dims[1] + y) * dims[0] + xx;
+            for (uint32_t s = start[cc]; s < start[cc + 1]; ++s) {
+              const uint32_t j = sorted[s];
+              if (j <= i) continue;
+              const double cut = r_[i] + r_[j] + skin_;
+              if (Norm2(x_[j] - x_[i]) < cut * cut) emit(j);
+            }
+          }
+        }
+      }
+    };
+#pragma omp parallel for schedule(dynamic, 256) if (n > kBlock)
+    for (size_t i = 0; i < n; ++i) {
+      uint32_t count = 0;
+      visit(i, [&](uint32_t) { ++count; });
+      row[i + 1] = count;
+    }
+    for (size_t i = 0; i < n; ++i) row[i + 1] += row[i];
+    pi_.resize(row[n]);
+    pj_.resize(row[n]);
+#pragma omp parallel for schedule(dynamic, 256) if (n > kBlock)
+    for (size_t i = 0; i < n; ++i) {
+      uint32_t k = row[i];
+      visit(i, [&](uint32_t j) {
+        pi_[k] = static_cast<uint32_t>(i);
+        pj_[k] = j;
+        ++k;
+      });
+      std::sort(pj_.begin() + row[i], pj_.begin() + row[i + 1]);
+    }
+  }
+  const size_t np = pi_.size();
+  pkey_.resize(np);
+  pshear_.assign(np, {});
+  pfn_.assign(np, 0);
+  pf_.resize(np);
+  pti_.resize(np);
+  ptj_.resize(np);
+#pragma omp parallel for schedule(static) if (np > kBlock)
+  for (size_t p = 0; p < np; ++p) {
+    const uint64_t a = id_[pi_[p]], b = id_[pj_[p]];
+    pkey_[p] = a < b ? (a << 32) | b : (b << 32) | a;
+    if (!old.empty()) {
+      auto it = std::lower_bound(old.begin(), old.end(), pkey_[p],
+                                 [](const auto& e, uint64_t k) { return e.first < k; });
+      if (it != old.end() && it->first == pkey_[p]) pshear_[p] = it->second;
+    }
+  }
+  gather_off_.assign(n + 1, 0);
+  for (size_t p = 0; p < np; ++p) {
+    ++gather_off_[pi_[p] + 1];
+    ++gather_off_[pj_[p] + 1];
+  }
+  for (size_t i = 0; i < n; ++i) gather_off_[i + 1] += gather_off_[i];
+  gather_idx_.resize(gather_off_[n]);
+  {
+    std::vector<uint32_t> cur(gather_off_.begin(), gather_off_.end() - 1);
+    for (size_t p = 0; p < np; ++p) {
+      gather_idx_[cur[pi_[p]]++] = static_cast<uint32_t>(p << 1);
+      gather_idx_[cur[pj_[p]]++] = static_cast<uint32_t>((p << 1) | 1);
+    }
+  }
+
+  // Wall candidate lists (balls within the skin), carrying shear history by ball id.
+  auto rebuild_list = [&](WallList& list, auto&& distance) {
+    std::vector<std::pair<uint32_t, Vec3>> hist;
+    for (size_t k = 0; k < list.ball.size(); ++k) {
+      if (Norm2(list.shear[k]) != 0) hist.emplace_back(id_[list.ball[k]], list.shear[k]);
+    }
+    std::sort(hist.begin(), hist.end(),
+              [](const auto& a, const auto& b) { return a.first < b.first; });
+    list.ball.clear();
+    for (size_t i = 0; i < n; ++i) {
+      if (distance(i) < r_[i] + skin_) list.ball.push_back(static_cast<uint32_t>(i));
+    }
+    list.shear.assign(list.ball.size(), {});
+    list.force.assign(list.ball.size(), {});
+    list.fn.assign(list.ball.size(), 0);
+    list.fe.assign(list.ball.size(), 0);
+    list.ks.assign(list.ball.size(), 0);
+    for (size_t k = 0; k < list.ball.size(); ++k) {
+      auto it = std::lower_bound(hist.begin(), hist.end(), id_[list.ball[k]],
+                                 [](const auto& e, uint32_t key) { return e.first < key; });
+      if (it != hist.end() && it->first == id_[list.ball[k]]) list.shear[k] = it->second;
+    }
+  };
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    const PlaneWall& w = planes_[k];
+    rebuild_list(plane_lists_[k], [&](size_t i) { return Dot(x_[i] - w.point, w.normal); });
+  }
+  for (size_t k = 0; k < cylinders_.size(); ++k) {
+    const CylinderWall& c = cylinders_[k];
+    rebuild_list(cyl_lists_[k], [&](size_t i) {
+      const Vec3 rel = x_[i] - c.point;
+      return c.radius - Norm(rel - Dot(rel, c.axis) * c.axis);
+    });
+  }
+  x_build_ = x_;
+  plane_build_.resize(planes_.size());
+  for (size_t k = 0; k < planes_.size(); ++k) plane_build_[k] = planes_[k].point;
+}
+
+// --- time step ---
+
+double Engine::WallContactStiffness(double r, double m, double& ks) const {
+  if (contact_.model == ContactModel::kLinear) {
+    const double kn = contact_.modulus * M_PI * r;  // A = π r², L = r
+    ks = kn / contact_.stiffness_ratio;
+    return kn;
+  }
+  const double e_star = contact_.modulus / (1 - contact_.poisson * contact_.poisson);
+  const double g = contact_.modulus / (2 * (1 + contact_.poisson));
+  const double g_star = g / (2 - contact_.poisson);
+  const double delta = options_.hertz_reference_overlap * r;
+  ks = 8 * g_star * std::sqrt(r * delta);
+  return 2 * e_star * std::sqrt(r * delta);
+}
+
+double Engine::ComputeCriticalTimeStep() const {
+  const size_t n = num_owned_;
+  std::vector<double> kt(x_.size(), 0), kr(x_.size(), 0);
+  const double nu = contact_.poisson;
+  const double e_star = contact_.modulus / (2 * (1 - nu * nu));
+  const double g_star = contact_.modulus / (2 * (1 + nu)) / (2 * (2 - nu));
+  // Stiffness of a ball–ball contact at the larger of the current and the reference overlap.
+  auto contact_k = [&](uint32_t i, uint32_t j, double delta, double& ks) {
+    if (contact_.model == ContactModel::kLinear) {
+      const double rmin = std::min(r_[i], r_[j]);
+      const double kn = contact_.modulus * M_PI * rmin * rmin / (r_[i] + r_[j]);
+      ks = kn / contact_.stiffness_ratio;
+      return kn;
+    }
+    const double rs = r_[i] * r_[j] / (r_[i] + r_[j]);
+    const double d = std::max(delta, options_.hertz_reference_overlap * rs);
+    ks = 8 * g_star * std::sqrt(rs * d);
+    return 2 * e_star * std::sqrt(rs * d);
+  };
+  auto add = [&](uint32_t i, double kn, double ks, double arm) {
+    kt[i] += kn + ks;
+    kr[i] += ks * arm * arm;
+  };
+  // Bonded neighbours also touch: their contact law is counted with the bond.
+  for (size_t b = 0; b < bi_.size(); ++b) {
+    if (bstate_[b] != 0) continue;
+    const uint32_t i = bi_[b], j = bj_[b];
+    double ks = 0;
+    const double kn = contact_k(i, j, 0, ks);
+    add(i, kn + bkn_a_[b], ks + bks_a_[b], r_[i]);
+    add(j, kn + bkn_a_[b], ks + bks_a_[b], r_[j]);
+    kr[i] += bkn_i_[b] + bks_j_[b];
+    kr[j] += bkn_i_[b] + bks_j_[b];
+  }
+  for (size_t p = 0; p < pi_.size(); ++p) {
+    const uint32_t i = pi_[p], j = pj_[p];
+    const double delta = r_[i] + r_[j] - Norm(x_[j] - x_[i]);
+    if (delta <= 0) continue;
+    double ks = 0;
+    const double kn = contact_k(i, j, delta, ks);
+    add(i, kn, ks, r_[i]);
+    add(j, kn, ks, r_[j]);
+  }
+  // Walls count for the balls touching them or about to (gap < r/10), independent of the skin.
+  auto add_wall = [&](uint32_t i, double distance) {
+    if (distance - r_[i] > 0.1 * r_[i]) return;
+    double ks = 0;
+    const double kn = WallContactStiffness(r_[i], m_[i], ks);
+    add(i, kn, ks, r_[i]);
+  };
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    for (uint32_t i : plane_lists_[k].ball) {
+      add_wall(i, Dot(x_[i] - planes_[k].point, planes_[k].normal));
+    }
+  }
+  for (size_t k = 0; k < cylinders_.size(); ++k) {
+    const CylinderWall& c = cylinders_[k];
+    for (uint32_t i : cyl_lists_[k].ball) {
+      const Vec3 rel = x_[i] - c.point;
+      add_wall(i, c.radius - Norm(rel - Dot(rel, c.axis) * c.axis));
+    }
+  }
+  double dt = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i < n; ++i) {
+    if (kt[i] == 0) {
+      // A free ball: use one contact with an equal ball, so a step exists.
+      double ks = 0;
+      const double kn = contact_k(static_cast<uint32_t>(i), static_cast<uint32_t>(i), 0, ks);
+      add(static_cast<uint32_t>(i), kn, ks, r_[i]);
+    }
+    dt = std::min(dt, std::sqrt(1.0 / (inv_m_[i] * kt[i])));
+    if (kr[i] > 0) dt = std::min(dt, std::sqrt(1.0 / (inv_i_[i] * kr[i])));
+  }
+  return dt;
+}
+
+// --- force passes ---
+
+void Engine::WallPass() {
+  const double dt = dt_;
+  const double beta = linear_beta_, alpha = hertz_alpha_;
+  const bool linear = contact_.model == ContactModel::kLinear;
+  const double nu = contact_.poisson;
+  const double e_star = contact_.modulus / (1 - nu * nu);
+  const double g_star = contact_.modulus / (2 * (1 + nu)) / (2 - nu);
+  const bool energy = options_.track_energy;
+  auto run = [&](WallList& list, double mu, auto&& geometry, Vec3& total, double& normal_sum) {
+    const size_t nl = list.ball.size();
+    const size_t nbk = NumBlocks(nl);
+    std::vector<double> fric(energy ? nbk : 0), visc(energy ? nbk : 0);
+#pragma omp parallel for schedule(static) if (nbk > 1)
+    for (size_t blk = 0; blk < nbk; ++blk) {
+      double e_fric = 0, e_visc = 0;
+      const size_t end = std::min(nl, (blk + 1) * kBlock);
+      for (size_t k = blk * kBlock; k < end; ++k) {
+        const uint32_t i = list.ball[k];
+        Vec3 n, vw;
+        const double d = geometry(i, n, vw);
+        const double delta = r_[i] - d;
+        if (delta <= 0) {
+          list.shear[k] = {};
+          list.force[k] = {};
+          list.fn[k] = 0;
+          list.fe[k] = 0;
+          continue;
+        }
+        const Vec3 arm = -d * n;
+        const Vec3 vrel = v_[i] + Cross(w_[i], arm) - vw;
+        const double vn = Dot(vrel, n);
+        const Vec3 vs = vrel - vn * n;
+        const double mass = 1.0 / inv_m_[i];
+        double fne, kn, ks, cn, cs;
+        if (linear) {
+          kn = contact_.modulus * M_PI * r_[i];
+          ks = kn / contact_.stiffness_ratio;
+          fne = kn * delta;
+          cn = beta > 0 ? 2 * beta * std::sqrt(mass * kn) : 0;
+          cs = beta > 0 ? 2 * beta * std::sqrt(mass * ks) : 0;
+        } else {
+          const double srd = std::sqrt(r_[i] * delta);
+          const double kh = 4.0 / 3.0 * e_star * std::sqrt(r_[i]);
+          fne = 4.0 / 3.0 * e_star * srd * delta;
+          ks = 8 * g_star * srd;
+          cn = alpha > 0 ? alpha * std::sqrt(mass * kh) * std::sqrt(std::sqrt(delta)) : 0;
+          cs = alpha > 0 ? alpha * std::sqrt(2.0 / 3.0 * mass * ks) : 0;
+        }
+        Vec3 fs = ToPlane(list.shear[k], n) - ks * dt * vs;
+        const double lim = mu * fne;
+        const double fs_mag = Norm(fs);
+        bool sliding = false;
+        if (fs_mag > lim) {
+          if (energy && ks > 0) e_fric += (fs_mag - lim) / ks * lim;
+          fs = fs_mag > 0 ? fs * (lim / fs_mag) : Vec3{};
+          sliding = true;
+        }
+        list.shear[k] = fs;
+        const Vec3 fs_total = sliding ? fs : fs - cs * vs;
+        const double fn_total = fne - cn * vn;
+        if (energy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
+        const Vec3 force = fn_total * n + fs_total;
+        list.force[k] = force;
+        list.fn[k] = fn_total;
+        list.fe[k] = fne;
+        list.ks[k] = ks;
+        acc_f_[i] += force;
+        acc_t_[i] += Cross(arm, fs_total);
+      }
+      if (energy) {
+        fric[blk] = e_fric;
+        visc[blk] = e_visc;
+      }
+    }
+    Vec3 sum;
+    double nsum = 0;
+    for (size_t k = 0; k < nl; ++k) {
+      sum -= list.force[k];
+      nsum += list.fn[k];
+    }
+    total = sum;
+    normal_sum = nsum;
+    if (energy) {
+      for (size_t b = 0; b < nbk; ++b) {
+        acc_energy_.friction += fric[b];
+        acc_energy_.viscous += visc[b];
+      }
+    }
+  };
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    const PlaneWall& w = planes_[k];
+    const double mu = w.friction >= 0 ? w.friction : contact_.friction;
+    double nsum = 0;
+    run(
+        plane_lists_[k], mu,
+        [&](uint32_t i, Vec3& n, Vec3& vw) {
+          n = w.normal;
+          vw = w.velocity;
+          return Dot(x_[i] - w.point, w.normal);
+        },
+        plane_force_[k], nsum);
+    acc_energy_.boundary_work += -Dot(plane_force_[k], w.velocity) * dt;
+  }
+  for (size_t k = 0; k < cylinders_.size(); ++k) {
+    const CylinderWall& c = cylinders_[k];
+    const double mu = c.friction >= 0 ? c.friction : contact_.friction;
+    run(
+        cyl_lists_[k], mu,
+        [&](uint32_t i, Vec3& n, Vec3& vw) {
+          const Vec3 rel = x_[i] - c.point;
+          const Vec3 rho = rel - Dot(rel, c.axis) * c.axis;
+          const double rr = Norm(rho);
+          n = rr > 0 ? rho * (-1.0 / rr) : Vec3{1, 0, 0};
+          vw = {};
+          return c.radius - rr;
+        },
+        cyl_force_[k], cyl_normal_sum_[k]);
+  }
+}
+
+template <ContactModel kModel, bool kEnergy>
+void Engine::PairPass() {
+  const size_t np = pi_.size();
+  const double dt = dt_;
+  const double beta = linear_beta_, alpha = hertz_alpha_;
+  const double mu = contact_.friction;
+  const double nu = contact_.poisson;
+  const double e_star = contact_.modulus / (2 * (1 - nu * nu));
+  const double g_star = contact_.modulus / (2 * (1 + nu)) / (2 * (2 - nu));
+  const double lin_mod = contact_.modulus * M_PI, inv_kappa = 1.0 / contact_.stiffness_ratio;
+  const size_t nbk = NumBlocks(np);
+  if constexpr (kEnergy) block_sums_.assign(2 * nbk, 0);
+#pragma omp parallel for schedule(static) if (nbk > 1)
+  for (size_t blk = 0; blk < nbk; ++blk) {
+    double e_fric = 0, e_visc = 0;
+    const size_t end = std::min(np, (blk + 1) * kBlock);
+    for (size_t p = blk * kBlock; p < end; ++p) {
+      const uint32_t i = pi_[p], j = pj_[p];
+      const Vec3 d = x_[j] - x_[i];
+      const double rs = r_[i] + r_[j];
+      const double dist2 = Norm2(d);
+      if (dist2 >= rs * rs) {
+        pfn_[p] = 0;
+        pshear_[p] = {};
+        continue;
+      }
+      const double dist = std::sqrt(dist2);
+      const Vec3 n = d * (1.0 / dist);
+      const double delta = rs - dist;
+      const double li = r_[i] - 0.5 * delta, lj = r_[j] - 0.5 * delta;
+      const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (v_[i] + Cross(w_[i], li * n));
+      const double vn = Dot(vrel, n);
+      const Vec3 vs = vrel - vn * n;
+      const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
+      double fne, ks, cn = 0, cs = 0;
+      if constexpr (kModel == ContactModel::kLinear) {
+        const double rmin = std::min(r_[i], r_[j]);
+        const double kn = lin_mod * rmin * rmin / rs;
+        ks = kn * inv_kappa;
+        fne = kn * delta;
+        if (beta > 0) {
+          cn = 2 * beta * std::sqrt(mstar * kn);
+          cs = 2 * beta * std::sqrt(mstar * ks);
+        }
+      } else {
+        const double rstar = r_[i] * r_[j] / rs;
+        const double srd = std::sqrt(rstar * delta);
+        fne = 4.0 / 3.0 * e_star * srd * delta;
+        ks = 8 * g_star * srd;
+        if (alpha > 0) {
+          const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
+          cn = alpha * std::sqrt(mstar * kh) * std::sqrt(std::sqrt(delta));
+          cs = alpha * std::sqrt(2.0 / 3.0 * mstar * ks);
+        }
+      }
+      Vec3 fs = ToPlane(pshear_[p], n) - ks * dt * vs;
+      const double lim = mu * fne;
+      const double fs2 = Norm2(fs);
+      bool sliding = false;
+      if (fs2 > lim * lim) {
+        const double fs_mag = std::sqrt(fs2);
+        if constexpr (kEnergy) e_fric += (fs_mag - lim) / ks * lim;
+        fs *= lim / fs_mag;
+        sliding = true;
+      }
+      pshear_[p] = fs;
+      pfn_[p] = fne;
+      const Vec3 fs_total = sliding ? fs : fs - cs * vs;
+      const double fn_total = fne - cn * vn;
+      if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
+      pf_[p] = fn_total * n + fs_total;
+      const Vec3 nxf = Cross(n, fs_total);
+      pti_[p] = -li * nxf;
+      ptj_[p] = -lj * nxf;
+    }
+    if constexpr (kEnergy) {
+      block_sums_[2 * blk] = e_fric;
+      block_sums_[2 * blk + 1] = e_visc;
+    }
+  }
+  if constexpr (kEnergy) {
+    for (size_t b = 0; b < nbk; ++b) {
+      acc_energy_.friction += block_sums_[2 * b];
+      acc_energy_.viscous += block_sums_[2 * b + 1];
+    }
+  }
+}
+
+template <bool kEnergy>
+void Engine::BondPass() {
+  const size_t nb = bi_.size();
+  const double dt = dt_;
+  const bool breakable = !bond_.unbreakable;
+  int64_t newly_broken = 0;
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (nb > kBlock)
+  for (size_t b = 0; b < nb; ++b) {
+    if (bstate_[b] != 0) continue;
+    const uint32_t i = bi_[b], j = bj_[b];
+    const Vec3 d = x_[j] - x_[i];
+    const double dist = Norm(d);
+    const Vec3 n = d * (1.0 / dist);
+    const double gap = dist - r_[i] - r_[j];
+    const double li = r_[i] + 0.5 * gap, lj = r_[j] + 0.5 * gap;
+    const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (v_[i] + Cross(w_[i], li * n));
+    const double vn = Dot(vrel, n);
+    const Vec3 vs = vrel - vn * n;
+    // P&C 2004 eqs. 4–9, incremental, tension positive.
+    const double fn = bfn_[b] + bkn_a_[b] * vn * dt;
+    const Vec3 fs = ToPlane(bfs_[b], n) - bks_a_[b] * dt * vs;
+    const Vec3 dth = (w_[j] - w_[i]) * dt;
+    const double dtt = Dot(dth, n);
+    const Vec3 dtb = dth - dtt * n;
+    const double mt = bmt_[b] - bks_j_[b] * dtt;
+    const Vec3 mb = ToPlane(bmb_[b], n) - bkn_i_[b] * dtb;
+    bfn_[b] = fn;
+    bfs_[b] = fs;
+    bmt_[b] = mt;
+    bmb_[b] = mb;
+    if (breakable) {
+      // P&C 2004 eqs. 10–11.
+      const double rb = brad_[b];
+      const double sigma = fn / barea_[b] + Norm(mb) * rb / bi2_[b];
+      const double tau = Norm(fs) / barea_[b] + std::abs(mt) * rb / bj2_[b];
+      if (sigma >= bsig_[b] || tau >= btau_[b]) {
+        bstate_[b] = sigma >= bsig_[b] ? 1 : 2;
+        bbreak_[b] = step_;
+        ++newly_broken;
+        continue;
+      }
+    }
+    const Vec3 force = -fn * n + fs;
+    bf_[b] = force;
+    const Vec3 moment = mt * n + mb;
+    const Vec3 nxf = Cross(n, fs);
+    bti_[b] = -li * nxf - moment;
+    btj_[b] = -lj * nxf + moment;
+  }
+  if (newly_broken > 0) {
+    for (size_t b = 0; b < nb; ++b) {
+      if (bbreak_[b] != step_ || bstate_[b] == 0) continue;
+      if (bstate_[b] == 1) {
+        ++broken_tension_;
+      } else {
+        ++broken_shear_;
+      }
+      if (first_break_step_ < 0) first_break_step_ = step_;
+      const double kn_a = bkn_a_[b], ks_a = bks_a_[b];
+      acc_energy_.bond_released +=
+          0.5 * (bfn_[b] * bfn_[b] / kn_a + Norm2(bfs_[b]) / ks_a + bmt_[b] * bmt_[b] / bks_j_[b] +
+                 Norm2(bmb_[b]) / bkn_i_[b]);
+      bfn_[b] = 0;
+      bmt_[b] = 0;
+      bfs_[b] = {};
+      bmb_[b] = {};
+    }
+  }
+}
+
+template <bool kEnergy>
+void Engine::GatherIntegrate() {
+  const size_t n = num_owned_;
+  const double h = 0.5 * dt_;
+  const double alpha = options_.local_damping;
+  const Vec3 g = options_.gravity;
+  const bool gravity = Norm2(g) > 0;
+  const bool bonds = !bi_.empty();
+  const size_t nbk = NumBlocks(n);
+  if constexpr (kEnergy) block_sums_.assign(nbk, 0);
+#pragma omp parallel for schedule(static) if (nbk > 1)
+  for (size_t blk = 0; blk < nbk; ++blk) {
+    double e_damp = 0;
+    const size_t end = std::min(n, (blk + 1) * kBlock);
+    for (size_t i = blk * kBlock; i < end; ++i) {
+      Vec3 f = acc_f_[i], t = acc_t_[i];
+      acc_f_[i] = {};
+      acc_t_[i] = {};
+      for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+        const uint32_t e = gather_idx_[k];
+        const uint32_t p = e >> 1;
+        if (pfn_[p] == 0) continue;
+        if (e & 1) {
+          f += pf_[p];
+          t += ptj_[p];
+        } else {
+          f -= pf_[p];
+          t += pti_[p];
+        }
+      }
+      if (bonds) {
+        for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
+          const uint32_t e = bgather_idx_[k];
+          const uint32_t b = e >> 1;
+          if (bstate_[b] != 0) continue;
+          if (e & 1) {
+            f += bf_[b];
+            t += btj_[b];
+          } else {
+            f -= bf_[b];
+            t += bti_[b];
+          }
+        }
+      }
+      if (gravity) f += m_[i] * g;
+      if (driven_[i]) {
+        f_[i] = f;
+        t_[i] = t;
+        continue;
+      }
+      if (alpha > 0) {
+        // PFC local damping: −α|F| sign(v) per component, on forces and moments.
+        Vec3 df, dm;
+        for (int c = 0; c < 3; ++c) {
+          df[c] = -alpha * std::abs(f[c]) * Sign(v_[i][c]);
+          dm[c] = -alpha * std::abs(t[c]) * Sign(w_[i][c]);
+        }
+        if constexpr (kEnergy) e_damp -= (Dot(df, v_[i]) + Dot(dm, w_[i])) * dt_;
+        f += df;
+        t += dm;
+      }
+      f_[i] = f;
+      t_[i] = t;
+      v_[i] += (h * inv_m_[i]) * f;
+      w_[i] += (h * inv_i_[i]) * t;
+    }
+    if constexpr (kEnergy) block_sums_[blk] = e_damp;
+  }
+  if constexpr (kEnergy) {
+    for (size_t b = 0; b < nbk; ++b) acc_energy_.local_damping += block_sums_[b];
+  }
+}
+
+// --- stepping ---
+
+void Engine::Step() {
+  const size_t n = num_owned_;
+  const double dt = dt_, h = 0.5 * dt_;
+  // Servo walls: velocity from the stress of the last step (PFC servo), then move every wall.
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    PlaneWall& w = planes_[k];
+    if (w.servo.enabled) {
+      // plane_force_ is the force of the balls on the wall; compression pushes it along −n.
+      const double s = -Dot(plane_force_[k], w.normal) / w.servo.area;
+      const double speed = std::clamp(w.servo.gain * (w.servo.target_stress - s),
+                                      -w.servo.max_speed, w.servo.max_speed);
+      w.velocity = speed * w.normal;
+    }
+    w.point += dt * w.velocity;
+  }
+  double max_d2 = 0;
+#pragma omp parallel for schedule(static) reduction(max : max_d2) if (n > kBlock)
+  for (size_t i = 0; i < n; ++i) {
+    if (!driven_[i]) {
+      v_[i] += (h * inv_m_[i]) * f_[i];
+      w_[i] += (h * inv_i_[i]) * t_[i];
+    }
+    x_[i] += dt * v_[i];
+    max_d2 = std::max(max_d2, Norm2(x_[i] - x_build_[i]));
+  }
+  double wall_d = 0;
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    wall_d = std::max(wall_d, std::abs(Dot(planes_[k].point - plane_build_[k], planes_[k].normal)));
+  }
+  const double max_d = std::sqrt(max_d2);
+  if (2 * max_d > skin_ || max_d + wall_d > skin_) BuildNeighbors();
+
+  if (!planes_.empty() || !cylinders_.empty()) WallPass();
+  const bool energy = options_.track_energy;
+  if (contact_.model == ContactModel::kLinear) {
+    energy ? PairPass<ContactModel::kLinear, true>() : PairPass<ContactModel::kLinear, false>();
+  } else {
+    energy ? PairPass<ContactModel::kHertzMindlin, true>()
+           : PairPass<ContactModel::kHertzMindlin, false>();
+  }
+  if (!bi_.empty()) energy ? BondPass<true>() : BondPass<false>();
+  energy ? GatherIntegrate<true>() : GatherIntegrate<false>();
+  time_ += dt;
+  ++step_;
+}
+
+void Engine::Run(int64_t steps) {
+  if (!initialized_) throw Error("dem: Engine::Run before Initialize");
+  if (rebaseline_) {
+    // Velocities were set from outside: that energy is put in too.
+    const Energy e = ComputeEnergy();
+    energy_in_ = std::max(energy_in_, e.kinetic + e.contact_strain + e.bond_strain);
+    rebaseline_ = false;
+  }
+  for (int64_t s = 0; s < steps; ++s) {
+    Step();
+    if (step_ % options_.check_interval == 0) Check();
+  }
+}
+
+void Engine::SaveGood() {
+  good_.step = step_;
+  good_.time = time_;
+  good_.x = x_;
+  good_.v = v_;
+  good_.w = w_;
+  good_.planes = planes_;
+}
+
+void Engine::RestoreGood() {
+  if (good_.step < 0) return;
+  step_ = good_.step;
+  time_ = good_.time;
+  x_ = good_.x;
+  v_ = good_.v;
+  w_ = good_.w;
+  planes_ = good_.planes;
+}
+
+void Engine::Check() {
+  const size_t n = num_owned_;
+  for (size_t i = 0; i < n; ++i) {
+    const char* what = !Finite(x_[i])   ? "position"
+                       : !Finite(v_[i]) ? "velocity"
+                       : !Finite(w_[i]) ? "angular velocity"
+                       : !Finite(f_[i]) ? "force"
+                                        : nullptr;
+    if (what) {
+      const int64_t bad_step = step_;
+      RestoreGood();
+      throw NumericalError(fmt::format(
+          "dem: step {}: ball {}: {} is not finite (time step {:.4g} s, critical {:.4g} s); "
+          "state restored to step {}",
+          bad_step, id_[i], what, dt_, dt_crit_, step_));
+    }
+  }
+  const Energy e = ComputeEnergy();
+  double gravity_work = 0;
+  if (Norm2(options_.gravity) > 0 && !good_.x.empty()) {
+    for (size_t i = 0; i < n; ++i)
+      gravity_work += m_[i] * Dot(options_.gravity, x_[i] - good_.x[i]);
+  }
+  acc_energy_.gravity_work += gravity_work;
+  const double put_in = energy_in_ + std::abs(acc_energy_.boundary_work) +
+                        std::abs(acc_energy_.gravity_work) + 1e-300;
+  if (e.kinetic > options_.blowup_factor * put_in) {
+    size_t worst = 0;
+    for (size_t i = 1; i < n; ++i) {
+      if (Norm2(v_[i]) > Norm2(v_[worst])) worst = i;
+    }
+    const int64_t bad_step = step_;
+    const double speed = Norm(v_[worst]);
+    RestoreGood();
+    throw NumericalError(fmt::format(
+        "dem: step {}: ball {}: kinetic energy {:.4g} J exceeds {}× the energy put in ({:.4g} J); "
+        "speed {:.4g} m/s (time step {:.4g} s, critical {:.4g} s); state restored to step {}",
+        bad_step, id_[worst], e.kinetic, options_.blowup_factor, put_in, speed, dt_, dt_crit_,
+        step_));
+  }
+  SaveGood();
+}
+
+// --- diagnostics ---
+
+std::array<double, 2> Engine::BondStresses(size_t b) const {
+  const double rb = brad_[b];
+  return {bfn_[b] / barea_[b] + Norm(bmb_[b]) * rb / bi2_[b],
+          Norm(bfs_[b]) / barea_[b] + std::abs(bmt_[b]) * rb / bj2_[b]};
+}
+
+int64_t Engine::CountContacts() const {
+  int64_t c = 0;
+  for (double fn : pfn_) c += fn != 0;
+  return c;
+}
+
+Energy Engine::ComputeEnergy() const {
+  Energy e = acc_energy_;
+  const size_t n = num_owned_;
+  double kin = 0;
+  for (size_t i = 0; i < n; ++i) {
+    if (driven_[i]) continue;  // imposed motion is not the balls' own energy
+    kin += 0.5 * (Norm2(v_[i]) / inv_m_[i] + Norm2(w_[i]) / inv_i_[i]);
+  }
+  e.kinetic = kin;
+  const double nu = contact_.poisson;
+  const double g_star = contact_.modulus / (2 * (1 + nu)) / (2 * (2 - nu));
+  double strain = 0;
+  for (size_t p = 0; p < pi_.size(); ++p) {
+    if (pfn_[p] == 0) continue;
+    const uint32_t i = pi_[p], j = pj_[p];
+    const double rs = r_[i] + r_[j];
+    const double delta = rs - Norm(x_[j] - x_[i]);
+    double ks;
+    if (contact_.model == ContactModel::kLinear) {
+      // ½ F²/k, with F the elastic force.
+      const double rmin = std::min(r_[i], r_[j]);
+      const double kn = contact_.modulus * M_PI * rmin * rmin / rs;
+      ks = kn / contact_.stiffness_ratio;
+      strain += 0.5 * pfn_[p] * pfn_[p] / kn;
+    } else {
+      // Hertz: ∫F dδ = (2/5) F δ.
+      strain += 0.4 * pfn_[p] * std::max(delta, 0.0);
+      ks = 8 * g_star * std::sqrt(r_[i] * r_[j] / rs * std::max(delta, 0.0));
+    }
+    if (ks > 0) strain += 0.5 * Norm2(pshear_[p]) / ks;
+  }
+  auto wall_strain = [&](const WallList& list) {
+    for (size_t k = 0; k < list.ball.size(); ++k) {
+      const double fe = list.fe[k];
+      if (fe == 0) continue;
+      const double r = r_[list.ball[k]];
+      if (contact_.model == ContactModel::kLinear) {
+        strain += 0.5 * fe * fe / (contact_.modulus * M_PI * r);
+      } else {
+        // δ from F = (4/3) E* √r δ^{3/2}; energy (2/5) F δ.
+        const double e_star = contact_.modulus / (1 - nu * nu);
+        const double delta = std::cbrt(std::pow(fe / (4.0 / 3.0 * e_star * std::sqrt(r)), 2));
+        strain += 0.4 * fe * delta;
+      }
+      if (list.ks[k] > 0) strain += 0.5 * Norm2(list.shear[k]) / list.ks[k];
+    }
+  };
+  for (const auto& l : plane_lists_) wall_strain(l);
+  for (const auto& l : cyl_lists_) wall_strain(l);
+  e.contact_strain = strain;
+  double bstrain = 0;
+  for (size_t b = 0; b < bi_.size(); ++b) {
+    if (bstate_[b] != 0) continue;
+    bstrain += 0.5 * (bfn_[b] * bfn_[b] / bkn_a_[b] + Norm2(bfs_[b]) / bks_a_[b] +
+                      bmt_[b] * bmt_[b] / bks_j_[b] + Norm2(bmb_[b]) / bkn_i_[b]);
+  }
+  e.bond_strain = bstrain;
+  return e;
+}
+
+}  // namespace ct2dem::dem

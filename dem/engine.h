@@ -1,0 +1,323 @@
+#pragma once
+/// @file The bonded-particle DEM engine: spheres, linear or Hertz–Mindlin contacts with
+/// friction, Potyondy–Cundall parallel bonds, plane and cylinder walls (with velocity or a stress
+/// servo), gravity, local and viscous damping, velocity-Verlet integration, cell + Verlet
+/// neighbour lists with a skin. Equations and sign conventions: dem/contact.h.
+///
+/// Layout (for speed, and for MPI domain decomposition later):
+///   - Ball state is structure-of-arrays (positions, velocities, ω, forces, torques, radius,
+///     mass, inertia, stable id). Balls [0, num_owned) are integrated; the arrays may hold ghost
+///     copies after them (none yet): force passes read ghosts, integration skips them.
+///   - Bonds and contact history are keyed by stable ball ids, so a rebuild (or a future
+///     re-ordering or migration of balls) keeps the shear springs and bond forces.
+///   - Each force pass (walls, pairs, bonds) writes the force of an interaction into that
+///     interaction's own slot; one gather pass per ball sums them in a fixed order (walls, then
+///     pairs in list order, then bonds). No atomics, no per-thread buffers, and the result is
+///     bit-identical for ANY thread count. Energies are reduced over fixed blocks, also
+///     thread-count independent.
+///   - Only the passes a scene needs run: no bonds → no bond pass, no walls → no wall pass, no
+///     gravity → no gravity term, energy accounting only when asked.
+///
+/// Typical use (see dem/crush.cc, and the oedometer):
+///   Engine e(contact, bond, options);
+///   for (...) e.AddBall(x, r, density);
+///   e.AddBond(i, j, bond_radius);
+///   size_t top = e.AddPlane({...});
+///   e.Initialize(seed);              // masses, strengths, time step, neighbour lists
+///   while (...) { e.Run(100); e.plane_force(top); ... }
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/json.h"
+#include "dem/contact.h"
+#include "dem/vec3.h"
+
+namespace ct2dem::dem {
+
+/// Parameters of the ball–ball contact law (and, with the wall's friction, ball–wall).
+struct ContactParams {
+  ContactModel model = ContactModel::kLinear;
+  /// Pa. Linear: effective modulus E* of the deformability method (k_n = E* π r̄²/L).
+  /// Hertz–Mindlin: Young's modulus E of the ball material.
+  double modulus = 1e9;
+  double stiffness_ratio = 1.0;  ///< κ* = k_n/k_s, linear model (> 0)
+  double poisson = 0.25;         ///< ν, Hertz–Mindlin (−1 < ν < 0.5)
+  double friction = 0.5;         ///< μ ball–ball (≥ 0)
+  double restitution = 1.0;      ///< e of the normal and shear dashpots, (0, 1]; 1 = no dashpot
+  /// Throws InvalidArgument naming `prefix`.key and the value.
+  void Validate(std::string_view prefix = "contact") const;
+  Json ToJson() const;
+};
+
+/// A strength drawn per bond.
+struct Strength {
+  enum class Kind { kConstant, kNormal, kWeibull };
+  Kind kind = Kind::kConstant;
+  double mean = 1e7;   ///< Pa. Constant value, normal mean, or Weibull scale σ₀
+  double sd = 0;       ///< Pa, normal only (draws ≤ 0 are redrawn)
+  double modulus = 0;  ///< Weibull modulus m (> 0), Weibull only
+  void Validate(std::string_view prefix) const;
+  Json ToJson() const;
+};
+
+/// Parallel-bond parameters (Potyondy & Cundall 2004).
+struct BondParams {
+  double modulus = 1e9;          ///< Pa, bond modulus Ē; k̄_n = Ē/(r_i + r_j)
+  double stiffness_ratio = 1.0;  ///< κ̄ = k̄_n/k̄_s (> 0)
+  double radius_multiplier = 1;  ///< λ, used when AddBond gets radius 0
+  Strength tensile{};            ///< σ̄_c
+  Strength shear{};              ///< τ̄_c
+  bool unbreakable = false;      ///< never fail (no failure test)
+  void Validate(std::string_view prefix = "bond") const;
+  Json ToJson() const;
+};
+
+/// Stress servo of a plane wall: v = clamp(gain·(σ − σ_target), ±max_speed) along −normal
+/// (towards the balls when the measured compressive stress is below the target).
+struct WallServo {
+  bool enabled = false;
+  double target_stress = 0;  ///< Pa, compressive positive
+  double area = 0;           ///< m², area the wall force is divided by
+  double gain = 0;           ///< m/(s·Pa)
+  double max_speed = 0;      ///< m/s
+};
+
+/// An infinite plane wall. Balls live on the side `normal` points to.
+struct PlaneWall {
+  Vec3 point;            ///< m, a point on the plane (moves with `velocity`)
+  Vec3 normal{0, 0, 1};  ///< unit normal into the ball side (normalised by AddPlane)
+  Vec3 velocity;         ///< m/s; ignored when the servo is enabled
+  double friction = -1;  ///< μ ball–wall; < 0 = the ball–ball friction
+  WallServo servo;
+};
+
+/// A fixed cylinder wall; balls live inside it.
+struct CylinderWall {
+  Vec3 point;          ///< m, a point on the axis
+  Vec3 axis{0, 0, 1};  ///< axis direction (normalised by AddCylinder)
+  double radius = 0;   ///< m
+  double friction = -1;
+};
+
+/// Engine options.
+struct EngineOptions {
+  double time_step = 0;              ///< s; 0 = safety_factor × critical step
+  double safety_factor = 0.25;       ///< of the critical step, (0, 1]
+  bool allow_supercritical = false;  ///< accept a time_step above the critical step
+  double local_damping = 0.7;        ///< α_l, [0, 1)
+  double density_scale = 1;    ///< inertial mass multiplier (≥ 1; gravity uses the real mass)
+  double skin = 0.1;           ///< Verlet skin as a fraction of the largest radius (> 0)
+  int check_interval = 1000;   ///< steps between NaN / blow-up checks (> 0)
+  double blowup_factor = 100;  ///< kinetic energy above this × energy put in = blow-up
+  double hertz_reference_overlap =
+      0.01;                   ///< δ/R* at which Hertz stiffness enters the critical step
+  Vec3 gravity;               ///< m/s²
+  bool track_energy = false;  ///< accumulate friction/damping/bond energies every step
+  void Validate() const;
+  Json ToJson() const;
+};
+
+/// State of one bond, as reported (Bonds()).
+enum class BondStatus : uint8_t { kIntact = 0, kBrokenTension = 1, kBrokenShear = 2 };
+
+/// Cumulative energies (J). strain/kinetic are current values; the others accumulate.
+struct Energy {
+  double kinetic = 0;         ///< ½ m v² + ½ I ω² (inertial mass)
+  double contact_strain = 0;  ///< elastic energy in contacts
+  double bond_strain = 0;     ///< elastic energy in intact bonds
+  double boundary_work = 0;   ///< work done by walls on the balls
+  double gravity_work = 0;    ///< work done by gravity
+  double friction = 0;        ///< dissipated by sliding (track_energy)
+  double viscous = 0;         ///< dissipated by dashpots (track_energy)
+  double local_damping = 0;   ///< dissipated by local damping (track_energy)
+  double bond_released = 0;   ///< strain energy of bonds at the step they broke
+};
+
+/// The engine. Not copyable (large); movable.
+class Engine {
+ public:
+  Engine(const ContactParams& contact, const BondParams& bond, const EngineOptions& options);
+
+  /// Adds a ball (m, m, kg/m³); returns its index (= its stable id while nothing is reordered).
+  /// Throws InvalidArgument for radius or density ≤ 0.
+  uint32_t AddBall(const Vec3& position, double radius, double density);
+  /// Adds a parallel bond between balls i and j (indices); radius 0 = λ·min(r_i, r_j).
+  void AddBond(uint32_t i, uint32_t j, double radius = 0);
+  /// Adds a plane wall; returns its index.
+  size_t AddPlane(const PlaneWall& wall);
+  /// Adds a cylinder wall; returns its index.
+  size_t AddCylinder(const CylinderWall& wall);
+  /// Marks a ball as driven: its velocity and ω are not changed by forces (tests, boundary
+  /// balls). Call before or after Initialize.
+  void SetDriven(uint32_t i, bool driven);
+
+  /// Validates the set-up, draws bond strengths (seeded), computes masses, the critical step
+  /// and the time step, builds the neighbour lists. Throws InvalidArgument when a requested
+  /// step exceeds the critical step (naming both) unless allowed, or when a wall starts inside
+  /// a ball (naming wall and ball).
+  void Initialize(uint64_t seed);
+
+  /// Advances `steps` steps. Every check_interval steps it checks for NaN and energy blow-up
+  /// and keeps a copy of the last good state; on failure it restores that state and throws
+  /// NumericalError naming step, ball and quantity.
+  void Run(int64_t steps);
+
+  // --- state ---
+  size_t num_balls() const { return x_.size(); }
+  size_t num_owned() const { return num_owned_; }
+  const std::vector<Vec3>& positions() const { return x_; }
+  const std::vector<Vec3>& velocities() const { return v_; }
+  const std::vector<Vec3>& angular_velocities() const { return w_; }
+  /// Velocities to set (after Initialize); the energy given this way counts as energy put in
+  /// for the blow-up check.
+  std::vector<Vec3>& mutable_velocities() {
+    rebaseline_ = true;
+    return v_;
+  }
+  std::vector<Vec3>& mutable_angular_velocities() {
+    rebaseline_ = true;
+    return w_;
+  }
+  /// Total force (N) and torque (N·m) on each ball at the last step (after damping).
+  const std::vector<Vec3>& forces() const { return f_; }
+  const std::vector<Vec3>& torques() const { return t_; }
+  const std::vector<double>& radii() const { return r_; }
+  const std::vector<double>& masses() const { return m_; }  ///< real (unscaled) mass, kg
+  const std::vector<uint32_t>& ids() const { return id_; }
+
+  size_t num_bonds() const { return bi_.size(); }
+  /// Ball indices of bond b.
+  std::array<uint32_t, 2> bond_balls(size_t b) const { return {bi_[b], bj_[b]}; }
+  BondStatus bond_status(size_t b) const { return static_cast<BondStatus>(bstate_[b]); }
+  int64_t bond_break_step(size_t b) const { return bbreak_[b]; }
+  /// Bond force state: normal force (N, tension > 0), shear force (N, on ball j), twisting
+  /// moment (N·m), bending moment (N·m, on ball j).
+  double bond_normal_force(size_t b) const { return bfn_[b]; }
+  Vec3 bond_shear_force(size_t b) const { return bfs_[b]; }
+  double bond_twist_moment(size_t b) const { return bmt_[b]; }
+  Vec3 bond_bending_moment(size_t b) const { return bmb_[b]; }
+  /// Bond geometry: radius R̄ (m), area Ā, Ī, J̄; strengths σ̄_c, τ̄_c (Pa).
+  double bond_radius(size_t b) const { return brad_[b]; }
+  double bond_tensile_strength(size_t b) const { return bsig_[b]; }
+  double bond_shear_strength(size_t b) const { return btau_[b]; }
+  /// Stresses σ_max and τ_max of bond b now (Pa), as in the failure criterion.
+  std::array<double, 2> BondStresses(size_t b) const;
+  int64_t broken_tension() const { return broken_tension_; }
+  int64_t broken_shear() const { return broken_shear_; }
+  int64_t first_break_step() const { return first_break_step_; }
+
+  size_t num_planes() const { return planes_.size(); }
+  PlaneWall& plane(size_t k) { return planes_[k]; }
+  const PlaneWall& plane(size_t k) const { return planes_[k]; }
+  /// Force the balls exert on plane k at the last step (N).
+  Vec3 plane_force(size_t k) const { return plane_force_[k]; }
+  size_t num_cylinders() const { return cylinders_.size(); }
+  /// Force the balls exert on cylinder k at the last step (N), and the sum of its magnitudes
+  /// of normal forces (N), for lateral stress.
+  Vec3 cylinder_force(size_t k) const { return cyl_force_[k]; }
+  double cylinder_normal_force_sum(size_t k) const { return cyl_normal_sum_[k]; }
+
+  /// Number of ball–ball contacts with overlap > 0 at the last step.
+  int64_t CountContacts() const;
+  /// Current energies (kinetic and strain evaluated now; kinetic excludes driven balls).
+  Energy ComputeEnergy() const;
+
+  double time_step() const { return dt_; }
+  double critical_time_step() const { return dt_crit_; }
+  double time() const { return time_; }
+  int64_t step() const { return step_; }
+  int64_t rebuilds() const { return rebuilds_; }
+  const EngineOptions& options() const { return options_; }
+  const ContactParams& contact() const { return contact_; }
+  const BondParams& bond_params() const { return bond_; }
+  /// Recomputes the critical step from the current contacts and bonds (s).
+  double ComputeCriticalTimeStep() const;
+
+ private:
+  struct Snapshot;
+  void BuildNeighbors();
+  void BuildBondGather();
+  void Step();
+  void WallPass();
+  template <ContactModel kModel, bool kEnergy>
+  void PairPass();
+  template <bool kEnergy>
+  void BondPass();
+  template <bool kEnergy>
+  void GatherIntegrate();
+  void Check();
+  void SaveGood();
+  void RestoreGood();
+  double WallContactStiffness(double r, double m, double& ks) const;
+
+  ContactParams contact_;
+  BondParams bond_;
+  EngineOptions options_;
+  bool initialized_ = false;
+  bool rebaseline_ = false;
+
+  // Ball state (SoA).
+  std::vector<Vec3> x_, v_, w_, f_, t_, acc_f_, acc_t_, x_build_;
+  std::vector<double> r_, m_, inv_m_, inv_i_, density_;
+  std::vector<uint32_t> id_;
+  std::vector<uint8_t> driven_;
+  size_t num_owned_ = 0;
+
+  // Verlet pair list (i < j by index) with contact history.
+  std::vector<uint32_t> pi_, pj_;
+  std::vector<uint64_t> pkey_;        // (min id << 32) | max id
+  std::vector<Vec3> pshear_;          // shear force history (on j)
+  std::vector<double> pfn_;           // elastic normal force at the last step (N), 0 = no contact
+  std::vector<Vec3> pf_, pti_, ptj_;  // force on j, torque on i, torque on j
+  std::vector<uint32_t> gather_off_, gather_idx_;  // per ball: (pair << 1) | side(j=1)
+
+  // Bonds.
+  std::vector<uint32_t> bi_, bj_;
+  std::vector<double> brad_, bkn_a_, bks_a_, bkn_i_, bks_j_, barea_, bi2_, bj2_, bsig_, btau_;
+  std::vector<double> bfn_, bmt_;
+  std::vector<Vec3> bfs_, bmb_, bf_, bti_, btj_;
+  std::vector<uint8_t> bstate_;
+  std::vector<int64_t> bbreak_;
+  std::vector<uint32_t> bgather_off_, bgather_idx_;
+  int64_t broken_tension_ = 0, broken_shear_ = 0, first_break_step_ = -1;
+
+  // Walls.
+  std::vector<PlaneWall> planes_;
+  std::vector<CylinderWall> cylinders_;
+  std::vector<Vec3> plane_force_, cyl_force_, plane_build_;
+  std::vector<double> cyl_normal_sum_;
+  struct WallList {
+    std::vector<uint32_t> ball;
+    std::vector<Vec3> shear;
+    std::vector<Vec3> force;  // on the ball
+    std::vector<double> fn;   // normal force on the ball (N), with damping
+    std::vector<double> fe;   // elastic normal force (N)
+    std::vector<double> ks;   // shear stiffness at the last step (N/m)
+  };
+  std::vector<WallList> plane_lists_, cyl_lists_;
+
+  // Time.
+  double dt_ = 0, dt_crit_ = 0, time_ = 0;
+  int64_t step_ = 0, rebuilds_ = 0;
+  double skin_ = 0;
+  double hertz_alpha_ = 0, linear_beta_ = 0;
+
+  // Energy accumulators.
+  Energy acc_energy_;
+  double energy_in_ = 0;  // initial energy, for the blow-up test
+  std::vector<double> block_sums_;
+
+  // Last good state.
+  struct Good {
+    int64_t step = -1;
+    double time = 0;
+    std::vector<Vec3> x, v, w;
+    std::vector<PlaneWall> planes;
+  } good_;
+};
+
+}  // namespace ct2dem::dem

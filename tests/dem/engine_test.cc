@@ -1,0 +1,479 @@
+// Physics validation of the DEM engine against analytic results and conservation laws.
+#include "dem/engine.h"
+
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <random>
+#include <string>
+
+#include "core/error.h"
+
+namespace ct2dem::dem {
+namespace {
+
+constexpr double kR = 1e-3;       // m
+constexpr double kRho = 2650;     // kg/m³
+constexpr double kLinearE = 1e8;  // Pa, effective modulus of the linear model
+constexpr double kHertzE = 7e10;  // Pa, Young's modulus (quartz-like) for Hertz
+constexpr double kNu = 0.25;
+
+ContactParams Contact(ContactModel model, double restitution = 1.0, double friction = 0.5) {
+  ContactParams c;
+  c.model = model;
+  c.modulus = model == ContactModel::kLinear ? kLinearE : kHertzE;
+  c.poisson = kNu;
+  c.restitution = restitution;
+  c.friction = friction;
+  return c;
+}
+
+EngineOptions Quiet(double safety = 0.02) {
+  EngineOptions o;
+  o.local_damping = 0;
+  o.safety_factor = safety;
+  return o;
+}
+
+double MassOf(double r) { return kRho * 4.0 / 3.0 * M_PI * r * r * r; }
+
+std::string ModelName(const ::testing::TestParamInfo<ContactModel>& info) {
+  return info.param == ContactModel::kLinear ? "Linear" : "HertzMindlin";
+}
+
+// Head-on collision of two equal balls; returns the measured restitution, peak force and
+// contact duration.
+struct Collision {
+  double restitution = 0, peak_force = 0, duration = 0;
+};
+Collision Collide(ContactModel model, double e, double speed) {
+  Engine engine(Contact(model, e), BondParams{}, Quiet(0.01));
+  engine.AddBall({0, 0, 0}, kR, kRho);
+  engine.AddBall({2 * kR + 1e-6, 0, 0}, kR, kRho);
+  engine.Initialize(1);
+  engine.mutable_velocities()[0] = {speed / 2, 0, 0};
+  engine.mutable_velocities()[1] = {-speed / 2, 0, 0};
+  Collision c;
+  bool touched = false;
+  int64_t contact_steps = 0;
+  for (int s = 0; s < 2000000; ++s) {
+    engine.Run(1);
+    const double gap = engine.positions()[1].x - engine.positions()[0].x - 2 * kR;
+    if (gap < 0) {
+      touched = true;
+      ++contact_steps;
+      c.peak_force = std::max(c.peak_force, std::abs(engine.forces()[1].x));
+    } else if (touched) {
+      break;
+    }
+  }
+  c.duration = static_cast<double>(contact_steps) * engine.time_step();
+  c.restitution = (engine.velocities()[1].x - engine.velocities()[0].x) / speed;
+  return c;
+}
+
+class ContactModelTest : public ::testing::TestWithParam<ContactModel> {};
+
+TEST_P(ContactModelTest, NormalRestitutionMatchesInput) {
+  for (double e : {0.3, 0.5, 0.8, 0.95}) {
+    const Collision c = Collide(GetParam(), e, 0.2);
+    // The dashpot law reproduces e exactly in continuous time (linear: closed form; Hertz: α
+    // inverted from the dimensionless ODE). The remaining error is the O(ω·Δt) of sampling the
+    // contact at ≥ 300 steps (Δt = 0.01 × critical), well under 1e-3.
+    EXPECT_NEAR(c.restitution, e, 1e-3) << "e = " << e;
+  }
+}
+
+TEST_P(ContactModelTest, PeakForceAndDurationMatchAnalytic) {
+  const double v = 0.2;  // m/s approach speed
+  const Collision c = Collide(GetParam(), 1.0, v);
+  const double mstar = MassOf(kR) / 2;
+  double f_peak, t_c;
+  if (GetParam() == ContactModel::kLinear) {
+    // Undamped linear spring: F_max = v √(m* k), t_c = π √(m*/k).
+    const double kn = kLinearE * M_PI * kR * kR / (2 * kR);
+    f_peak = v * std::sqrt(mstar * kn);
+    t_c = M_PI * std::sqrt(mstar / kn);
+  } else {
+    // Hertz (Johnson 1985 §11.4): K = (4/3) E* √R*, δ_max = (5 m* v²/(4K))^{2/5},
+    // F_max = K δ_max^{3/2}, t_c = 2.9432 δ_max/v (2∫₀¹ dx/√(1−x^{5/2}) = 2.94325).
+    const double e_star = kHertzE / (2 * (1 - kNu * kNu));
+    const double k = 4.0 / 3.0 * e_star * std::sqrt(kR / 2);
+    const double dmax = std::pow(5 * mstar * v * v / (4 * k), 0.4);
+    f_peak = k * std::pow(dmax, 1.5);
+    t_c = 2.94325 * dmax / v;
+  }
+  // 1 %: the peak is sampled at discrete steps (≥ 300 per contact, error ~ (π/300)²/2 ≈ 5e-5)
+  // and the duration is counted in whole steps (± 1/300).
+  EXPECT_NEAR(c.peak_force / f_peak, 1.0, 0.01);
+  EXPECT_NEAR(c.duration / t_c, 1.0, 0.01);
+}
+
+TEST_P(ContactModelTest, EnergyConservedWithoutDamping) {
+  // Six balls rattling frictionless in a box of six walls: every contact is elastic and
+  // undamped, so kinetic + strain energy is conserved up to the integrator's error.
+  Engine engine(Contact(GetParam(), 1.0, 0.0), BondParams{}, Quiet(0.02));
+  const double box = 8 * kR;
+  const Vec3 normals[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  for (const Vec3& n : normals) {
+    PlaneWall w;
+    w.normal = n;
+    w.point = {n.x < 0 ? box : 0, n.y < 0 ? box : 0, n.z < 0 ? box : 0};
+    engine.AddPlane(w);
+  }
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const Vec3 start[6] = {{2, 2, 2}, {5, 2, 2}, {2, 5, 2}, {5, 5, 5}, {2, 5, 5}, {5, 2, 5}};
+  for (const Vec3& s : start) engine.AddBall(s * kR, kR, kRho);
+  engine.Initialize(1);
+  for (auto& v : engine.mutable_velocities()) v = Vec3{u(rng), u(rng), u(rng)} * 0.5;
+  auto total = [&] {
+    const Energy e = engine.ComputeEnergy();
+    return e.kinetic + e.contact_strain;
+  };
+  const double e0 = total();
+  double worst = 0;
+  for (int chunk = 0; chunk < 100; ++chunk) {
+    engine.Run(1000);
+    worst = std::max(worst, std::abs(total() - e0) / e0);
+  }
+  EXPECT_EQ(engine.step(), 100000);
+  // 1e-4: velocity Verlet is symplectic, so the energy error does not grow; what remains is the
+  // O((ω Δt)²) error of each contact entry/exit sampled at Δt = 0.02 × critical.
+  EXPECT_LE(worst, 1e-4);
+}
+
+INSTANTIATE_TEST_SUITE_P(Models, ContactModelTest,
+                         ::testing::Values(ContactModel::kLinear, ContactModel::kHertzMindlin),
+                         ModelName);
+
+// --- parallel bonds ---
+
+BondParams Bond(double strength = 1e12) {
+  BondParams b;
+  b.modulus = 1e9;
+  b.stiffness_ratio = 2.0;
+  b.tensile.mean = strength;
+  b.shear.mean = strength;
+  return b;
+}
+
+// Two touching balls along z with a bond; both driven (kinematics imposed), so the forces on
+// them are the bond's reaction to the imposed relative motion.
+struct BondedPair {
+  Engine engine;
+  explicit BondedPair(ContactModel model, const BondParams& bond = Bond())
+      : engine(Contact(model), bond, Quiet(0.1)) {
+    engine.AddBall({0, 0, 0}, kR, kRho);
+    engine.AddBall({0, 0, 2 * kR}, kR, kRho);
+    engine.AddBond(0, 1);
+    engine.SetDriven(0, true);
+    engine.SetDriven(1, true);
+    engine.Initialize(1);
+  }
+  double kn() const { return 1e9 / (2 * kR); }  // k̄n = Ē/L, L = 2r
+  double ks() const { return kn() / 2.0; }
+  double area() const { return M_PI * kR * kR; }
+  double inertia() const { return M_PI * std::pow(kR, 4) / 4; }
+};
+
+class BondTest : public ::testing::TestWithParam<ContactModel> {};
+
+// Beam theory for the bond as a beam of length L = r_i + r_j, modulus E = k̄n L, shear modulus
+// G = k̄s L: axial k = EA/L, shear k = GA/L, bending k = EI/L, twisting k = GJ/L.
+// The imposed motion is 1e-4 of the radius, so geometric non-linearity (rotation of the
+// contact plane) is ~1e-8: the 1 % tolerance covers only the rounding of the step count.
+TEST_P(BondTest, AxialStiffnessMatchesBeamTheory) {
+  BondedPair pair(GetParam());
+  const double v = 1e-3;
+  pair.engine.mutable_velocities()[1] = {0, 0, v};
+  pair.engine.Run(100);
+  const double u = pair.engine.positions()[1].z - 2 * kR;
+  const double k = -pair.engine.forces()[1].z / u;
+  EXPECT_NEAR(k / (pair.kn() * pair.area()), 1.0, 0.01);
+  EXPECT_NEAR(pair.engine.forces()[0].z, -pair.engine.forces()[1].z, 1e-12);
+}
+
+TEST_P(BondTest, ShearStiffnessMatchesBeamTheory) {
+  BondedPair pair(GetParam());
+  pair.engine.mutable_velocities()[1] = {1e-3, 0, 0};
+  pair.engine.Run(100);
+  const double u = pair.engine.positions()[1].x;
+  const double k = -pair.engine.forces()[1].x / u;
+  EXPECT_NEAR(k / (pair.ks() * pair.area()), 1.0, 0.01);
+}
+
+TEST_P(BondTest, BendingStiffnessMatchesBeamTheory) {
+  BondedPair pair(GetParam());
+  // Opposite rotations about x: pure bending, no shear at the contact point.
+  const double w = 1e-2;
+  pair.engine.mutable_angular_velocities()[0] = {-w, 0, 0};
+  pair.engine.mutable_angular_velocities()[1] = {w, 0, 0};
+  pair.engine.Run(100);
+  const double phi = 2 * w * pair.engine.time();
+  const double k = -pair.engine.torques()[1].x / phi;
+  EXPECT_NEAR(k / (pair.kn() * pair.inertia()), 1.0, 0.01);
+  EXPECT_NEAR(pair.engine.forces()[1].x, 0.0, 1e-9 * pair.kn() * pair.area() * kR);
+}
+
+TEST_P(BondTest, TwistingStiffnessMatchesBeamTheory) {
+  BondedPair pair(GetParam());
+  const double w = 1e-2;
+  pair.engine.mutable_angular_velocities()[0] = {0, 0, -w};
+  pair.engine.mutable_angular_velocities()[1] = {0, 0, w};
+  pair.engine.Run(100);
+  const double phi = 2 * w * pair.engine.time();
+  const double k = -pair.engine.torques()[1].z / phi;
+  EXPECT_NEAR(k / (pair.ks() * 2 * pair.inertia()), 1.0, 0.01);
+}
+
+TEST_P(BondTest, BreaksInTensionAtTheCriterionStress) {
+  const double sigma_c = 2e6;
+  BondParams bp = Bond(1e12);
+  bp.tensile.mean = sigma_c;
+  BondedPair pair(GetParam(), bp);
+  const double v = 1e-2;
+  pair.engine.mutable_velocities()[1] = {0, 0, v};
+  const double increment = pair.kn() * v * pair.engine.time_step();  // Δσ per step
+  double last_sigma = 0;
+  int guard = 0;
+  while (pair.engine.bond_status(0) == BondStatus::kIntact && ++guard < 1000000) {
+    last_sigma = pair.engine.BondStresses(0)[0];
+    pair.engine.Run(1);
+  }
+  ASSERT_EQ(pair.engine.bond_status(0), BondStatus::kBrokenTension);
+  EXPECT_EQ(pair.engine.broken_tension(), 1);
+  // Broken at the first step whose stress reaches σ̄c: the stress one step before is below σ̄c
+  // by at most one increment (plus rounding).
+  EXPECT_LT(last_sigma, sigma_c);
+  EXPECT_GE(last_sigma + increment * (1 + 1e-9), sigma_c);
+  EXPECT_EQ(pair.engine.forces()[1].z, 0.0);  // a broken bond in tension carries nothing
+}
+
+TEST_P(BondTest, BreaksInShearAtTheCriterionStress) {
+  const double tau_c = 1e6;
+  BondParams bp = Bond(1e12);
+  bp.shear.mean = tau_c;
+  BondedPair pair(GetParam(), bp);
+  const double v = 1e-2;
+  pair.engine.mutable_velocities()[1] = {v, 0, 0};
+  const double increment = pair.ks() * v * pair.engine.time_step();
+  double last_tau = 0;
+  int guard = 0;
+  while (pair.engine.bond_status(0) == BondStatus::kIntact && ++guard < 1000000) {
+    last_tau = pair.engine.BondStresses(0)[1];
+    pair.engine.Run(1);
+  }
+  ASSERT_EQ(pair.engine.bond_status(0), BondStatus::kBrokenShear);
+  EXPECT_EQ(pair.engine.broken_shear(), 1);
+  EXPECT_LT(last_tau, tau_c);
+  EXPECT_GE(last_tau + increment * (1 + 1e-6), tau_c);
+}
+
+INSTANTIATE_TEST_SUITE_P(Models, BondTest,
+                         ::testing::Values(ContactModel::kLinear, ContactModel::kHertzMindlin),
+                         ModelName);
+
+// --- time step ---
+
+Engine BondedChain(ContactModel model, double time_step, bool allow = false) {
+  EngineOptions o = Quiet(0.25);
+  o.time_step = time_step;
+  o.allow_supercritical = allow;
+  o.check_interval = 100;
+  Engine e(Contact(model), Bond(), o);
+  for (int k = 0; k < 4; ++k) e.AddBall({0, 0, 2 * kR * k}, kR, kRho);
+  for (uint32_t k = 0; k + 1 < 4; ++k) e.AddBond(k, k + 1);
+  return e;
+}
+
+double CriticalOf(ContactModel model) {
+  Engine e = BondedChain(model, 0);
+  e.Initialize(1);
+  return e.critical_time_step();
+}
+
+void Perturb(Engine& e) {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (auto& v : e.mutable_velocities()) v = Vec3{u(rng), u(rng), u(rng)} * 1e-3;
+  for (auto& w : e.mutable_angular_velocities()) w = Vec3{u(rng), u(rng), u(rng)} * 1.0;
+}
+
+TEST_P(BondTest, StepJustBelowCriticalIsStable) {
+  const double crit = CriticalOf(GetParam());
+  Engine e = BondedChain(GetParam(), 0.99 * crit);
+  e.Initialize(1);
+  Perturb(e);
+  const Energy e0 = e.ComputeEnergy();
+  const double total0 = e0.kinetic + e0.bond_strain + e0.contact_strain;
+  e.Run(20000);
+  const Energy e1 = e.ComputeEnergy();
+  // Stable = bounded: an unstable mode would grow by orders of magnitude in 20000 steps. The
+  // 5 % allows the incremental bond law's small non-conservation under large rotations.
+  EXPECT_LT(e1.kinetic + e1.bond_strain + e1.contact_strain, 1.05 * total0);
+}
+
+TEST_P(BondTest, StepAboveCriticalIsRefusedNamingBothSteps) {
+  const double crit = CriticalOf(GetParam());
+  Engine e = BondedChain(GetParam(), 1.2 * crit);
+  try {
+    e.Initialize(1);
+    FAIL() << "expected InvalidArgument";
+  } catch (const InvalidArgument& err) {
+    const std::string msg = err.what();
+    EXPECT_NE(msg.find("time.step"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("critical"), std::string::npos) << msg;
+    EXPECT_NE(msg.find(fmt::format("{:.6g}", 1.2 * crit)), std::string::npos) << msg;
+    EXPECT_NE(msg.find(fmt::format("{:.6g}", crit)), std::string::npos) << msg;
+  }
+}
+
+TEST_P(BondTest, SupercriticalStepBlowsUpWithANumericalError) {
+  const double crit = CriticalOf(GetParam());
+  Engine e = BondedChain(GetParam(), 4 * crit, /*allow=*/true);
+  e.Initialize(1);
+  Perturb(e);
+  try {
+    e.Run(100000);
+    FAIL() << "expected NumericalError";
+  } catch (const NumericalError& err) {
+    const std::string msg = err.what();
+    EXPECT_NE(msg.find("step"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("ball"), std::string::npos) << msg;
+    // The engine rolled back to the last good check.
+    EXPECT_EQ(e.step() % 100, 0);
+    for (const Vec3& x : e.positions()) EXPECT_TRUE(std::isfinite(x.x + x.y + x.z));
+  }
+}
+
+// --- neighbour lists and threads ---
+
+// A small bonded cube of 4×4×4 balls hit by a platen, long enough to rebuild the lists.
+Engine Cube(double skin, ContactModel model = ContactModel::kLinear) {
+  EngineOptions o;
+  o.skin = skin;
+  o.local_damping = 0.3;
+  BondParams b = Bond(2e6);
+  b.shear.mean = 4e6;
+  Engine e(Contact(model, 0.5), b, o);
+  for (int z = 0; z < 4; ++z) {
+    for (int y = 0; y < 4; ++y) {
+      for (int x = 0; x < 4; ++x) e.AddBall(Vec3{1.0 * x, 1.0 * y, 1.0 * z} * (2 * kR), kR, kRho);
+    }
+  }
+  for (uint32_t i = 0; i < 64; ++i) {
+    for (uint32_t j = i + 1; j < 64; ++j) {
+      if (std::abs(Norm(e.positions()[i] - e.positions()[j]) - 2 * kR) < 1e-9) e.AddBond(i, j);
+    }
+  }
+  PlaneWall bottom;
+  bottom.point = {0, 0, -kR - 1e-6};
+  e.AddPlane(bottom);
+  PlaneWall top;
+  top.normal = {0, 0, -1};
+  top.point = {0, 0, 7 * kR + 1e-6};
+  top.velocity = {0, 0, -0.5};
+  e.AddPlane(top);
+  return e;
+}
+
+TEST(EngineTest, SameResultForAnyThreadCount) {
+  std::vector<Vec3> ref;
+  for (int threads : {1, 2}) {
+    omp_set_num_threads(threads);
+    Engine e = Cube(0.1);
+    e.Initialize(1);
+    e.Run(3000);
+    if (ref.empty()) {
+      ref = e.positions();
+      EXPECT_GT(e.rebuilds(), 1);
+    } else {
+      for (size_t i = 0; i < ref.size(); ++i) {
+        ASSERT_EQ(ref[i].x, e.positions()[i].x);
+        ASSERT_EQ(ref[i].y, e.positions()[i].y);
+        ASSERT_EQ(ref[i].z, e.positions()[i].z);
+      }
+    }
+  }
+  omp_set_num_threads(omp_get_num_procs());
+}
+
+TEST(EngineTest, ContactHistorySurvivesListRebuilds) {
+  // A tiny skin rebuilds the lists often, a huge one never: the shear springs and bond forces
+  // carried over by stable ids must give the same motion (up to summation order: 1e-9).
+  Engine many = Cube(0.002), none = Cube(3.0);
+  many.Initialize(1);
+  none.Initialize(1);
+  many.Run(3000);
+  none.Run(3000);
+  EXPECT_GT(many.rebuilds(), 20);
+  EXPECT_EQ(none.rebuilds(), 1);
+  for (size_t i = 0; i < many.num_balls(); ++i) {
+    EXPECT_NEAR(Norm(many.positions()[i] - none.positions()[i]), 0.0, 1e-9 * kR);
+  }
+  EXPECT_GT(Norm(many.plane_force(0)), 0.0);
+}
+
+TEST(EngineTest, WallStartingInsideABallIsRefused) {
+  Engine e(Contact(ContactModel::kLinear), BondParams{}, EngineOptions{});
+  e.AddBall({0, 0, 0}, kR, kRho);
+  PlaneWall w;
+  w.point = {0, 0, -0.5 * kR};
+  e.AddPlane(w);
+  EXPECT_THROW(e.Initialize(1), InvalidArgument);
+}
+
+TEST(EngineTest, BadParametersAreRefusedNamingTheKey) {
+  ContactParams c;
+  c.friction = -0.1;
+  try {
+    Engine e(c, BondParams{}, EngineOptions{});
+    FAIL();
+  } catch (const InvalidArgument& err) {
+    EXPECT_NE(std::string(err.what()).find("contact.friction = -0.1"), std::string::npos)
+        << err.what();
+  }
+  Engine e(Contact(ContactModel::kLinear), BondParams{}, EngineOptions{});
+  EXPECT_THROW(e.AddBall({0, 0, 0}, -1, kRho), InvalidArgument);
+  EXPECT_THROW(e.AddBall({0, 0, 0}, kR, 0), InvalidArgument);
+}
+
+TEST(EngineTest, GravityFreeFallIsExact) {
+  EngineOptions o = Quiet(0.25);
+  o.gravity = {0, 0, -9.81};
+  Engine e(Contact(ContactModel::kLinear), BondParams{}, o);
+  e.AddBall({0, 0, 0}, kR, kRho);
+  e.Initialize(1);
+  e.Run(1000);
+  const double t = e.time();
+  // Velocity Verlet integrates constant acceleration exactly (to rounding).
+  EXPECT_NEAR(e.positions()[0].z, -0.5 * 9.81 * t * t, 1e-12);
+  EXPECT_NEAR(e.velocities()[0].z, -9.81 * t, 1e-12);
+}
+
+TEST(EngineTest, ServoWallReachesTargetStress) {
+  // One ball on a floor pressed by a servo lid: the lid force settles at target × area.
+  EngineOptions o;
+  o.local_damping = 0.7;
+  Engine e(Contact(ContactModel::kLinear, 0.3), BondParams{}, o);
+  e.AddBall({0, 0, 0}, kR, kRho);
+  PlaneWall floor;
+  floor.point = {0, 0, -kR};
+  e.AddPlane(floor);
+  PlaneWall lid;
+  lid.normal = {0, 0, -1};
+  lid.point = {0, 0, kR + 1e-5};
+  lid.servo = {true, 1e5, 1e-6, 1e-8, 0.1};  // 1e5 Pa on 1 mm² = 0.1 N
+  e.AddPlane(lid);
+  e.Initialize(1);
+  e.Run(50000);
+  // Settled to 1 %: the servo (time constant A/(k·gain) ≈ 3e-4 s ≈ 3000 steps) is a proportional
+  // controller on a damped system; 50000 steps leave it well converged.
+  EXPECT_NEAR(e.plane_force(1).z, 0.1, 1e-3);
+}
+
+}  // namespace
+}  // namespace ct2dem::dem
