@@ -1,0 +1,19 @@
+# ct2dem_pipeline: the make-style driver (`ct2dem`), which runs the stage executables from one
+# TOML file. It never links a stage: it only runs their executables and reads their files.
+add_library(ct2dem_pipeline
+  cli.cc
+  config.cc
+  driver.cc
+  fingerprint.cc
+  graph.cc
+  internal/spawn.cc
+  merge.cc
+  report.cc
+  state.cc
+)
+add_library(ct2dem::pipeline ALIAS ct2dem_pipeline)
+target_link_libraries(ct2dem_pipeline PUBLIC ct2dem_core
+                      PRIVATE tomlplusplus::tomlplusplus ct2dem_warnings)
+
+add_executable(ct2dem main.cc)
+target_link_libraries(ct2dem PRIVATE ct2dem_pipeline ct2dem_warnings)

@@ -1,0 +1,152 @@
+#include "pipeline/report.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <fstream>
+#include <set>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "core/h5.h"
+#include "core/provenance.h"
+
+namespace ct2dem::pipeline {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// A root or /summary attribute as text, whatever its type.
+std::string AttributeText(const h5::Object& object, const std::string& name) {
+  try {
+    std::vector<double> v = object.GetArray<double>(name);
+    std::string out;
+    for (double x : v) out += (out.empty() ? "" : ", ") + fmt::format("{:.6g}", x);
+    return v.size() == 1 ? out : "[" + out + "]";
+  } catch (const Error&) {
+  }
+  try {
+    std::string s = object.GetString(name);
+    if (s.size() > 120) s = s.substr(0, 117) + "...";
+    return s;
+  } catch (const Error&) {
+    return "?";
+  }
+}
+
+std::string Relative(const fs::path& path, const fs::path& base) {
+  fs::path rel = path.lexically_relative(base);
+  return rel.empty() ? path.string() : rel.generic_string();
+}
+
+// PNG plots that belong to an output: inside a directory output, or next to a file output with
+// a name starting with its stem ("results.h5" → "results_weibull.png").
+std::vector<fs::path> PlotsOf(const Job& job) {
+  std::vector<fs::path> plots;
+  std::error_code ec;
+  fs::path dir = HasDirectoryOutput(job) ? job.output : job.output.parent_path();
+  std::string stem = HasDirectoryOutput(job) ? "" : job.output.stem().string();
+  if (!fs::is_directory(dir, ec)) return plots;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    std::string name = e.path().filename().string();
+    if (e.path().extension() == ".png" && name.starts_with(stem)) plots.push_back(e.path());
+  }
+  std::sort(plots.begin(), plots.end());
+  return plots;
+}
+
+void DescribeOutput(std::string& md, const Job& job, const fs::path& base) {
+  static const std::set<std::string> kProvenance = {"schema",      "schema_version", "producer",
+                                                    "options",     "inputs",         "created",
+                                                    "fingerprint", "merged_from"};
+  fs::path file = ProvenanceFile(job);
+  std::error_code ec;
+  if (!fs::exists(file, ec)) {
+    md += "- output: missing\n";
+    return;
+  }
+  md += fmt::format("- output: [{}]({})\n", Relative(job.output, base), Relative(job.output, base));
+  try {
+    h5::File f = h5::File::Open(file);
+    ProvenanceInfo info = ReadProvenance(f);
+    md += fmt::format("- schema `{}` {}, producer `{}`, created {}\n", info.schema,
+                      info.version.ToString(), info.producer, info.created);
+    if (f.Exists("grains/id")) {
+      md += fmt::format("- grains: {}\n", f.OpenDataset("grains/id").size());
+    }
+    if (f.Exists("balls/radius")) {
+      md += fmt::format("- balls: {}\n", f.OpenDataset("balls/radius").size());
+    }
+    if (f.Exists("bonds/radius")) {
+      md += fmt::format("- bonds: {}\n", f.OpenDataset("bonds/radius").size());
+    }
+    for (const std::string& name : f.AttributeNames()) {
+      if (kProvenance.count(name)) continue;
+      md += fmt::format("- {}: {}\n", name, AttributeText(f, name));
+    }
+    if (f.Exists("summary")) {
+      h5::Group summary = f.OpenGroup("summary");
+      std::vector<std::string> names = summary.AttributeNames();
+      if (!names.empty()) {
+        md += "\n| summary | value |\n| --- | --- |\n";
+        for (const std::string& name : names) {
+          md += fmt::format("| {} | {} |\n", name, AttributeText(summary, name));
+        }
+        md += "\n";
+      }
+    }
+  } catch (const Error& e) {
+    md += fmt::format("- could not read the output: {}\n", e.what());
+  }
+  for (const fs::path& png : PlotsOf(job)) {
+    md += fmt::format("\n![{}]({})\n", png.filename().string(), Relative(png, base));
+  }
+}
+
+}  // namespace
+
+std::string RunReportMarkdown(const Pipeline& pipeline, const RunReport& report,
+                              const fs::path& report_path) {
+  fs::path base = report_path.parent_path();
+  std::string md = "# ct2dem run report\n\n";
+  md += fmt::format("Pipeline `{}`, finished {} UTC, {:.1f} s, {}.\n\n", pipeline.file.string(),
+                    UtcNow(), report.seconds, report.ok ? "all jobs succeeded" : "**FAILED**");
+  md += "| job | stage | result | time (s) | grains | why it ran |\n";
+  md += "| --- | --- | --- | ---: | --- | --- |\n";
+  for (const JobOutcome& o : report.jobs) {
+    std::string why;
+    for (const std::string& r : o.reasons) why += (why.empty() ? "" : "; ") + r;
+    if (!o.error.empty()) why += (why.empty() ? "" : "; ") + o.error;
+    std::replace(why.begin(), why.end(), '|', '/');
+    md += fmt::format("| {} | {} | {} | {:.1f} | {} | {} |\n", o.name, o.stage, o.action, o.seconds,
+                      o.grains.empty() ? "all" : o.grains, why);
+  }
+  for (const JobOutcome& o : report.jobs) {
+    int k = pipeline.Find(o.name);
+    if (k < 0) continue;
+    md += fmt::format("\n## {} ({})\n\n", o.name, o.stage);
+    if (!o.log.empty())
+      md += fmt::format("- log: [{}]({})\n", Relative(o.log, base), Relative(o.log, base));
+    DescribeOutput(md, pipeline.jobs[k], base);
+  }
+  return md;
+}
+
+void WriteRunReport(const Pipeline& pipeline, const RunReport& report) {
+  auto write = [](const fs::path& path, const std::string& text) {
+    fs::create_directories(path.parent_path());
+    AtomicFile file(path);
+    {
+      std::ofstream out(file.temp_path());
+      out << text;
+      out.flush();
+      if (!out) throw IoError(fmt::format("pipeline: cannot write {}", path.string()));
+    }
+    file.Commit();
+  };
+  write(pipeline.state_dir / "last_run.json", report.ToJson().Pretty() + "\n");
+  write(pipeline.report, RunReportMarkdown(pipeline, report, pipeline.report));
+}
+
+}  // namespace ct2dem::pipeline
