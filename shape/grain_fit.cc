@@ -289,6 +289,14 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   // Scalar field, > 0 inside, < 0 outside, surface at 0.
   Field field{nx, ny, nz, std::vector<float>(n)};
   if (!box.gray.empty()) {
+    for (size_t k = 0; k < n; ++k) {
+      if (!std::isfinite(box.gray[k])) {
+        const int64_t x = static_cast<int64_t>(k) % nx, y = (static_cast<int64_t>(k) / nx) % ny,
+                      z = static_cast<int64_t>(k) / (nx * ny);
+        Bad(id, fmt::format("/gray is {} at voxel ({}, {}, {})", box.gray[k], x + box.offset[0],
+                            y + box.offset[1], z + box.offset[2]));
+      }
+    }
     const double sign = box.solid_is_bright ? 1.0 : -1.0;
     const double mean = gray_sum / static_cast<double>(pts.size());
     const double contrast = sign * (mean - box.threshold);
@@ -298,12 +306,6 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
     }
     for (size_t k = 0; k < n; ++k) {
       const float g = box.gray[k];
-      if (std::isnan(g)) {
-        const int64_t x = static_cast<int64_t>(k) % nx, y = (static_cast<int64_t>(k) / nx) % ny,
-                      z = static_cast<int64_t>(k) / (nx * ny);
-        Bad(id, fmt::format("/gray is NaN at voxel ({}, {}, {})", x + box.offset[0],
-                            y + box.offset[1], z + box.offset[2]));
-      }
       const uint32_t l = box.labels[k];
       field.v[k] = (l == 0 || l == id)
                        ? static_cast<float>(0.5 * sign * (g - box.threshold) / contrast)

@@ -18,7 +18,8 @@ std::vector<double> RandomGrainCoefficients(int degree, double radius, double am
   std::normal_distribution<double> n(0, 1);
   std::vector<double> c(static_cast<size_t>(sh::CoefficientCount(degree)), 0.0);
   c[0] = radius * 2 * std::sqrt(std::numbers::pi);
-  for (int l = 1; l <= degree; ++l) {
+  // No l = 1 terms: they translate the surface, moving the solid's centroid off the centre.
+  for (int l = 2; l <= degree; ++l) {
     for (int m = -l; m <= l; ++m) {
       c[static_cast<size_t>(sh::Index(l, m))] = c[0] * amplitude * n(rng) / (l * l);
     }

@@ -20,7 +20,7 @@ struct SyntheticGrain {
 };
 
 /// SH coefficients (in voxels) of a smooth random grain: mean radius `radius`, relative
-/// perturbation amplitude decaying like l^-2, degree ≤ `degree`.
+/// perturbation amplitude decaying like l^-2 for 2 ≤ l ≤ `degree` (no l = 1 translation).
 std::vector<double> RandomGrainCoefficients(int degree, double radius, double amplitude,
                                             uint64_t seed);
 

@@ -1,0 +1,224 @@
+#include "shape/cli.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <numbers>
+
+#include "core/cli.h"
+#include "core/h5.h"
+#include "core/provenance.h"
+#include "core/shapes_schema.h"
+#include "tests/shape/shape_test_util.h"
+#include "tests/support/test_support.h"
+
+namespace ct2dem::shape {
+namespace {
+
+using ::ct2dem::testing::CallWithArgs;
+using ::ct2dem::testing::ListFiles;
+using ::ct2dem::testing::TempDir;
+using testing::SyntheticGrain;
+
+constexpr double kVoxel = 2e-5;
+
+int RunCli(std::vector<std::string> args) {
+  args.insert(args.begin(), "ct2dem-shape");
+  args.push_back("--progress=none");
+  args.push_back("-q");
+  return CallWithArgs([](int argc, char** argv) { return RunMain("shape", argc, argv, RunShape); },
+                      args);
+}
+
+// Three grains of radius ~12 voxels in a 40 x 40 x 88 volume; grain 3 (centre z = 78) is cut by
+// the last slice, so it touches the border. Optional small grain 4 (radius 3 voxels, too small for
+// degree 20).
+struct Fixture {
+  std::array<uint64_t, 3> shape{88, 40, 40};
+  std::vector<uint32_t> labels;
+  std::vector<float> gray;
+  explicit Fixture(bool small_grain = false) {
+    std::vector<SyntheticGrain> g(3);
+    for (int i = 0; i < 3; ++i) {
+      g[static_cast<size_t>(i)].id = static_cast<uint32_t>(i + 1);
+      g[static_cast<size_t>(i)].coefficients =
+          testing::RandomGrainCoefficients(6, 12.0, 0.1, static_cast<uint64_t>(10 + i));
+    }
+    g[0].centre = {19.5, 19.5, 20.0};
+    g[1].centre = {19.5, 19.5, 50.0};
+    g[2].centre = {19.5, 19.5, 78.0};
+    if (small_grain) {
+      SyntheticGrain s;
+      s.id = 4;
+      s.coefficients = {3.0 * 2 * std::sqrt(std::numbers::pi)};
+      s.centre = {5, 5, 35};
+      g.push_back(s);
+    }
+    labels = testing::Rasterize(shape, g, &gray);
+  }
+  void Write(const std::filesystem::path& p, bool with_gray = true) const {
+    testing::WriteLabels(p, shape, labels, kVoxel, with_gray ? &gray : nullptr);
+  }
+};
+
+TEST(ShapeCli, EndToEndWritesShapesVtpAndStl) {
+  TempDir dir;
+  Fixture fx;
+  fx.Write(dir / "labels.h5");
+  ASSERT_EQ(RunCli({(dir / "labels.h5").string(), "-o", (dir / "shapes.h5").string(), "--vtp",
+                    (dir / "all.vtp").string(), "--stl-grain", "2", "--stl",
+                    (dir / "g2.stl").string(), "--fingerprint", "abc"}),
+            0);
+  h5::File f = OpenShapesFile(dir / "shapes.h5");
+  const ProvenanceInfo info = ReadProvenance(f);
+  EXPECT_EQ(info.fingerprint, "abc");
+  EXPECT_NE(info.options.find("\"degree\":20"), std::string::npos);
+  const auto shapes = ReadShapes(f);
+  ASSERT_EQ(shapes.size(), 2u);  // grain 3 is on the border
+  EXPECT_EQ(shapes[0].id, 1u);
+  EXPECT_EQ(shapes[1].id, 2u);
+  for (const ShapeRecord& s : shapes) {
+    EXPECT_EQ(s.degree, 20);
+    EXPECT_EQ(s.mesh.vertices.size(), 2562u);
+    EXPECT_EQ(s.mesh.faces.size(), 5120u);
+    EXPECT_TRUE(s.star_shaped);
+    const double v = 4.0 / 3 * std::numbers::pi * std::pow(12 * kVoxel, 3);
+    EXPECT_NEAR(s.volume / v, 1.0, 0.1);  // radius 12 perturbed by ~10 %
+    EXPECT_NEAR(s.equivalent_diameter, std::cbrt(6 * s.volume / std::numbers::pi), 1e-15);
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir / "all.vtp"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "g2.stl"));
+  EXPECT_EQ(std::filesystem::file_size(dir / "g2.stl"), 84u + 50u * 5120u);
+
+  // The exported STL (world coordinates) fits back through the least-squares path.
+  ASSERT_EQ(
+      RunCli({(dir / "g2.stl").string(), "-o", (dir / "from_stl.h5").string(), "--degree", "12"}),
+      0);
+  h5::File g = OpenShapesFile(dir / "from_stl.h5");
+  const auto back = ReadShapes(g);
+  ASSERT_EQ(back.size(), 1u);
+  EXPECT_NEAR(back[0].volume / shapes[1].volume, 1.0, 0.01);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_NEAR(back[0].centroid[static_cast<size_t>(a)],
+                shapes[1].centroid[static_cast<size_t>(a)], 0.2 * kVoxel);
+  }
+}
+
+TEST(ShapeCli, SelectionShardAndBorder) {
+  TempDir dir;
+  Fixture fx;
+  fx.Write(dir / "labels.h5", false);
+  const std::string in = (dir / "labels.h5").string();
+  auto ids = [&](const std::string& name) {
+    h5::File f = OpenShapesFile(dir / name);
+    std::vector<uint32_t> out;
+    for (const auto& s : ReadShapes(f)) out.push_back(s.id);
+    return out;
+  };
+  ASSERT_EQ(RunCli({in, "-o", (dir / "a.h5").string()}), 0);
+  EXPECT_EQ(ids("a.h5"), (std::vector<uint32_t>{1, 2}));
+  ASSERT_EQ(RunCli({in, "-o", (dir / "b.h5").string(), "--keep-border"}), 0);
+  EXPECT_EQ(ids("b.h5"), (std::vector<uint32_t>{1, 2, 3}));
+  ASSERT_EQ(RunCli({in, "-o", (dir / "c.h5").string(), "--keep-border", "--grains", "3,1"}), 0);
+  EXPECT_EQ(ids("c.h5"), (std::vector<uint32_t>{1, 3}));
+  ASSERT_EQ(RunCli({in, "-o", (dir / "d.h5").string(), "--keep-border", "--shard", "1/2"}), 0);
+  EXPECT_EQ(ids("d.h5"), (std::vector<uint32_t>{2}));
+  ASSERT_EQ(RunCli({in, "-o", (dir / "e.h5").string(), "--target-error", "0.5", "--max-degree",
+                    "16", "--mesh-level", "2", "--threads", "2"}),
+            0);
+  h5::File f = OpenShapesFile(dir / "e.h5");
+  for (const auto& s : ReadShapes(f)) {
+    EXPECT_LE(s.degree, 16);
+    EXPECT_LE(s.fit_rms, 0.5 * kVoxel);
+    EXPECT_EQ(s.mesh.faces.size(), 320u);
+  }
+}
+
+// Same output for 1 and 2 threads (grains are independent; no reductions across grains).
+TEST(ShapeCli, DeterministicAcrossThreadCounts) {
+  TempDir dir;
+  Fixture fx;
+  fx.Write(dir / "labels.h5");
+  const std::string in = (dir / "labels.h5").string();
+  ASSERT_EQ(RunCli({in, "-o", (dir / "t1.h5").string(), "--threads", "1"}), 0);
+  ASSERT_EQ(RunCli({in, "-o", (dir / "t2.h5").string(), "--threads", "2"}), 0);
+  h5::File a = OpenShapesFile(dir / "t1.h5"), b = OpenShapesFile(dir / "t2.h5");
+  const auto sa = ReadShapes(a), sb = ReadShapes(b);
+  ASSERT_EQ(sa.size(), sb.size());
+  for (size_t i = 0; i < sa.size(); ++i) {
+    EXPECT_EQ(sa[i].coefficients, sb[i].coefficients);
+    EXPECT_EQ(sa[i].mesh.vertices, sb[i].mesh.vertices);
+    EXPECT_EQ(sa[i].roundness, sb[i].roundness);
+  }
+}
+
+TEST(ShapeCli, BadInputExitsWithoutOutput) {
+  TempDir dir;
+  Fixture fx(true);
+  fx.Write(dir / "labels.h5");
+  const std::string in = (dir / "labels.h5").string();
+  const std::string out = (dir / "out.h5").string();
+  auto no_output = [&] {
+    for (const std::string& name : ListFiles(dir.path())) {
+      EXPECT_TRUE(name == "labels.h5" || name == "shapes.h5" || name == "open.stl" ||
+                  name == "notes.txt")
+          << "left behind: " << name;
+    }
+  };
+  EXPECT_EQ(RunCli({(dir / "missing.h5").string(), "-o", out}), 2);
+  no_output();
+  // Grain 4 is too small for degree 20.
+  EXPECT_EQ(RunCli({in, "-o", out}), 2);
+  no_output();
+  EXPECT_EQ(RunCli({in, "-o", out, "--grains", "99"}), 2);
+  no_output();
+  EXPECT_EQ(RunCli({in, "-o", out, "--degree", "-3"}), 2);
+  EXPECT_EQ(RunCli({in, "-o", out, "--shard", "2/2"}), 2);
+  EXPECT_EQ(RunCli({in, "-o", out, "--grains", "1", "--stl-grain", "2", "--stl",
+                    (dir / "x.stl").string()}),
+            2);
+  no_output();
+  // A ct2dem file of another schema: schema error (exit 3, DESIGN.md).
+  ASSERT_EQ(RunCli({in, "-o", (dir / "shapes.h5").string(), "--grains", "1"}), 0);
+  EXPECT_EQ(RunCli({(dir / "shapes.h5").string(), "-o", out}), 3);
+  no_output();
+  {
+    std::ofstream txt(dir / "notes.txt");
+    txt << "not hdf5\n";
+  }
+  EXPECT_NE(RunCli({(dir / "notes.txt").string(), "-o", out}), 0);
+  no_output();
+  // --skip-bad reports grain 4 and fits the rest (grain 3 is on the border).
+  ASSERT_EQ(RunCli({in, "-o", out, "--skip-bad"}), 0);
+  {
+    h5::File f = OpenShapesFile(out);
+    EXPECT_EQ(ReadShapes(f).size(), 2u);
+  }
+  std::filesystem::remove(out);
+  // NaN in /gray.
+  auto gray = fx.gray;
+  gray[(20 * 40 + 19) * 40 + 19] = NAN;
+  testing::WriteLabels(dir / "labels.h5", fx.shape, fx.labels, kVoxel, &gray);
+  EXPECT_EQ(RunCli({in, "-o", out, "--grains", "1"}), 2);
+  no_output();
+  // A mesh file that is not closed.
+  {
+    std::ofstream stl(dir / "open.stl");
+    stl << "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\n"
+           "endloop\nendfacet\nendsolid x\n";
+  }
+  EXPECT_EQ(RunCli({(dir / "open.stl").string(), "-o", out}), 2);
+  no_output();
+}
+
+TEST(ShapeCli, ExecutableRuns) {
+  if (::ct2dem::testing::BinDir().empty()) GTEST_SKIP() << "CT2DEM_BIN_DIR not set (run via ctest)";
+  const auto r = ::ct2dem::testing::RunCommand(
+      (::ct2dem::testing::BinDir() / "ct2dem-shape").string() + " --help");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("--target-error"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace ct2dem::shape

@@ -1,0 +1,254 @@
+#include "shape/grain_fit.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "core/error.h"
+#include "core/sh_basis.h"
+#include "shape/mesh.h"
+#include "tests/shape/shape_test_util.h"
+
+namespace ct2dem::shape {
+namespace {
+
+using testing::Rasterize;
+using testing::SyntheticGrain;
+
+constexpr double kVoxel = 1e-5;
+
+// Rotation about a unit axis by an angle (row-major).
+std::array<double, 9> Rotation(std::array<double, 3> axis, double angle) {
+  const double n = std::sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]);
+  for (double& a : axis) a /= n;
+  const double c = std::cos(angle), s = std::sin(angle), t = 1 - c;
+  const auto [x, y, z] = axis;
+  return {t * x * x + c,     t * x * y - s * z, t * x * z + s * y, t * x * y + s * z, t * y * y + c,
+          t * y * z - s * x, t * x * z - s * y, t * y * z + s * x, t * z * z + c};
+}
+
+GrainBox BoxOf(const std::array<uint64_t, 3>& shape, const std::vector<uint32_t>& labels,
+               uint32_t id, const std::vector<float>* gray = nullptr) {
+  GrainBox b;
+  b.id = id;
+  b.size = {static_cast<int64_t>(shape[2]), static_cast<int64_t>(shape[1]),
+            static_cast<int64_t>(shape[0])};
+  b.labels = labels;
+  if (gray) b.gray = *gray;
+  b.threshold = 0.5;
+  b.voxel_size = {kVoxel, kVoxel, kVoxel};
+  return b;
+}
+
+struct Truth {
+  double volume, area, sphericity;
+};
+
+Truth TruthOf(const std::vector<double>& c) {
+  const int degree = static_cast<int>(std::lround(std::sqrt(c.size()))) - 1;
+  const auto m = sh::MeasureSurface(degree, c);
+  const double v = m.volume * std::pow(kVoxel, 3), a = m.area * kVoxel * kVoxel;
+  return {v, a, std::cbrt(36 * std::numbers::pi * v * v) / a};
+}
+
+// Voxelised SH grains ≥ 30 voxels across (radius 17 voxels, perturbed to degree 8, rotated):
+// the bounds, volume error ≤ 1 % and sphericity error ≤ 0.02, with the smoothed mask
+// and with grey values. Voxelisation noise on a 34-voxel grain is ~0.1 voxel RMS in r, i.e.
+// ~0.3 % in volume; the Gaussian's curvature shift σ²/R ≈ 0.04 voxel adds ~0.7 % for the mask.
+TEST(FitGrain, VoxelisedShGrainsMatchTruth) {
+  const std::array<uint64_t, 3> shape{48, 48, 48};
+  for (uint64_t seed : {1u, 2u, 3u}) {
+    SyntheticGrain g;
+    g.id = 5;
+    g.coefficients = testing::RandomGrainCoefficients(8, 17.0, 0.12, seed);
+    g.centre = {23.6, 24.1, 23.9};
+    g.rotation =
+        Rotation({1.0, 2.0, 0.5 * static_cast<double>(seed)}, 0.7 * static_cast<double>(seed));
+    std::vector<float> gray;
+    const auto labels = Rasterize(shape, {g}, &gray);
+    const Truth truth = TruthOf(g.coefficients);
+    TransformCache cache;
+    FitOptions opt;
+    for (bool use_gray : {false, true}) {
+      const GrainFit f = FitGrain(BoxOf(shape, labels, 5, use_gray ? &gray : nullptr), opt, cache);
+      const ShapeRecord& r = f.record;
+      SCOPED_TRACE(::testing::Message() << "seed " << seed << (use_gray ? " gray" : " mask"));
+      EXPECT_TRUE(r.star_shaped);
+      EXPECT_EQ(r.degree, 20);
+      EXPECT_NEAR(r.volume / truth.volume, 1.0, 0.01);
+      EXPECT_NEAR(r.sphericity, truth.sphericity, 0.02);
+      EXPECT_LT(r.fit_rms / kVoxel, 0.3);
+      // Centroid within 0.6 voxel of the SH expansion centre (no l = 1 terms, so the solid's
+      // centroid differs from it only at second order in the perturbation).
+      for (int a = 0; a < 3; ++a) {
+        EXPECT_NEAR(r.centroid[static_cast<size_t>(a)] / kVoxel, g.centre[static_cast<size_t>(a)],
+                    0.6);
+      }
+      EXPECT_GE(r.principal_lengths[0], r.principal_lengths[1]);
+      EXPECT_GE(r.principal_lengths[1], r.principal_lengths[2]);
+      EXPECT_GT(r.convexity, 0.9);
+      EXPECT_LE(r.convexity, 1.0);
+      EXPECT_GT(r.roundness, 0.0);
+      EXPECT_LE(r.roundness, 1.0);
+      const MeshCheck check = CheckMesh(r.mesh, false);
+      EXPECT_TRUE(check.ok()) << check.problem;
+      EXPECT_NEAR(check.volume / r.volume, 1.0, 0.01);
+    }
+  }
+}
+
+// The rotation is right-handed, orthonormal, longest axis first; for a prolate ellipsoid along
+// world y the first axis is ±y.
+TEST(FitGrain, PrincipalFrameOfEllipsoid) {
+  const std::array<uint64_t, 3> shape{40, 56, 40};
+  std::vector<uint32_t> labels(shape[0] * shape[1] * shape[2], 0);
+  for (uint64_t z = 0; z < shape[0]; ++z)
+    for (uint64_t y = 0; y < shape[1]; ++y)
+      for (uint64_t x = 0; x < shape[2]; ++x) {
+        const double dx = (x - 19.5) / 12.0, dy = (y - 27.5) / 22.0, dz = (z - 19.5) / 15.0;
+        if (dx * dx + dy * dy + dz * dz <= 1) labels[(z * shape[1] + y) * shape[2] + x] = 3;
+      }
+  TransformCache cache;
+  const GrainFit f = FitGrain(BoxOf(shape, labels, 3), FitOptions{}, cache);
+  const auto& R = f.record.rotation;
+  EXPECT_NEAR(std::abs(R[3]), 1.0, 1e-6);  // column 0 = ±y
+  EXPECT_NEAR(std::abs(R[7]), 1.0, 1e-6);  // column 1 = ±z (15 > 12)
+  const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+                     R[2] * (R[3] * R[7] - R[4] * R[6]);
+  EXPECT_NEAR(det, 1.0, 1e-12);
+  // Principal lengths ≈ 44, 30, 24 voxels (voxelisation and the smoothing: ±1 voxel).
+  EXPECT_NEAR(f.record.principal_lengths[0] / kVoxel, 44, 1.0);
+  EXPECT_NEAR(f.record.principal_lengths[1] / kVoxel, 30, 1.0);
+  EXPECT_NEAR(f.record.principal_lengths[2] / kVoxel, 24, 1.0);
+  EXPECT_NEAR(f.record.elongation, 30.0 / 44, 0.03);
+  EXPECT_NEAR(f.record.flatness, 24.0 / 30, 0.04);
+}
+
+// A cup: a ball with a deep conical pocket reaching past the centroid's shell. Rays into the
+// pocket cross the surface more than once.
+TEST(FitGrain, DetectsNonStarShape) {
+  const std::array<uint64_t, 3> shape{44, 44, 44};
+  std::vector<uint32_t> labels(shape[0] * shape[1] * shape[2], 0);
+  for (uint64_t z = 0; z < shape[0]; ++z)
+    for (uint64_t y = 0; y < shape[1]; ++y)
+      for (uint64_t x = 0; x < shape[2]; ++x) {
+        const double dx = x - 21.5, dy = y - 21.5, dz = z - 21.5;
+        const bool ball = dx * dx + dy * dy + dz * dz <= 18 * 18;
+        // A slot from the +x side, 6 voxels wide in y, reaching x > 6 (past the centre's
+        // neighbourhood but not through it).
+        const bool slot = dx > 6 && std::abs(dy) < 3 && std::abs(dz) < 12;
+        // A pocket whose rim overhangs: a cavity at dx ∈ [9, 15], open by the slot.
+        const bool cavity = dx > 9 && dx < 15 && dy * dy + dz * dz < 11 * 11;
+        if (ball && !slot && !cavity) labels[(z * shape[1] + y) * shape[2] + x] = 9;
+      }
+  TransformCache cache;
+  const GrainFit f = FitGrain(BoxOf(shape, labels, 9), FitOptions{}, cache);
+  EXPECT_FALSE(f.record.star_shaped);
+  EXPECT_GT(f.info.multi_crossing_rays, 0);
+  // Fallback to the outermost crossing fills the cavity: the SH volume exceeds the voxels'.
+  EXPECT_GT(f.info.volume_vs_voxels, 0.005);
+}
+
+TEST(FitGrain, RejectsBadGrains) {
+  TransformCache cache;
+  FitOptions opt;
+  // Too small for degree 20: a ball of radius 4 voxels (~270 voxels).
+  {
+    const std::array<uint64_t, 3> shape{16, 16, 16};
+    SyntheticGrain g;
+    g.coefficients = {4.0 * 2 * std::sqrt(std::numbers::pi)};
+    g.centre = {7.5, 7.5, 7.5};
+    const auto labels = Rasterize(shape, {g});
+    try {
+      FitGrain(BoxOf(shape, labels, 1), opt, cache);
+      ADD_FAILURE() << "no error";
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("too few for SH degree 20"), std::string::npos)
+          << e.what();
+    }
+    FitOptions low = opt;
+    low.degree = 4;
+    EXPECT_NO_THROW(FitGrain(BoxOf(shape, labels, 1), low, cache));
+  }
+  // Flat plate 40 x 40 x 2 and needle 40 x 2 x 2.
+  for (int needle = 0; needle < 2; ++needle) {
+    const std::array<uint64_t, 3> shape{12, 48, 48};
+    std::vector<uint32_t> labels(shape[0] * shape[1] * shape[2], 0);
+    for (uint64_t z = 5; z < 7; ++z)
+      for (uint64_t y = 4; y < (needle ? 6u : 44u); ++y)
+        for (uint64_t x = 4; x < 44; ++x) labels[(z * shape[1] + y) * shape[2] + x] = 2;
+    try {
+      FitGrain(BoxOf(shape, labels, 2), opt, cache);
+      ADD_FAILURE() << "no error";
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find(needle ? "needle" : "flat"), std::string::npos)
+          << e.what();
+      EXPECT_EQ(std::string(e.what()).rfind("shape: grain 2: ", 0), 0u) << e.what();
+    }
+  }
+  // NaN in the grey values; a grain absent from its box.
+  {
+    const std::array<uint64_t, 3> shape{40, 40, 40};
+    SyntheticGrain g;
+    g.coefficients = {15.0 * 2 * std::sqrt(std::numbers::pi)};
+    g.centre = {19.5, 19.5, 19.5};
+    std::vector<float> gray;
+    const auto labels = Rasterize(shape, {g}, &gray);
+    gray[gray.size() / 2 + 3] = NAN;
+    EXPECT_THROW(FitGrain(BoxOf(shape, labels, 1, &gray), opt, cache), InvalidArgument);
+    EXPECT_THROW(FitGrain(BoxOf(shape, labels, 4), opt, cache), InvalidArgument);
+  }
+}
+
+// With --target-error the degree is the smallest meeting the target: a sphere needs L ≤ 2,
+// a rough grain more; the reported RMS is below the target.
+TEST(FitGrain, TargetErrorPicksDegree) {
+  const std::array<uint64_t, 3> shape{48, 48, 48};
+  SyntheticGrain g;
+  g.coefficients = testing::RandomGrainCoefficients(10, 17.0, 0.15, 7);
+  g.centre = {23.5, 23.5, 23.5};
+  std::vector<float> gray;
+  const auto labels = Rasterize(shape, {g}, &gray);
+  TransformCache cache;
+  FitOptions opt;
+  opt.target_error = 0.3;
+  opt.max_degree = 30;
+  const GrainFit f = FitGrain(BoxOf(shape, labels, 1, &gray), opt, cache);
+  EXPECT_GT(f.record.degree, 3);
+  EXPECT_LT(f.record.degree, 30);
+  EXPECT_LE(f.record.fit_rms / kVoxel, 0.3);
+  EXPECT_EQ(f.record.coefficients.size(),
+            static_cast<size_t>(sh::CoefficientCount(f.record.degree)));
+}
+
+TEST(FitMesh, LeastSquaresOnClosedMeshAndRejectsOpenOne) {
+  // An ellipsoid mesh (level-4 icosphere scaled), shifted and rotated in world coordinates.
+  TriangleMesh m = Icosphere(4);
+  const auto R = Rotation({0.3, 1.0, 0.2}, 0.9);
+  for (auto& v : m.vertices) {
+    const std::array<double, 3> p{3e-4 * v[0], 2e-4 * v[1], 1.5e-4 * v[2]};
+    for (int a = 0; a < 3; ++a) {
+      v[static_cast<size_t>(a)] = 1e-3 * (a + 1) + R[static_cast<size_t>(3 * a)] * p[0] +
+                                  R[static_cast<size_t>(3 * a + 1)] * p[1] +
+                                  R[static_cast<size_t>(3 * a + 2)] * p[2];
+    }
+  }
+  TransformCache cache;
+  FitOptions opt;
+  opt.degree = 12;
+  const GrainFit f = FitMesh(m, 1, opt, 1e-7, cache);
+  EXPECT_TRUE(f.record.star_shaped);
+  const double v = 4.0 / 3 * std::numbers::pi * 3e-4 * 2e-4 * 1.5e-4;
+  // The input mesh (inscribed polyhedron) has −0.3 % volume; the SH fit through its vertices
+  // bulges between them, so ±1 %.
+  EXPECT_NEAR(f.record.volume / v, 1.0, 0.01);
+  EXPECT_NEAR(f.record.centroid[0], 1e-3, 1e-7);
+  EXPECT_NEAR(f.record.principal_lengths[0], 6e-4, 6e-6);
+  EXPECT_NEAR(f.record.principal_lengths[2], 3e-4, 6e-6);
+  m.faces.pop_back();
+  EXPECT_THROW(FitMesh(m, 1, opt, 1e-7, cache), InvalidArgument);
+}
+
+}  // namespace
+}  // namespace ct2dem::shape
