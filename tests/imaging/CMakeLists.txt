@@ -2,3 +2,7 @@ if(TARGET ct2dem_phantom AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/phantom/CMakeLis
   add_subdirectory(phantom)
 endif()
 # Imaging tests follow (owned by the imaging work).
+ct2dem_add_test(NAME imaging_tests
+  SOURCES passes_test.cc cli_test.cc
+  LIBS ct2dem_imaging opencv_core opencv_imgcodecs
+  LABELS unit)

@@ -1,0 +1,90 @@
+#pragma once
+/// @file The imaging pipeline: denoise → threshold → fill holes → remove specks → distance map →
+/// h-maxima marker watershed → optional merge → drop small grains → relabel → grain table.
+/// Working memory: the input, plus 8 bytes per voxel (uint32 labels + float distance map; the
+/// float grey volume exists only until the threshold, before the distance map).
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/json.h"
+#include "core/labels_schema.h"
+#include "core/progress.h"
+#include "imaging/passes.h"
+#include "imaging/reader.h"
+
+namespace ct2dem::imaging {
+
+/// Options of the segmentation passes; defaults work on real sand scans.
+struct SegmentOptions {
+  std::array<double, 3> voxel_size{1.0, 1.0, 1.0};  ///< metres (x, y, z), > 0
+  std::string denoise = "gaussian";                 ///< gaussian | median (3×3×3) | none
+  double sigma = 1.0;               ///< Gaussian sigma, in voxels (of the smallest voxel size)
+  std::optional<double> threshold;  ///< grey value of the solid/pore boundary; unset = Otsu
+  std::string solid = "bright";     ///< bright | dark: which side of the threshold is solid
+  bool fill_holes = true;           ///< fill pores enclosed in the solid (3-D)
+  uint64_t min_speck = 27;          ///< remove solid components below this many voxels (0 = off)
+  std::string fov = "auto";         ///< auto | none | cx,cy,r (pixels of the original slices)
+  double h = 2.0;                   ///< h of the h-maxima markers, voxels
+  int connectivity = 6;             ///< 6 or 26: solid connectivity (watershed, specks)
+  double merge_ratio = 0.0;         ///< merge pairs with contact/smaller surface > ratio; 0 = off
+  uint64_t min_voxels = 50;         ///< drop grains with fewer voxels
+
+  /// Throws InvalidArgument naming the option and value.
+  void Validate() const;
+  /// The options as JSON (for provenance).
+  Json ToJson() const;
+};
+
+/// Time of one pass.
+struct PassTime {
+  std::string name;
+  double seconds = 0;
+};
+
+/// Everything the pipeline produces.
+struct SegmentResult {
+  VolumeGeometry geometry;          ///< of the (cropped) volume
+  std::vector<uint32_t> labels;     ///< z, y, x; 0 = background, 1..N grains
+  std::vector<GrainRecord> grains;  ///< one per label, id = label
+  bool binary_input = false;        ///< input was {0,1} or {0,255}: threshold skipped
+  float threshold = 0;              ///< grey threshold used
+  bool solid_is_bright = true;
+  FieldOfView fov;              ///< in voxels of the cropped volume (r = 0: none)
+  double solid_fraction = 0;    ///< after threshold, of the voxels inside the FOV
+  uint64_t holes_filled = 0;    ///< voxels
+  uint64_t specks_removed = 0;  ///< components
+  uint64_t maxima = 0;          ///< regional maxima of the distance map
+  uint64_t markers = 0;         ///< h-maxima markers = grains found by the watershed
+  uint64_t merged = 0;          ///< merges of over-segmented pairs
+  uint64_t dropped = 0;         ///< grains under --min-voxels
+  uint64_t on_border = 0;       ///< grains touching the volume or FOV border
+  std::vector<PassTime> timings;
+
+  /// The summary (counts, threshold, timings) as JSON.
+  Json Summary() const;
+};
+
+/// Called with the filtered grey volume, its threshold and polarity, before it is freed.
+using GrayCallback =
+    std::function<void(const std::vector<float>& gray, float threshold, bool solid_is_bright)>;
+
+/// Runs the pipeline on `input` (consumed, freed as soon as possible). Throws InvalidArgument
+/// (exit 2) when the volume is uniform, all background or all solid, or no grain is left.
+SegmentResult Segment(InputVolume input, const SegmentOptions& options, ProgressMode mode,
+                      const GrayCallback& gray = {});
+
+/// True if every voxel is 0 or 1, or every voxel is 0 or 255 (both values present or not).
+bool IsBinary(const InputVolume& input);
+
+/// Finds the reconstructed circle of a CT stack: the image corners hold one constant fill value
+/// (over all slices) well below the typical content; the circle is fitted (Kåsa least squares) to
+/// the boundary of the region connected to the image edge that stays at the fill value, then
+/// shrunk by one voxel. Returns r = 0 when there is no such region.
+FieldOfView DetectFieldOfView(const InputVolume& input);
+
+}  // namespace ct2dem::imaging
