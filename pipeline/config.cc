@@ -197,8 +197,12 @@ class Loader {
       int line = static_cast<int>(key.source().begin.line);
       if (key.str() == "report") {
         p_.report = Resolve(String(node, "pipeline.report"));
+      } else if (key.str() == "state") {
+        fs::path report_default = p_.state_dir / "report.md";
+        p_.state_dir = Resolve(String(node, "pipeline.state"));
+        if (p_.report == report_default) p_.report = p_.state_dir / "report.md";
       } else {
-        Fail(line, fmt::format("unknown key 'pipeline.{}' (known: report)", key.str()));
+        Fail(line, fmt::format("unknown key 'pipeline.{}' (known: report, state)", key.str()));
       }
     }
   }

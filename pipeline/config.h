@@ -6,6 +6,7 @@
 /// ```toml
 /// [pipeline]
 /// report = "out/report.md"          # optional, relative to this file
+/// state = "out/.ct2dem"             # optional: state, logs and shards (default .ct2dem here)
 ///
 /// [jobs.imaging]
 /// stage = "imaging"                 # phantom | imaging | shape | packing | dem

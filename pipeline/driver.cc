@@ -223,6 +223,7 @@ struct Prepared {
   std::string fingerprint;
   bool stale = false;
   std::vector<std::string> reasons;
+  std::string note;  ///< e.g. grains of the selection the input does not have
 };
 
 struct Running {
@@ -241,11 +242,11 @@ std::string InputLabel(const InputSpec& in, size_t k) {
 
 class Runner {
  public:
-  Runner(const Pipeline& p, const DriverOptions& o)
+  Runner(const Pipeline& p, const DriverOptions& o, bool status_only)
       : p_(p), o_(o), demand_(DemandedGrains(p)), state_(State::Load(p.state_dir / "state.json")) {
     bin_dir_ = o.bin_dir.empty() ? DefaultBinDir() : fs::absolute(o.bin_dir);
     SelectJobs();
-    Validate();
+    if (!status_only) Validate();
   }
 
   RunReport Execute(bool status_only) {
@@ -278,6 +279,12 @@ class Runner {
         try {
           prep = Prepare(i, upstream_stale);
         } catch (const Error& e) {
+          if (dry) {  // status goes on: the job cannot be up to date
+            out.action = "stale";
+            out.reasons.push_back(e.what());
+            done[i] = "stale";
+            continue;
+          }
           out.action = "failed";
           out.error = e.what();
           done[i] = "failed";
@@ -494,8 +501,9 @@ class Runner {
           (std::binary_search(have->begin(), have->end(), id) ? kept : dropped).push_back(id);
         }
         if (!dropped.empty()) {
-          LogWarning("{}: grains {} are not in {}; they are skipped", job.name,
-                     FormatGrainRanges(dropped), first.string());
+          p.note = fmt::format("grains {} are not in {} (skipped upstream); {} of {} kept",
+                               FormatGrainRanges(dropped), first.filename().string(),
+                               p.selection->size() - dropped.size(), p.selection->size());
         }
         if (kept.empty()) {
           throw InvalidArgument(fmt::format(
@@ -599,6 +607,7 @@ class Runner {
 
   std::optional<Running> Start(size_t i, Prepared prep, JobOutcome& out) {
     const Job& job = p_.jobs[i];
+    if (!prep.note.empty()) out.reasons.push_back(prep.note);
     fs::create_directories(out.log.parent_path());
     { std::ofstream truncate(out.log, std::ios::trunc); }
     std::error_code ec;
@@ -742,12 +751,12 @@ class Runner {
 
 RunReport RunPipelineJobs(const Pipeline& pipeline, const DriverOptions& options) {
   PipelineLock lock(pipeline.state_dir);
-  Runner runner(pipeline, options);
+  Runner runner(pipeline, options, false);
   return runner.Execute(false);
 }
 
 RunReport PipelineStatus(const Pipeline& pipeline, const DriverOptions& options) {
-  Runner runner(pipeline, options);
+  Runner runner(pipeline, options, true);
   return runner.Execute(true);
 }
 
