@@ -495,6 +495,44 @@ TEST_F(DriverTest, ForceDryRunGraphAndExport) {
   EXPECT_NE(text.find("--grains 3,17"), std::string::npos) << text;
 }
 
+TEST_F(DriverTest, MergeCommandJoinsShardFiles) {
+  WritePipeline({});
+  ASSERT_EQ(Run(), 0);
+  std::vector<std::string> parts;
+  for (int s = 0; s < 2; ++s) {
+    fs::path part = dir_ / fmt::format("part{}.h5", s);
+    testing::CommandResult r = testing::RunCommand(
+        fmt::format("{} {} -o {} --shard {}/2", (bin_ / "ct2dem-shape").string(),
+                    Out("labels.h5").string(), part.string(), s));
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    parts.push_back(part.string());
+  }
+  fs::path merged = dir_ / "merged.h5";
+  ASSERT_EQ(testing::CallWithArgs(
+                Ct2dem, {"ct2dem", "merge", "-o", merged.string(), parts[1], parts[0], "-q"}),
+            0);
+  h5::File f = OpenShapesFile(merged);
+  std::vector<uint32_t> ids = f.Read<uint32_t>("grains/id");
+  ASSERT_EQ(ids.size(), 30u);
+  EXPECT_TRUE(std::is_sorted(ids.begin(), ids.end()));
+  // Snakefile export with shards: one rule per shard and a merge rule.
+  Options o;
+  o.extra_jobs = "";
+  WritePipeline(o);
+  std::string text = ReadText(toml_);
+  text.replace(text.find("output = \"out/shapes.h5\""), 24,
+               "output = \"out/shapes.h5\"\nshards = 2");
+  WriteTextFile(toml_, text);
+  fs::path snake = dir_ / "Snakefile";
+  ASSERT_EQ(testing::CallWithArgs(Ct2dem, {"ct2dem", "export", toml_.string(), "--format",
+                                           "snakemake", "-o", snake.string()}),
+            0);
+  text = ReadText(snake);
+  EXPECT_NE(text.find("rule shape_shard1:"), std::string::npos) << text;
+  EXPECT_NE(text.find("--shard 1/2"), std::string::npos) << text;
+  EXPECT_NE(text.find(" merge -o "), std::string::npos) << text;
+}
+
 TEST(GrainSetTest, ParsesRangesAndFormats) {
   EXPECT_EQ(ParseGrainSet("3, 17,40-42,3", "x"), (GrainSet{3, 17, 40, 41, 42}));
   EXPECT_EQ(FormatGrainRanges({3, 17, 40, 41, 42}), "3,17,40-42");
