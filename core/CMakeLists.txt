@@ -11,6 +11,7 @@ add_library(ct2dem_core
   log.cc
   progress.cc
   provenance.cc
+  results_schema.cc
   sh_basis.cc
   shapes_schema.cc
   truth_schema.cc

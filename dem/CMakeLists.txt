@@ -5,8 +5,11 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/oedometer/CMakeLists.txt)
 endif()
 # The DEM engine (ct2dem_dem) and ct2dem-dem follow.
 add_library(ct2dem_dem
+  cli.cc
   contact.cc
+  crush.cc
   engine.cc
+  scene.cc
 )
 add_library(ct2dem::dem ALIAS ct2dem_dem)
 target_link_libraries(ct2dem_dem PUBLIC ct2dem_core PRIVATE ct2dem_vtkio tomlplusplus::tomlplusplus
@@ -15,3 +18,6 @@ if(TARGET ct2dem_plot)
   target_link_libraries(ct2dem_dem PRIVATE ct2dem_plot)
   target_compile_definitions(ct2dem_dem PRIVATE CT2DEM_DEM_HAVE_PLOT=1)
 endif()
+
+add_executable(ct2dem-dem main.cc)
+target_link_libraries(ct2dem-dem PRIVATE ct2dem_dem ct2dem_warnings)

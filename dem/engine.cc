@@ -393,7 +393,7 @@ void Engine::Initialize(uint64_t seed) {
   energy_in_ = e0.kinetic + e0.contact_strain + e0.bond_strain;
   initialized_ = true;
   SaveGood();
-  LogDebug("dem: {} balls, {} bonds, {} walls, critical step {:.4g} s, step {:.4g} s", n, nb,
+  LogDebug("{} balls, {} bonds, {} walls, critical step {:.4g} s, step {:.4g} s", n, nb,
            planes_.size() + cylinders_.size(), dt_crit_, dt_);
 }
 
@@ -435,18 +435,27 @@ void Engine::BuildNeighbors() {
       }
       rmax = std::max(rmax, r_[i]);
     }
+    if (!Finite(lo) || !Finite(hi)) {
+      // A diverged run reaches the list rebuild before the periodic check.
+      size_t bad = 0;
+      while (bad < n && Finite(x_[bad])) ++bad;
+      const int64_t bad_step = step_;
+      RestoreGood();
+      throw NumericalError(fmt::format(
+          "dem: step {}: ball {}: position is not finite (time step {:.4g} s, critical {:.4g} s); "
+          "state restored to step {}",
+          bad_step, bad < n ? id_[bad] : 0, dt_, dt_crit_, step_));
+    }
     double cell = 2 * rmax + skin_;
     std::array<int64_t, 3> dims{};
     for (;;) {
-      int64_t total = 1;
-      for (int k = 0; k < 3; ++k) {
-        dims[k] = static_cast<int64_t>((hi[k] - lo[k]) / cell) + 1;
-        total *= dims[k];
-      }
+      double total = 1;
+      for (int k = 0; k < 3; ++k) total *= std::floor((hi[k] - lo[k]) / cell) + 1;
       // Balls flung far away must not make the grid huge.
-      if (total <= static_cast<int64_t>(8 * n + 64)) break;
+      if (total <= static_cast<double>(8 * n + 64)) break;
       cell *= 1.5;
     }
+    for (int k = 0; k < 3; ++k) dims[k] = static_cast<int64_t>((hi[k] - lo[k]) / cell) + 1;
     const int64_t ncell = dims[0] * dims[1] * dims[2];
     std::vector<uint32_t> cell_of(n), start(ncell + 1, 0), sorted(n);
     for (size_t i = 0; i < n; ++i) {

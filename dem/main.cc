@@ -1,0 +1,4 @@
+#include "core/cli.h"
+#include "dem/cli.h"
+
+int main(int argc, char** argv) { return ct2dem::RunMain("dem", argc, argv, ct2dem::dem::RunDem); }
