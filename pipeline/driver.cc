@@ -635,6 +635,26 @@ class Runner {
           covered.insert(s.grains.begin(), s.grains.end());
         }
       }
+      // Shards finished after the driver itself was killed are on disk but not in the state:
+      // adopt those whose fingerprint matches the grains they hold.
+      fs::path shard_dir = p_.state_dir / "shards" / job.name;
+      if (!Forced(job) && fs::is_directory(shard_dir, ec)) {
+        for (const auto& e : fs::directory_iterator(shard_dir, ec)) {
+          std::string file = e.path().string();
+          if (e.path().extension() != ".h5" || e.path().filename().string().starts_with(".") ||
+              std::any_of(valid.begin(), valid.end(),
+                          [&](const ShardRecord& v) { return v.file == file; })) {
+            continue;
+          }
+          std::optional<GrainSet> ids = ReadGrainIds(e.path());
+          if (!ids) continue;
+          OutputCheck c = CheckOutput(e.path(), ExpectedSchema(job));
+          if (c.readable && c.fingerprint == Combine(prep.base, *ids)) {
+            valid.push_back(ShardRecord{file, *ids});
+            covered.insert(ids->begin(), ids->end());
+          }
+        }
+      }
       entry.second = valid;
       GrainSet missing;
       for (uint32_t id : *prep.selection) {

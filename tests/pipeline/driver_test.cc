@@ -408,9 +408,23 @@ TEST_F(DriverTest, GrowingSelectionComputesOnlyTheMissingGrains) {
   now = Starts(n);
   ASSERT_EQ(now.size(), 1u);
   EXPECT_EQ(now[0].first, "dem");
+  // Without the state file (e.g. the driver was killed before saving it), shards on disk are
+  // adopted by their fingerprints: growing the selection still computes only the new grain.
+  n += now.size();
+  fs::remove(dir_ / ".ct2dem" / "state.json");
+  Options more;
+  more.crush_grains = "[3, 9, 17]";
+  WritePipeline(more);
+  ASSERT_EQ(Run(), 0);
+  now = Starts(n);
+  ASSERT_EQ(now.size(), 3u);
+  EXPECT_EQ(now[0], Start("shape", "9"));
+  EXPECT_EQ(now[1], Start("packing", "9"));
+  WritePipeline({});
+  ASSERT_EQ(Run(), 0);
+  n = Starts().size();
   // A grain that is not in the labels is dropped with a warning, not passed on: the effective
   // selection is the previous one, so nothing runs.
-  n += now.size();
   Options extra;
   extra.crush_grains = "[3, 17, 99]";
   WritePipeline(extra);
