@@ -6,7 +6,7 @@
 #   ./setup.sh test     set up, build and run the test suite (what CI runs)
 # Safe to rerun: installed packages are skipped, the build is incremental.
 # Environment: BUILD_DIR (default build), CT2DEM_SANITIZE=1 for an ASan+UBSan build,
-# CT2DEM_JOBS (default: all cores).
+# CT2DEM_JOBS (default: all cores), CT2DEM_STAGES (default: all; e.g. "shape;packing").
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -35,8 +35,9 @@ fi
 build_dir="${BUILD_DIR:-build}"
 jobs="${CT2DEM_JOBS:-$(nproc)}"
 cmake_args=(-S . -B "$build_dir" -DCMAKE_BUILD_TYPE=Release)
-[ "${CT2DEM_SANITIZE:-0}" = 1 ] && cmake_args+=(-DCT2DEM_SANITIZE=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo)
-if [ ! -f "$build_dir/CMakeCache.txt" ] || [ "${CT2DEM_SANITIZE:-0}" = 1 ]; then
+[ "${CT2DEM_SANITIZE:-0}" = 1 ] && cmake_args+=(-DCT2DEM_SANITIZE=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCT2DEM_BUILD_BENCH=OFF)
+[ -n "${CT2DEM_STAGES+x}" ] && cmake_args+=("-DCT2DEM_STAGES=${CT2DEM_STAGES}")
+if [ ! -f "$build_dir/CMakeCache.txt" ] || [ "${CT2DEM_SANITIZE:-0}" = 1 ] || [ -n "${CT2DEM_STAGES+x}" ]; then
   cmake "${cmake_args[@]}" >/dev/null
 fi
 cmake --build "$build_dir" -j "$jobs"

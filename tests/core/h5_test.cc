@@ -50,8 +50,12 @@ TYPED_TEST(H5RoundTrip, EveryShapeAndAttributeSurvives) {
     EXPECT_EQ(dims, shapes[s]);
     ASSERT_EQ(data.size(), h5::ElementCount(shapes[s]));
     for (size_t i = 2; i < data.size(); ++i) EXPECT_EQ(data[i], static_cast<T>(i * 3 + s));
-    if (!data.empty()) EXPECT_EQ(data[0], std::numeric_limits<T>::max());
-    if (data.size() > 1) EXPECT_EQ(data[1], std::numeric_limits<T>::lowest());
+    if (!data.empty()) {
+      EXPECT_EQ(data[0], std::numeric_limits<T>::max());
+    }
+    if (data.size() > 1) {
+      EXPECT_EQ(data[1], std::numeric_limits<T>::lowest());
+    }
     EXPECT_EQ(f.OpenDataset("g/d" + std::to_string(s)).type(), h5::TypeOf<T>());
   }
   EXPECT_EQ(f.Get<T>("scalar"), std::numeric_limits<T>::max());
