@@ -1,5 +1,10 @@
 # Tests of the oedometer analysis, sample assembly and scene (small and fast).
+set(oedometer_test_sources analysis_test.cc assembly_test.cc)
+# The scene tests need the DEM engine (see dem/oedometer/CMakeLists.txt).
+if(EXISTS ${CMAKE_SOURCE_DIR}/dem/engine.h AND EXISTS ${CMAKE_SOURCE_DIR}/core/results_schema.h)
+  list(APPEND oedometer_test_sources scene_test.cc)
+endif()
 ct2dem_add_test(NAME oedometer_tests
-  SOURCES analysis_test.cc assembly_test.cc
+  SOURCES ${oedometer_test_sources}
   LIBS ct2dem_oedometer
   LABELS unit)

@@ -1,0 +1,249 @@
+#include "dem/oedometer/cli.h"
+
+#include <fmt/format.h>
+
+#include <cmath>
+
+#include "core/error.h"
+#include "core/log.h"
+#include "core/plot.h"
+#include "core/progress.h"
+#include "core/provenance.h"
+#include "core/results_schema.h"
+#include "core/table.h"
+
+namespace ct2dem::oedometer {
+namespace fs = std::filesystem;
+
+namespace {
+
+SeriesTable MakeSeries(const std::vector<OutputRow>& rows) {
+  struct Col {
+    const char* name;
+    const char* unit;
+    double (*get)(const OutputRow&);
+  };
+  static const Col kCols[] = {
+      {"phase", "0 settled, 1 loading, 2 unloading, 3 servo level",
+       [](const OutputRow& r) { return static_cast<double>(r.phase); }},
+      {"step", "", [](const OutputRow& r) { return static_cast<double>(r.step); }},
+      {"time", "s", [](const OutputRow& r) { return r.time; }},
+      {"gap", "m", [](const OutputRow& r) { return r.gap; }},
+      {"strain", "", [](const OutputRow& r) { return r.strain; }},
+      {"stress_top", "Pa", [](const OutputRow& r) { return r.stress_top; }},
+      {"stress_bottom", "Pa", [](const OutputRow& r) { return r.stress_bottom; }},
+      {"stress_lateral", "Pa", [](const OutputRow& r) { return r.stress_lateral; }},
+      {"k0", "", [](const OutputRow& r) { return r.k0; }},
+      {"void_ratio", "", [](const OutputRow& r) { return r.void_ratio; }},
+      {"void_ratio_surface", "", [](const OutputRow& r) { return r.void_ratio_surface; }},
+      {"void_ratio_balls", "", [](const OutputRow& r) { return r.void_ratio_balls; }},
+      {"broken_tension", "",
+       [](const OutputRow& r) { return static_cast<double>(r.broken_tension); }},
+      {"broken_shear", "", [](const OutputRow& r) { return static_cast<double>(r.broken_shear); }},
+      {"bonds_intact", "", [](const OutputRow& r) { return static_cast<double>(r.bonds_intact); }},
+      {"coordination_ball", "", [](const OutputRow& r) { return r.coordination_ball; }},
+      {"coordination_grain", "", [](const OutputRow& r) { return r.coordination_grain; }},
+      {"fragments", "", [](const OutputRow& r) { return static_cast<double>(r.fragments); }},
+      {"breakage_hardin", "", [](const OutputRow& r) { return r.breakage_hardin; }},
+      {"breakage_einav", "", [](const OutputRow& r) { return r.breakage_einav; }},
+      {"unbalanced_ratio", "", [](const OutputRow& r) { return r.unbalanced_ratio; }},
+      {"work_boundary", "J", [](const OutputRow& r) { return r.work_boundary; }},
+      {"work_gravity", "J", [](const OutputRow& r) { return r.work_gravity; }},
+      {"kinetic_energy", "J", [](const OutputRow& r) { return r.kinetic; }},
+      {"contact_strain_energy", "J", [](const OutputRow& r) { return r.contact_strain; }},
+      {"bond_strain_energy", "J", [](const OutputRow& r) { return r.bond_strain; }},
+      {"friction_dissipation", "J", [](const OutputRow& r) { return r.friction; }},
+      {"viscous_dissipation", "J", [](const OutputRow& r) { return r.viscous; }},
+      {"local_damping_dissipation", "J", [](const OutputRow& r) { return r.local_damping; }},
+      {"bond_failure_energy", "J", [](const OutputRow& r) { return r.bond_released; }},
+      {"energy_balance_error", "", [](const OutputRow& r) { return r.balance_error; }},
+  };
+  SeriesTable t;
+  for (const Col& c : kCols) t.AddColumn(c.name, c.unit);
+  for (const OutputRow& r : rows) {
+    std::vector<double> v;
+    for (const Col& c : kCols) v.push_back(c.get(r));
+    t.AddRow(v);
+  }
+  return t;
+}
+
+}  // namespace
+
+void WriteResults(const fs::path& path, const OedometerResult& r, const SceneOptions& options,
+                  const CommonOptions& common, const fs::path& input) {
+  h5::File f = h5::File::Create(path);
+  Json opts = options.ToJson();
+  opts["common"] = common.ToJson();
+  WriteProvenance(f, {std::string(kResultsSchema),
+                      kResultsVersion,
+                      "ct2dem-dem oedometer",
+                      opts,
+                      {DescribeInput(input)},
+                      common.fingerprint});
+  WriteSeries(f, MakeSeries(r.rows));
+
+  h5::Group gr = f.RequireGroup("gradings");
+  for (size_t k = 0; k < r.gradings.size(); ++k) {
+    h5::Group g = gr.RequireGroup(fmt::format("{}", k));
+    table::Write(g, "size", r.gradings[k].grading.size);
+    table::Write(g, "passing", r.gradings[k].grading.passing);
+    g.SetAttribute("stress", r.gradings[k].stress);
+  }
+  h5::Group sg = f.RequireGroup("sample");
+  sg.SetAttribute("cylinder_radius", r.sample.cylinder_radius);
+  sg.SetAttribute("placement_height", r.sample.height);
+  sg.SetAttribute("surface_volume", r.sample.SurfaceVolume());
+  sg.SetAttribute("ball_volume", r.sample.BallVolume());
+  h5::Group grains = sg.RequireGroup("grains");
+  auto col = [&](auto get) {
+    using T = decltype(get(r.sample.grains[0]));
+    std::vector<T> v;
+    for (const PlacedGrain& g : r.sample.grains) v.push_back(get(g));
+    return v;
+  };
+  if (!r.sample.grains.empty()) {
+    table::Write(grains, "source_id", col([](const PlacedGrain& g) { return g.source_id; }));
+    table::Write(grains, "control",
+                 col([](const PlacedGrain& g) { return static_cast<uint8_t>(g.control); }));
+    table::Write(grains, "scale", col([](const PlacedGrain& g) { return g.scale; }));
+    table::Write(grains, "origin", col([](const PlacedGrain& g) { return g.origin; }));
+    table::Write(grains, "rotation", col([](const PlacedGrain& g) { return g.rotation; }));
+    table::Write(grains, "ball_offset",
+                 col([](const PlacedGrain& g) { return static_cast<uint64_t>(g.ball_begin); }));
+    table::Write(grains, "surface_volume",
+                 col([](const PlacedGrain& g) { return g.surface_volume; }));
+    table::Write(grains, "ball_volume", col([](const PlacedGrain& g) { return g.ball_volume; }));
+    table::Write(grains, "equivalent_diameter",
+                 col([](const PlacedGrain& g) { return g.equivalent_diameter; }));
+  }
+  if (!r.positions.empty()) {
+    BallSnapshot s;
+    s.step = r.rows.empty() ? 0 : r.rows.back().step;
+    s.time = r.rows.empty() ? 0 : r.rows.back().time;
+    for (const auto& p : r.positions) s.position.push_back({p.x, p.y, p.z});
+    s.velocity.assign(r.positions.size(), {0, 0, 0});
+    s.radius = r.radii;
+    s.fragment = r.fragment_of_ball;
+    s.bond_pairs = r.sample.bonds;
+    WriteSnapshot(f, s);
+    FragmentTable ft;
+    ft.ball_fragment = r.fragment_of_ball;
+    ft.balls.assign(r.fragment_volume.size(), 0);
+    for (uint32_t fr : r.fragment_of_ball) ++ft.balls[fr];
+    ft.volume = r.fragment_volume;
+    ft.equivalent_diameter = r.fragment_diameter;
+    WriteFragments(f, ft);
+  }
+  WriteSummary(f, r.summary);
+  f.Commit();
+}
+
+void WritePlots(const fs::path& path, const OedometerResult& r) {
+  const std::string stem = (path.parent_path() / path.stem()).string();
+  auto write = [](const std::string& file, const plot::Figure& fig) {
+    try {
+      plot::WritePng(file, fig);
+    } catch (const InvalidArgument& e) {
+      LogWarning("oedometer: plot {} skipped: {}", file, e.what());
+    }
+  };
+  plot::Figure fe{
+      "Oedometer compression", "vertical stress (MPa)", "void ratio e", true, false, {}};
+  plot::Series load{"loading", {}, {}, plot::Style::kLineMarkers};
+  plot::Series unload{"unloading", {}, {}, plot::Style::kLineMarkers};
+  plot::Series br_h{"Hardin Br", {}, {}, plot::Style::kLineMarkers};
+  plot::Series br_e{"Einav Br", {}, {}, plot::Style::kLineMarkers};
+  for (const OutputRow& row : r.rows) {
+    if (!(row.stress_top > 0)) continue;
+    plot::Series& s = row.phase == 2 ? unload : load;
+    s.x.push_back(row.stress_top / 1e6);
+    s.y.push_back(row.void_ratio);
+    br_h.x.push_back(row.stress_top / 1e6);
+    br_h.y.push_back(row.breakage_hardin);
+    br_e.x.push_back(row.stress_top / 1e6);
+    br_e.y.push_back(row.breakage_einav);
+  }
+  fe.series.push_back(load);
+  if (!unload.x.empty()) fe.series.push_back(unload);
+  write(stem + "_e_log_sigma.png", fe);
+  plot::Figure fb{"Relative breakage", "vertical stress (MPa)", "Br", true, false, {br_h, br_e}};
+  write(stem + "_breakage.png", fb);
+  plot::Figure fg{"Grading", "size (mm)", "fraction passing", true, false, {}};
+  for (const KeptGrading& k : r.gradings) {
+    plot::Series s{fmt::format("{:.3g} MPa", k.stress / 1e6), {}, {}, plot::Style::kLine};
+    for (size_t i = 0; i < k.grading.size.size(); ++i) {
+      s.x.push_back(k.grading.size[i] * 1e3);
+      s.y.push_back(k.grading.passing[i]);
+    }
+    fg.series.push_back(std::move(s));
+  }
+  write(stem + "_grading.png", fg);
+}
+
+int RunOedometer(int argc, char** argv) {
+  CLI::App app{"ct2dem-dem oedometer: one-dimensional compression of crushable agglomerates"};
+  CommonOptions common;
+  AddCommonOptions(app, common, "ct2dem-dem");
+  std::string input, scene_path, output;
+  bool allow_supercritical = false;
+  app.add_option("input", input, "agglomerates.h5")->required();
+  app.add_option("--scene", scene_path,
+                 "Scene file (TOML), see samples/oedometer_scene.toml; defaults when omitted");
+  app.add_option("-o,--output", output, "Output results.h5")->required();
+  app.add_flag("--allow-supercritical", allow_supercritical,
+               "Accept a time.step above the critical step");
+  ParseCommandLine(app, argc, argv, common);
+
+  SceneOptions options = scene_path.empty() ? SceneOptions{} : ReadScene(scene_path);
+  if (allow_supercritical) options.engine.allow_supercritical = true;
+  options.Validate();
+  const std::vector<Agglomerate> library = ReadLibrary(input);
+
+  Progress progress(common.progress_mode());
+  progress.Start("oedometer", 0);
+  const double target = options.target_stress;
+  OedometerResult result =
+      RunOedometerScene(library, options, common.seed, [&](const OutputRow& row) {
+        const double f =
+            row.stress_top > 0 && target > 0
+                ? std::clamp(std::log10(std::max(row.stress_top, 1.0)) / std::log10(target), 0.0,
+                             1.0)
+                : 0.0;
+        return progress.Update(f);
+      });
+  progress.End();
+
+  const fs::path out(output);
+  if (result.failed) {
+    const fs::path failed = out.parent_path() / (out.stem().string() + ".failed.h5");
+    try {
+      WriteResults(failed, result, options, common, input);
+      LogError("oedometer: the state reached is in {}", failed.string());
+    } catch (const Error& e) {
+      LogError("oedometer: could not write the state reached: {}", e.what());
+    }
+    if (result.failure_exit == 2) throw InvalidArgument(result.failure);
+    throw NumericalError(result.failure);
+  }
+  WriteResults(out, result, options, common, input);
+  if (options.plots) WritePlots(out, result);
+
+  const Json& s = result.summary;
+  auto num = [&](const char* key) {
+    const Json* v = s.Find(key);
+    return v && v->is_number() ? v->as_double() : std::nan("");
+  };
+  PrintSummary(
+      common, s,
+      fmt::format("oedometer: {} grains, {} balls; e {:.4f} -> {:.4f} at {:.4g} MPa; yield "
+                  "{:.4g} MPa (max curvature), {:.4g} MPa (Casagrande); Cc {:.4g}; Br "
+                  "Hardin {:.4f}, Einav {:.4f}; energy balance error {:.3g}\n",
+                  num("grains"), num("balls"), num("initial_void_ratio"), num("final_void_ratio"),
+                  num("peak_stress") / 1e6, num("yield_stress_max_curvature") / 1e6,
+                  num("yield_stress_casagrande") / 1e6, num("compression_index"),
+                  num("breakage_hardin"), num("breakage_einav"), num("max_energy_balance_error")));
+  return 0;
+}
+
+}  // namespace ct2dem::oedometer

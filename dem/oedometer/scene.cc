@@ -1,0 +1,777 @@
+#include "dem/oedometer/scene.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <numbers>
+#include <numeric>
+#include <unordered_map>
+#include <unordered_set>
+
+#include "core/error.h"
+#include "core/log.h"
+#include "core/progress.h"
+
+namespace ct2dem::oedometer {
+namespace {
+
+using dem::Vec3;
+constexpr double kPi = std::numbers::pi;
+
+// Thrown inside the run to stop it with a failure that still writes the state reached.
+struct RunFailure {
+  std::string message;
+  int exit_code;
+};
+
+struct Walls {
+  size_t bottom = 0, top = 0, cylinder = 0;
+};
+
+std::unique_ptr<dem::Engine> BuildEngine(const SceneOptions& o, const Sample& s,
+                                         const std::vector<Vec3>& x, double friction,
+                                         double wall_friction, double gravity, bool energy,
+                                         double top_z, Walls& walls, double bottom_z = 0,
+                                         double cylinder_radius = 0) {
+  dem::ContactParams contact = o.contact;
+  contact.friction = friction;
+  dem::EngineOptions eo = o.engine;
+  eo.gravity = Vec3{0, 0, -gravity};
+  eo.track_energy = energy;
+  auto e = std::make_unique<dem::Engine>(contact, o.bond, eo);
+  for (size_t i = 0; i < x.size(); ++i) e->AddBall(x[i], s.radii[i], o.density);
+  for (size_t b = 0; b < s.bonds.size(); ++b) {
+    e->AddBond(s.bonds[b][0], s.bonds[b][1], s.bond_radii[b]);
+  }
+  dem::PlaneWall bottom;
+  bottom.point = {0, 0, bottom_z};
+  bottom.normal = {0, 0, 1};
+  bottom.friction = wall_friction;
+  walls.bottom = e->AddPlane(bottom);
+  dem::PlaneWall top;
+  top.point = {0, 0, top_z};
+  top.normal = {0, 0, -1};
+  top.friction = wall_friction;
+  walls.top = e->AddPlane(top);
+  dem::CylinderWall cyl;
+  cyl.point = {0, 0, 0};
+  cyl.axis = {0, 0, 1};
+  cyl.radius = cylinder_radius > 0 ? cylinder_radius : s.cylinder_radius;
+  cyl.friction = wall_friction;
+  walls.cylinder = e->AddCylinder(cyl);
+  return e;
+}
+
+// Ball–ball overlaps found on a uniform grid (output steps only; the engine's own lists are
+// private and this keeps the measurement independent of its neighbour-list state).
+struct Overlap {
+  uint32_t i, j;
+  double delta;
+};
+std::vector<Overlap> FindOverlaps(const std::vector<Vec3>& x, const std::vector<double>& r) {
+  double rmax = 0;
+  for (double v : r) rmax = std::max(rmax, v);
+  const double cell = 2 * rmax;
+  auto key = [](int64_t a, int64_t b, int64_t c) {
+    constexpr int64_t kOff = 1 << 20;
+    return (static_cast<uint64_t>(a + kOff) << 42) | (static_cast<uint64_t>(b + kOff) << 21) |
+           static_cast<uint64_t>(c + kOff);
+  };
+  std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
+  std::vector<std::array<int64_t, 3>> cells(x.size());
+  for (uint32_t i = 0; i < x.size(); ++i) {
+    cells[i] = {static_cast<int64_t>(std::floor(x[i].x / cell)),
+                static_cast<int64_t>(std::floor(x[i].y / cell)),
+                static_cast<int64_t>(std::floor(x[i].z / cell))};
+    grid[key(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
+  }
+  std::vector<Overlap> out;
+  for (uint32_t i = 0; i < x.size(); ++i) {
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          auto it = grid.find(key(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
+          if (it == grid.end()) continue;
+          for (uint32_t j : it->second) {
+            if (j <= i) continue;
+            const double delta = r[i] + r[j] - dem::Norm(x[j] - x[i]);
+            if (delta > 0) out.push_back({i, j, delta});
+          }
+        }
+  }
+  std::sort(out.begin(), out.end(),
+            [](const Overlap& a, const Overlap& b) { return a.i != b.i ? a.i < b.i : a.j < b.j; });
+  return out;
+}
+
+// Elastic normal force of an overlap, with the engine's laws (dem/contact.h).
+double ContactForce(const dem::ContactParams& c, double ri, double rj, double delta) {
+  if (c.model == dem::ContactModel::kLinear) {
+    const double rmin = std::min(ri, rj);
+    return c.modulus * kPi * rmin * rmin / (ri + rj) * delta;
+  }
+  const double e_star = c.modulus / (2 * (1 - c.poisson * c.poisson));
+  const double rs = ri * rj / (ri + rj);
+  return 4.0 / 3.0 * e_star * std::sqrt(rs) * delta * std::sqrt(delta);
+}
+
+uint64_t PairKey(uint32_t a, uint32_t b) {
+  return (static_cast<uint64_t>(std::min(a, b)) << 32) | std::max(a, b);
+}
+
+class Scene {
+ public:
+  Scene(const std::vector<Agglomerate>& library, const SceneOptions& o, uint64_t seed,
+        const RowCallback& on_row)
+      : o_(o), seed_(seed), on_row_(on_row) {
+    o_.Validate();
+    res_.sample = AssembleSample(library, o_.sample, seed);
+    const Sample& s = res_.sample;
+    area_ = kPi * s.cylinder_radius * s.cylinder_radius;
+    solid_surface_ = s.SurfaceVolume();
+    solid_balls_ = s.BallVolume();
+    phi_.resize(s.grains.size());
+    for (size_t g = 0; g < s.grains.size(); ++g) {
+      phi_[g] = s.grains[g].surface_volume > 0
+                    ? s.grains[g].ball_volume / s.grains[g].surface_volume
+                    : 1.0;
+    }
+    d_min_ = 1e300;
+    for (size_t b = 0; b < s.radii.size(); ++b) {
+      d_min_ = std::min(d_min_, 2 * s.radii[b] / std::cbrt(phi_[s.ball_grain[b]]));
+    }
+    res_.d_min = d_min_;
+  }
+
+  OedometerResult Run() {
+    try {
+      Settle();
+      Compress();
+    } catch (const RunFailure& f) {
+      res_.failed = true;
+      res_.failure = f.message;
+      res_.failure_exit = f.exit_code;
+      LogError("{}", f.message);
+    }
+    if (engine_) Finish();
+    res_.summary = AnalyseCurve(res_.rows);
+    res_.summary["settle_steps"] = res_.settle_steps;
+    res_.summary["settle_unbalanced_ratio"] = settle_ratio_;
+    res_.summary["balls"] = static_cast<int64_t>(res_.sample.radii.size());
+    res_.summary["bonds"] = static_cast<int64_t>(res_.sample.bonds.size());
+    res_.summary["grains"] = static_cast<int64_t>(res_.sample.grains.size());
+    res_.summary["time_step"] = res_.time_step;
+    res_.summary["critical_time_step"] = res_.critical_time_step;
+    res_.summary["hardin_cutoff"] = res_.hardin_cutoff;
+    res_.summary["failed"] = res_.failed;
+    if (res_.failed) res_.summary["failure"] = res_.failure;
+    if (!res_.rows.empty()) {
+      const OutputRow& last = res_.rows.back();
+      double peak = 0;
+      for (const auto& r : res_.rows) peak = std::max(peak, r.stress_top);
+      res_.summary["peak_stress"] = peak;
+      res_.summary["final_void_ratio"] = last.void_ratio;
+      res_.summary["initial_void_ratio"] = res_.rows.front().void_ratio;
+      res_.summary["breakage_hardin"] = last.breakage_hardin;
+      res_.summary["breakage_einav"] = last.breakage_einav;
+      res_.summary["bonds_broken"] = last.broken_tension + last.broken_shear;
+      double worst = 0;
+      for (const auto& r : res_.rows) {
+        if (r.phase != 0 && r.work_boundary + r.work_gravity > 0) {
+          worst = std::max(worst, std::abs(r.balance_error));
+        }
+      }
+      res_.summary["max_energy_balance_error"] = worst;
+    }
+    return std::move(res_);
+  }
+
+ private:
+  // Runs `steps`, turning an engine failure into a RunFailure (the engine restored its last
+  // good state).
+  void Advance(int64_t steps) {
+    try {
+      engine_->Run(steps);
+    } catch (const NumericalError& e) {
+      // A step the user forced above the critical one is bad input (exit 2); otherwise the
+      // failure is numerical (exit 1).
+      const bool forced = o_.engine.time_step > 0 && o_.engine.allow_supercritical &&
+                          o_.engine.time_step > engine_->critical_time_step();
+      throw RunFailure{
+          std::string(e.what()) +
+              (forced
+                   ? fmt::format(" (time.step = {:.4g} s was forced above the critical {:.4g} s)",
+                                 o_.engine.time_step, engine_->critical_time_step())
+                   : ""),
+          forced ? 2 : 1};
+    } catch (const std::exception& e) {
+      // Not a ct2dem error: the engine failed before its own check caught the bad state (e.g. a
+      // neighbour rebuild on non-finite positions). The state of the last output is kept.
+      const bool forced =
+          o_.engine.time_step > 0 && o_.engine.time_step > engine_->critical_time_step();
+      engine_state_bad_ = true;
+      throw RunFailure{
+          fmt::format("oedometer: the engine failed at step {} ({}){}", engine_->step(), e.what(),
+                      forced ? fmt::format("; time.step = {:.4g} s was forced above "
+                                           "the critical {:.4g} s",
+                                           o_.engine.time_step, engine_->critical_time_step())
+                             : ""),
+          forced ? 2 : 1};
+    }
+    if (CancelRequested()) throw RunFailure{"oedometer: cancelled", 1};
+    if (compressing_) CheckHealth();
+  }
+
+  // Between the engine's own checks (every time.check_interval steps) an unstable step can blow
+  // the sample apart and push both platens past the target; a cheap check after every chunk
+  // catches it: non-finite positions, or kinetic energy above the engine's blow-up factor times
+  // the energy put in.
+  void CheckHealth() {
+    const bool forced =
+        o_.engine.time_step > 0 && o_.engine.time_step > engine_->critical_time_step();
+    const auto& x = engine_->positions();
+    for (size_t i = 0; i < engine_->num_owned(); ++i) {
+      if (!std::isfinite(x[i].x) || !std::isfinite(x[i].y) || !std::isfinite(x[i].z)) {
+        engine_state_bad_ = true;
+        throw RunFailure{fmt::format("oedometer: step {}: ball {} has a non-finite position{}",
+                                     engine_->step(), i, ForcedNote(forced)),
+                         forced ? 2 : 1};
+      }
+    }
+    const dem::Energy e = engine_->ComputeEnergy();
+    const double put_in = stored0_ + std::abs(e.boundary_work) + 1e-30;
+    if (e.kinetic > engine_->options().blowup_factor * put_in) {
+      engine_state_bad_ = true;
+      throw RunFailure{fmt::format("oedometer: step {}: kinetic energy {:.4g} J exceeds {} times "
+                                   "the energy put in ({:.4g} J): the run is unstable{}",
+                                   engine_->step(), e.kinetic, engine_->options().blowup_factor,
+                                   put_in, ForcedNote(forced)),
+                       forced ? 2 : 1};
+    }
+  }
+
+  std::string ForcedNote(bool forced) const {
+    if (!forced) return "";
+    return fmt::format(" (time.step = {:.4g} s was forced above the critical {:.4g} s)",
+                       o_.engine.time_step, engine_->critical_time_step());
+  }
+
+  void Initialize() {
+    try {
+      engine_->Initialize(seed_);
+    } catch (const InvalidArgument& e) {
+      throw RunFailure{e.what(), 2};
+    }
+    res_.time_step = engine_->time_step();
+    res_.critical_time_step = engine_->critical_time_step();
+  }
+
+  std::vector<Vec3> Positions() const {
+    std::vector<Vec3> x(res_.sample.positions.size());
+    for (size_t i = 0; i < x.size(); ++i) {
+      x[i] = {res_.sample.positions[i][0], res_.sample.positions[i][1],
+              res_.sample.positions[i][2]};
+    }
+    return x;
+  }
+
+  double TopOfBalls() const {
+    double top = 0;
+    const auto& x = engine_->positions();
+    const auto& r = engine_->radii();
+    for (size_t i = 0; i < engine_->num_owned(); ++i) top = std::max(top, x[i].z + r[i]);
+    return top;
+  }
+
+  // Mean unbalanced force ratio (file comment of scene.h).
+  double UnbalancedRatio() const {
+    const auto& x = engine_->positions();
+    const auto& r = engine_->radii();
+    const auto& f = engine_->forces();
+    const size_t n = engine_->num_owned();
+    double fsum = 0;
+    for (size_t i = 0; i < n; ++i) fsum += dem::Norm(f[i]);
+    double csum = 0;
+    int64_t count = 0;
+    // Bonded neighbours touch with no load in an unloaded agglomerate; counting them would
+    // dilute the mean contact force (by the bonds-per-contact ratio, ~100). A bonded pair counts
+    // once, by its bond force, and only when it carries load.
+    std::unordered_set<uint64_t> bonded;
+    std::vector<double> bond_force;
+    double f_max = 0;
+    for (size_t b = 0; b < engine_->num_bonds(); ++b) {
+      if (engine_->bond_status(b) != dem::BondStatus::kIntact) continue;
+      const auto ij = engine_->bond_balls(b);
+      bonded.insert(PairKey(ij[0], ij[1]));
+      bond_force.push_back(std::abs(engine_->bond_normal_force(b)) +
+                           dem::Norm(engine_->bond_shear_force(b)));
+    }
+    std::vector<double> contact_force;
+    for (const Overlap& ov : FindOverlaps(x, r)) {
+      if (bonded.count(PairKey(ov.i, ov.j))) continue;
+      contact_force.push_back(ContactForce(engine_->contact(), r[ov.i], r[ov.j], ov.delta));
+    }
+    for (double v : bond_force) f_max = std::max(f_max, v);
+    for (double v : contact_force) f_max = std::max(f_max, v);
+    for (const auto* list : {&bond_force, &contact_force}) {
+      for (double v : *list) {
+        if (v > 1e-9 * f_max) {
+          csum += v;
+          ++count;
+        }
+      }
+    }
+    if (count == 0 || !(csum > 0)) return std::numeric_limits<double>::infinity();
+    return (fsum / static_cast<double>(n)) / (csum / static_cast<double>(count));
+  }
+
+  bool KineticSettled() const {
+    const auto& r = engine_->radii();
+    const auto& m = engine_->masses();
+    double scale = 0;
+    for (size_t i = 0; i < engine_->num_owned(); ++i) scale += m[i] * o_.gravity * r[i];
+    return engine_->ComputeEnergy().kinetic <= o_.kinetic_ratio * scale;
+  }
+
+  void Settle() {
+    const Sample& s = res_.sample;
+    const double friction =
+        o_.deposition_friction >= 0 ? o_.deposition_friction : o_.contact.friction;
+    engine_ = BuildEngine(o_, s, Positions(), friction, o_.wall_friction, o_.gravity, false,
+                          s.height * (1 + 1e-6) + 1e-9, walls_);
+    Initialize();
+    LogInfo("settling {} agglomerates ({} balls, {} bonds) under g = {} m/s^2; time step {:.4g} s",
+            s.grains.size(), s.radii.size(), s.bonds.size(), o_.gravity, res_.time_step);
+    if (o_.gravity > 0) {
+      for (;;) {
+        Advance(o_.check_every);
+        res_.settle_steps = engine_->step();
+        const double ratio = UnbalancedRatio();
+        if (ratio <= o_.equilibrium_ratio && KineticSettled()) {
+          settle_ratio_ = ratio;
+          break;
+        }
+        if (engine_->step() >= o_.max_settle_steps) {
+          throw RunFailure{fmt::format("oedometer: the sample did not settle in "
+                                       "deposition.max_steps = {} steps (unbalanced force ratio "
+                                       "{:.3g}, criterion {:.3g})",
+                                       o_.max_settle_steps, ratio, o_.equilibrium_ratio),
+                           1};
+        }
+      }
+    }
+    LogInfo("settled after {} steps", res_.settle_steps);
+  }
+
+  // Rebuilds the engine from the settled state for compression: real friction, wall friction,
+  // energy tracking. Bonds restart with zero force at the settled geometry (their settling loads
+  // are of the order of the grains' weight, negligible against MPa).
+  void Compress() {
+    const Sample& s = res_.sample;
+    const std::vector<Vec3> settled = engine_->positions();
+    Walls w;
+    engine_.reset();
+    // Settled balls press slightly into the floor and the cylinder; the rebuilt walls start just
+    // outside them (the engine refuses walls inside balls). The shift is the elastic overlap under
+    // the grains' weight, far below a ball radius.
+    double bottom_z = 0, radius = s.cylinder_radius;
+    for (size_t i = 0; i < settled.size(); ++i) {
+      bottom_z = std::min(bottom_z, settled[i].z - s.radii[i]);
+      radius = std::max(radius, std::hypot(settled[i].x, settled[i].y) + s.radii[i]);
+    }
+    bottom_z -= 1e-12 + 1e-9 * s.cylinder_radius * (bottom_z < 0);
+    radius *= radius > s.cylinder_radius ? 1 + 1e-9 : 1;
+    engine_ = BuildEngine(o_, s, settled, o_.contact.friction, o_.wall_friction,
+                          o_.compression_gravity, true, 0, w, bottom_z, radius);
+    walls_ = w;
+    engine_->plane(walls_.top).point.z = 0;  // placed below after the balls are known
+    {
+      double top = 0;
+      for (size_t i = 0; i < settled.size(); ++i) top = std::max(top, settled[i].z + s.radii[i]);
+      engine_->plane(walls_.top).point.z = top * (1 + 1e-9) + 1e-12;
+    }
+    Initialize();
+    compressing_ = true;
+    gap0_ = Gap();
+    z_start_.resize(settled.size());
+    for (size_t i = 0; i < settled.size(); ++i) z_start_[i] = settled[i].z;
+    const dem::Energy e0 = engine_->ComputeEnergy();
+    stored0_ = e0.kinetic + e0.contact_strain + e0.bond_strain;
+
+    // Initial grading and the breakage references.
+    std::vector<double> d, v;
+    Fragments(nullptr, &d, &v);
+    res_.initial_grading = GradingFromParticles(d, v);
+    const double d50 = res_.initial_grading.SizeAt(0.5);
+    res_.hardin_cutoff =
+        o_.hardin_cutoff > 0 ? o_.hardin_cutoff : HardinScaledCutoff(d50, 0.5e-3, d_min_);
+    Record(0);
+    res_.gradings.push_back({res_.rows.back().stress_top, res_.initial_grading});
+
+    double rate = o_.strain_rate;
+    if (rate <= 0) {
+      const double sigma_ref = std::max(o_.target_stress / 100, 1e3);
+      rate =
+          o_.inertial_number * std::sqrt(sigma_ref / (o_.density * o_.engine.density_scale)) / d50;
+    }
+    speed_ = rate * gap0_;
+    LogInfo("compressing at {:.4g} m/s (strain rate {:.4g} 1/s) to {:.4g} Pa", speed_, rate,
+            o_.target_stress);
+    if (o_.control == SceneOptions::Control::kStrain) {
+      StrainControl();
+    } else {
+      ServoControl();
+    }
+  }
+
+  double Gap() const {
+    return engine_->plane(walls_.top).point.z - engine_->plane(walls_.bottom).point.z;
+  }
+  double BottomStress() const {
+    return -dem::Dot(engine_->plane_force(walls_.bottom), engine_->plane(walls_.bottom).normal) /
+           area_;
+  }
+  double TopStress() const {
+    return -dem::Dot(engine_->plane_force(walls_.top), engine_->plane(walls_.top).normal) / area_;
+  }
+
+  void CheckReachable(double stress) const {
+    const double strain = 1 - Gap() / gap0_;
+    double rmax = 0;
+    for (double r : engine_->radii()) rmax = std::max(rmax, r);
+    if (strain >= o_.max_strain || Gap() <= 2 * rmax) {
+      throw RunFailure{
+          fmt::format("oedometer: compression.target_stress = {:.4g} Pa cannot be reached: the "
+                      "platen gap is down to {:.4g} m (strain {:.3f}, compression.max_strain = "
+                      "{}) at a stress of {:.4g} Pa",
+                      o_.target_stress, Gap(), strain, o_.max_strain, stress),
+          2};
+    }
+  }
+
+  void StrainControl() {
+    dem::PlaneWall& top = engine_->plane(walls_.top);
+    bool approach = o_.approach_factor > 1;
+    top.velocity = {0, 0, -speed_ * (approach ? o_.approach_factor : 1.0)};
+    const double dt = engine_->time_step();
+    const int64_t per_output =
+        std::max<int64_t>(1, static_cast<int64_t>(o_.output_strain * gap0_ / (speed_ * dt)));
+    const int64_t chunk = std::max<int64_t>(1, per_output / 10);
+    int phase = 1;
+    int64_t since = 0;
+    size_t next_grading = 0;
+    std::vector<double> grading_at = o_.grading_at;
+    std::sort(grading_at.begin(), grading_at.end());
+    for (;;) {
+      Advance(chunk);
+      since += chunk;
+      // The target counts when both platens carry it: a platen striking a lone grain reads a
+      // high stress for an instant, the bottom platen only once the load crosses the sample.
+      const double top_stress = TopStress();
+      const double stress = std::min(top_stress, BottomStress());
+      if (approach && top_stress >= o_.approach_fraction * o_.target_stress) {
+        approach = false;
+        engine_->plane(walls_.top).velocity = {0, 0, -speed_};
+      }
+      if (phase == 1) {
+        while (next_grading < grading_at.size() && stress >= grading_at[next_grading]) {
+          Record(1);
+          since = 0;
+          res_.gradings.push_back({stress, LastGrading()});
+          ++next_grading;
+        }
+        if (stress >= o_.target_stress) {
+          Record(1);
+          since = 0;
+          if (!(o_.unload_to > 0)) break;
+          phase = 2;
+          engine_->plane(walls_.top).velocity = {0, 0, speed_};
+          continue;
+        }
+        CheckReachable(stress);
+      } else if (top_stress <= o_.unload_to) {
+        Record(2);
+        break;
+      }
+      if (since >= per_output) {
+        Record(phase);
+        since = 0;
+      }
+    }
+  }
+
+  void ServoControl() {
+    std::vector<double> levels = o_.stress_levels;
+    if (levels.empty()) {
+      for (int k = 0; k <= 10; ++k)
+        levels.push_back(o_.target_stress * std::pow(100.0, (k - 10) / 10.0));
+    }
+    dem::PlaneWall& top = engine_->plane(walls_.top);
+    // Proportional servo (PFC style), saturating at the platen speed when the error exceeds 10 %
+    // of the level, and bounded for stability: gain·k_wall·Δt ≤ 0.5 with k_wall the stiffness of a
+    // layer of balls under the platen.
+    double r_mean = 0;
+    for (double r : engine_->radii()) r_mean += r / static_cast<double>(engine_->radii().size());
+    const double k_ball = o_.contact.modulus * kPi * r_mean;
+    const double k_wall = k_ball * area_ / (4 * r_mean * r_mean);
+    const double dt = engine_->time_step();
+    for (double level : levels) {
+      top.servo.enabled = true;
+      top.servo.target_stress = level;
+      top.servo.area = area_;
+      top.servo.max_speed = speed_;
+      top.servo.gain = std::min(speed_ / (0.1 * level), 0.5 * area_ / (k_wall * dt));
+      int64_t steps = 0;
+      for (;;) {
+        Advance(o_.check_every);
+        steps += o_.check_every;
+        const double stress = TopStress();
+        if (std::abs(stress - level) <= o_.servo_tolerance * level &&
+            UnbalancedRatio() <= 10 * o_.equilibrium_ratio) {
+          break;
+        }
+        CheckReachable(stress);
+        if (steps >= o_.max_settle_steps) {
+          throw RunFailure{fmt::format("oedometer: servo level {:.4g} Pa not held within {} "
+                                       "steps (stress {:.4g} Pa)",
+                                       level, steps, stress),
+                           1};
+        }
+      }
+      Record(3);
+      for (double g : o_.grading_at) {
+        if (std::abs(g - level) <= o_.servo_tolerance * level) {
+          res_.gradings.push_back({level, LastGrading()});
+        }
+      }
+    }
+  }
+
+  // Fragments of the current state: fragment of each ball, diameters, ball volumes.
+  void Fragments(std::vector<uint32_t>* of_ball, std::vector<double>* diam,
+                 std::vector<double>* vol) const {
+    const std::vector<uint32_t> frag = FindFragments(*engine_);
+    const auto& r = engine_->radii();
+    uint32_t nf = 0;
+    for (uint32_t f : frag) nf = std::max(nf, f + 1);
+    std::vector<double> v(nf, 0), phi(nf, 1);
+    for (size_t b = 0; b < frag.size(); ++b) {
+      v[frag[b]] += SphereVolume(r[b]);
+      phi[frag[b]] = phi_[res_.sample.ball_grain[b]];
+    }
+    if (diam) {
+      diam->resize(nf);
+      for (uint32_t f = 0; f < nf; ++f) (*diam)[f] = EquivalentDiameter(v[f] / phi[f]);
+    }
+    if (vol) *vol = v;
+    if (of_ball) *of_ball = frag;
+  }
+
+  Grading LastGrading() const {
+    std::vector<double> d, v;
+    Fragments(nullptr, &d, &v);
+    return GradingFromParticles(d, v);
+  }
+
+  void Record(int phase) {
+    OutputRow row;
+    row.phase = phase;
+    row.step = engine_->step();
+    row.time = engine_->time();
+    row.gap = Gap();
+    row.strain = 1 - row.gap / gap0_;
+    row.stress_top = TopStress();
+    row.stress_bottom =
+        -dem::Dot(engine_->plane_force(walls_.bottom), engine_->plane(walls_.bottom).normal) /
+        area_;
+    const double sv = 0.5 * (row.stress_top + row.stress_bottom);
+    const double r_cyl = res_.sample.cylinder_radius;
+    row.stress_lateral =
+        engine_->cylinder_normal_force_sum(walls_.cylinder) / (2 * kPi * r_cyl * row.gap);
+    row.k0 = sv > 0 ? row.stress_lateral / sv : 0;
+    const double volume = area_ * row.gap;
+    row.void_ratio_surface = volume > solid_surface_ ? VoidRatio(volume, solid_surface_) : 0;
+    row.void_ratio_balls = volume > solid_balls_ ? VoidRatio(volume, solid_balls_) : 0;
+    row.void_ratio = o_.solid_from_surface ? row.void_ratio_surface : row.void_ratio_balls;
+    row.broken_tension = engine_->broken_tension();
+    row.broken_shear = engine_->broken_shear();
+    row.bonds_intact =
+        static_cast<int64_t>(engine_->num_bonds()) - row.broken_tension - row.broken_shear;
+
+    // Coordination.
+    const auto& x = engine_->positions();
+    const auto& r = engine_->radii();
+    std::unordered_set<uint64_t> bonded;
+    for (size_t b = 0; b < engine_->num_bonds(); ++b) {
+      if (engine_->bond_status(b) != dem::BondStatus::kIntact) continue;
+      const auto ij = engine_->bond_balls(b);
+      bonded.insert(PairKey(ij[0], ij[1]));
+    }
+    int64_t ball_pairs = static_cast<int64_t>(bonded.size());
+    std::unordered_set<uint64_t> grain_pairs;
+    const auto& bg = res_.sample.ball_grain;
+    for (const Overlap& ov : FindOverlaps(x, r)) {
+      if (!bonded.count(PairKey(ov.i, ov.j))) ++ball_pairs;
+      if (bg[ov.i] != bg[ov.j]) grain_pairs.insert(PairKey(bg[ov.i], bg[ov.j]));
+    }
+    row.coordination_ball = 2.0 * static_cast<double>(ball_pairs) / static_cast<double>(r.size());
+    row.coordination_grain = 2.0 * static_cast<double>(grain_pairs.size()) /
+                             static_cast<double>(res_.sample.grains.size());
+
+    // Fragments, grading, breakage.
+    std::vector<double> d, v;
+    Fragments(nullptr, &d, &v);
+    row.fragments = static_cast<int64_t>(d.size());
+    const Grading g = GradingFromParticles(d, v);
+    row.breakage_hardin =
+        HardinBreakage(res_.initial_grading.size.empty() ? g : res_.initial_grading, g,
+                       {.cutoff = res_.hardin_cutoff > 0 ? res_.hardin_cutoff : d_min_});
+    EinavOptions eo{.fractal_dimension = o_.fractal_dimension, .d_min = d_min_, .d_max = 0};
+    const Grading& g0 = res_.initial_grading.size.empty() ? g : res_.initial_grading;
+    eo.d_max = g0.size.back();
+    row.breakage_einav = d_min_ < eo.d_max ? EinavBreakage(g0, g, eo) : 0;
+    row.unbalanced_ratio = UnbalancedRatio();
+
+    // Energy budget since the start of compression.
+    const dem::Energy e = engine_->ComputeEnergy();
+    row.work_boundary = e.boundary_work;
+    if (o_.compression_gravity > 0) {
+      const auto& m = engine_->masses();
+      double wg = 0;
+      for (size_t i = 0; i < z_start_.size(); ++i) {
+        wg += -o_.compression_gravity * m[i] * (x[i].z - z_start_[i]);
+      }
+      row.work_gravity = wg;
+    }
+    row.kinetic = e.kinetic;
+    row.contact_strain = e.contact_strain;
+    row.bond_strain = e.bond_strain;
+    row.friction = e.friction;
+    row.viscous = e.viscous;
+    row.local_damping = e.local_damping;
+    row.bond_released = e.bond_released;
+    const double input = row.work_boundary + row.work_gravity;
+    const double stored = row.kinetic + row.contact_strain + row.bond_strain - stored0_;
+    const double dissipated = row.friction + row.viscous + row.local_damping + row.bond_released;
+    row.balance_error = input > 0 ? (input - stored - dissipated) / input : 0;
+    res_.rows.push_back(row);
+    last_x_.assign(x.begin(), x.begin() + engine_->num_owned());
+    if (on_row_ && !on_row_(row)) throw RunFailure{"oedometer: cancelled", 1};
+  }
+
+  void Finish() {
+    res_.positions.assign(engine_->positions().begin(),
+                          engine_->positions().begin() + engine_->num_owned());
+    bool finite = !engine_state_bad_;
+    for (const Vec3& p : res_.positions) {
+      finite = finite && std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z);
+    }
+    if (!finite) {
+      res_.positions = last_x_;
+      if (res_.positions.empty()) res_.positions = Positions();
+      res_.radii = res_.sample.radii;
+      res_.fragment_of_ball.assign(res_.radii.size(), 0);
+      res_.fragment_volume.clear();
+      res_.fragment_diameter.clear();
+      return;
+    }
+    res_.radii.assign(engine_->radii().begin(), engine_->radii().begin() + engine_->num_owned());
+    Fragments(&res_.fragment_of_ball, &res_.fragment_diameter, &res_.fragment_volume);
+    if (!res_.initial_grading.size.empty() && !res_.rows.empty()) {
+      const double s = res_.rows.back().stress_top;
+      if (res_.gradings.empty() || res_.gradings.back().stress != s || res_.gradings.size() == 1) {
+        res_.gradings.push_back({s, LastGrading()});
+      }
+    }
+  }
+
+  SceneOptions o_;
+  uint64_t seed_;
+  RowCallback on_row_;
+  OedometerResult res_;
+  std::unique_ptr<dem::Engine> engine_;
+  Walls walls_;
+  double area_ = 0, solid_surface_ = 0, solid_balls_ = 0, d_min_ = 0;
+  std::vector<double> phi_;
+  double gap0_ = 0, speed_ = 0, stored0_ = 0, settle_ratio_ = 0;
+  std::vector<double> z_start_;
+  std::vector<Vec3> last_x_;  // positions at the last output, kept in case the engine's go bad
+  bool engine_state_bad_ = false;
+  bool compressing_ = false;
+};
+
+}  // namespace
+
+std::vector<uint32_t> FindFragments(const dem::Engine& engine) {
+  const size_t n = engine.num_owned();
+  std::vector<uint32_t> parent(n);
+  std::iota(parent.begin(), parent.end(), 0);
+  auto find = [&](uint32_t a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]];
+    return a;
+  };
+  for (size_t b = 0; b < engine.num_bonds(); ++b) {
+    if (engine.bond_status(b) != dem::BondStatus::kIntact) continue;
+    const auto ij = engine.bond_balls(b);
+    const uint32_t a = find(ij[0]), c = find(ij[1]);
+    // The smaller root wins, so a fragment's root is its smallest ball.
+    if (a != c) parent[std::max(a, c)] = std::min(a, c);
+  }
+  std::vector<uint32_t> label(n, UINT32_MAX), out(n);
+  uint32_t next = 0;
+  for (uint32_t i = 0; i < n; ++i) {
+    const uint32_t root = find(i);
+    if (label[root] == UINT32_MAX) label[root] = next++;
+    out[i] = label[root];
+  }
+  return out;
+}
+
+Json AnalyseCurve(const std::vector<OutputRow>& rows) {
+  Json j = Json::MakeObject();
+  std::vector<double> s, e;
+  double peak = 0;
+  for (const auto& r : rows) peak = std::max(peak, r.stress_top);
+  for (const auto& r : rows) {
+    if (r.phase == 2) continue;
+    // Points before the platen carries load (or 4 decades below the peak) are not on the
+    // compression curve.
+    if (!(r.stress_top > 1e-4 * peak)) continue;
+    if (!s.empty() && r.stress_top <= s.back()) continue;  // loading branch, increasing stress
+    s.push_back(r.stress_top);
+    e.push_back(r.void_ratio);
+  }
+  j["curve_points"] = static_cast<int64_t>(s.size());
+  if (s.size() < 5) return j;
+  try {
+    const YieldResult y = YieldStress(s, e);
+    j["yield_stress_max_curvature"] = y.max_curvature_stress;
+    j["yield_stress_casagrande"] = y.casagrande_stress;
+    j["compression_index"] = -y.ncl.slope;
+    j["ncl_r2"] = y.ncl.r2;
+    j["ncl_from"] = y.ncl_from;
+    std::vector<double> ep;
+    bool positive = true;
+    for (size_t i = 0; i < s.size(); ++i) positive = positive && (s[i] < y.ncl_from || e[i] > 0);
+    if (positive) {
+      const LineFit f = LogLogSlope(s, e, y.ncl_from);
+      j["loglog_slope"] = -f.slope;
+      j["loglog_r2"] = f.r2;
+      if (f.slope < 0) j["size_effect_b_from_slope"] = 1 / (2 * -f.slope);
+    }
+  } catch (const InvalidArgument& err) {
+    j["analysis_error"] = err.what();
+  }
+  return j;
+}
+
+OedometerResult RunOedometerScene(const std::vector<Agglomerate>& library,
+                                  const SceneOptions& options, uint64_t seed,
+                                  const RowCallback& on_row) {
+  Scene scene(library, options, seed, on_row);
+  return scene.Run();
+}
+
+}  // namespace ct2dem::oedometer

@@ -1,0 +1,279 @@
+#include "dem/oedometer/scene.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "core/cli.h"
+#include "core/error.h"
+#include "core/h5.h"
+#include "core/provenance.h"
+#include "dem/oedometer/cli.h"
+#include "tests/dem/oedometer/test_agglomerates.h"
+#include "tests/support/test_support.h"
+
+namespace ct2dem::oedometer {
+namespace {
+
+using testing::LatticeEllipsoid;
+
+// Agglomerates of ~19 balls (lattices clipped to 0.3 mm ellipsoids); 6 of them make a sample of
+// ~110 balls that compresses to 0.3 MPa in a few seconds.
+std::vector<Agglomerate> SmallLibrary() {
+  return {LatticeEllipsoid(1, 0.3e-3, 0.3e-3, 0.3e-3, 0.1e-3),
+          LatticeEllipsoid(2, 0.35e-3, 0.3e-3, 0.25e-3, 0.1e-3)};
+}
+
+SceneOptions SmallScene() {
+  SceneOptions o;
+  o.contact.modulus = 1e8;
+  o.contact.friction = 0.5;
+  o.bond.modulus = 1e8;
+  o.bond.tensile.mean = 2e6;
+  o.bond.shear.mean = 2e6;
+  o.sample.pick = Pick::kRandom;
+  o.sample.count = 6;
+  o.sample.initial_fraction = 0.3;
+  // 2.5 × the grain size (the scene warns): a column of a few grains rather than one layer.
+  o.sample.cylinder_diameter = 1.5e-3;
+  o.gravity = 0;
+  o.compression_gravity = 0;
+  o.target_stress = 0.3e6;
+  o.strain_rate = 40;
+  o.engine.density_scale = 100;  // quasi-static runs only; recorded in the options
+  o.output_strain = 0.02;
+  o.plots = false;
+  return o;
+}
+
+const OedometerResult& BaseRun() {
+  static const OedometerResult r = RunOedometerScene(SmallLibrary(), SmallScene(), 3);
+  return r;
+}
+
+TEST(SceneTest, ReachesTheTargetAndReports) {
+  const OedometerResult& r = BaseRun();
+  ASSERT_FALSE(r.failed) << r.failure;
+  ASSERT_GE(r.rows.size(), 5u);
+  EXPECT_GE(std::min(r.rows.back().stress_top, r.rows.back().stress_bottom), 0.3e6);
+  EXPECT_LT(r.rows.back().void_ratio, r.rows.front().void_ratio);
+  for (const OutputRow& row : r.rows) {
+    // With V_s from the surfaces, e_surface < e_balls (balls fill only part of each surface).
+    EXPECT_LT(row.void_ratio_surface, row.void_ratio_balls);
+    EXPECT_GE(row.k0, 0);
+    EXPECT_GE(row.coordination_ball, 0);
+  }
+  EXPECT_GT(r.rows.back().coordination_grain, 0);
+  EXPECT_NE(r.summary.Find("peak_stress"), nullptr);
+}
+
+TEST(SceneTest, FragmentVolumesSumToTheBallVolume) {
+  // Nothing is lost by breakage: the fragments partition the balls (rounding only).
+  const OedometerResult& r = BaseRun();
+  double v = 0;
+  for (double f : r.fragment_volume) v += f;
+  EXPECT_NEAR(v / r.sample.BallVolume(), 1, 1e-12);
+  EXPECT_EQ(r.fragment_of_ball.size(), r.sample.radii.size());
+  EXPECT_GE(static_cast<int64_t>(r.fragment_volume.size()), r.rows.back().fragments);
+}
+
+TEST(SceneTest, EnergyBudgetCloses) {
+  // Input (platen work) = Δ(kinetic + strain) + friction + dashpots + local damping + bond
+  // failure. The engine estimates friction and damping per step to first order in Δt and the
+  // bond-failure energy at the breaking step, so the budget closes only to ~1 % (measured
+  // 0.7 % on this sample); 3 % guards against a missing term (local damping alone is ~90 %).
+  const OedometerResult& r = BaseRun();
+  const Json* e = r.summary.Find("max_energy_balance_error");
+  ASSERT_NE(e, nullptr);
+  EXPECT_LT(e->as_double(), 0.03);
+  EXPECT_GT(r.rows.back().local_damping, 0.1 * r.rows.back().work_boundary);
+}
+
+TEST(SceneTest, UnbreakableBondsGiveNoBreakageAndAreDeterministic) {
+  SceneOptions o = SmallScene();
+  o.bond.unbreakable = true;
+  const OedometerResult a = RunOedometerScene(SmallLibrary(), o, 5);
+  ASSERT_FALSE(a.failed) << a.failure;
+  for (const OutputRow& row : a.rows) {
+    EXPECT_EQ(row.broken_tension + row.broken_shear, 0);
+    EXPECT_EQ(row.fragments, 6);
+    EXPECT_EQ(row.breakage_hardin, 0);
+    EXPECT_EQ(row.breakage_einav, 0);
+  }
+  // Same seed and thread count: identical results, bit for bit.
+  const OedometerResult b = RunOedometerScene(SmallLibrary(), o, 5);
+  ASSERT_EQ(a.rows.size(), b.rows.size());
+  for (size_t k = 0; k < a.rows.size(); ++k) {
+    EXPECT_EQ(a.rows[k].stress_top, b.rows[k].stress_top) << k;
+    EXPECT_EQ(a.rows[k].void_ratio, b.rows[k].void_ratio) << k;
+    EXPECT_EQ(a.rows[k].work_boundary, b.rows[k].work_boundary) << k;
+  }
+}
+
+TEST(SceneTest, ServoPlatenStressesAgreeAtEquilibrium) {
+  // Held at a servo level until the unbalanced force ratio is below 1e-2 and the platen stress
+  // within 1 % of the level, without gravity the two platens carry the same load up to the
+  // remaining imbalance: within 3 % (a few percent of out-of-balance force on ~100 balls).
+  SceneOptions o = SmallScene();
+  o.control = SceneOptions::Control::kServo;
+  o.stress_levels = {0.1e6, 0.2e6};
+  o.target_stress = 0.2e6;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_FALSE(r.failed) << r.failure;
+  int levels = 0;
+  for (const OutputRow& row : r.rows) {
+    if (row.phase != 3) continue;
+    ++levels;
+    EXPECT_NEAR(row.stress_bottom / row.stress_top, 1, 0.03) << row.stress_top;
+  }
+  EXPECT_EQ(levels, 2);
+}
+
+TEST(SceneTest, UnreachableTargetFailsWithExit2AndKeepsTheState) {
+  SceneOptions o = SmallScene();
+  o.target_stress = 1e12;
+  o.max_strain = 0.6;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_TRUE(r.failed);
+  EXPECT_EQ(r.failure_exit, 2);
+  EXPECT_NE(r.failure.find("cannot be reached"), std::string::npos) << r.failure;
+  EXPECT_FALSE(r.rows.empty());
+  EXPECT_EQ(r.positions.size(), r.sample.radii.size());
+}
+
+TEST(SceneTest, UnstableTimeStepFailsWithExit2) {
+  SceneOptions o = SmallScene();
+  o.engine.density_scale = 1;
+  o.engine.time_step = 2e-6;  // ~17 × the critical step of these balls
+  {
+    const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+    ASSERT_TRUE(r.failed);
+    EXPECT_EQ(r.failure_exit, 2);
+    EXPECT_NE(r.failure.find("critical"), std::string::npos) << r.failure;
+  }
+  o.engine.allow_supercritical = true;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_TRUE(r.failed);
+  EXPECT_EQ(r.failure_exit, 2);
+  EXPECT_NE(r.failure.find("forced above the critical"), std::string::npos) << r.failure;
+}
+
+TEST(SceneTest, SettlesUnderGravityToEquilibrium) {
+  // Accelerated deposition: with density scaling 100 the inertial mass is 100 × the real one,
+  // so g = 1e5 m/s² accelerates the balls at 1e3 m/s²; the weights stay 4 orders of magnitude
+  // below the bond strength. The criterion of scene.h must hold when settling ends, and the
+  // settled sample is denser than the placed one.
+  SceneOptions o = SmallScene();
+  o.gravity = 1e5;
+  o.deposition_friction = 0.1;
+  o.check_every = 200;
+  o.max_settle_steps = 400000;
+  o.target_stress = 0.05e6;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_FALSE(r.failed) << r.failure;
+  EXPECT_GT(r.settle_steps, 0);
+  const double placed = CylinderVolume(r.sample.cylinder_radius, r.sample.height);
+  EXPECT_LT(r.rows.front().void_ratio_surface, VoidRatio(placed, r.sample.SurfaceVolume()));
+  const Json* ratio = r.summary.Find("settle_unbalanced_ratio");
+  ASSERT_NE(ratio, nullptr);
+  EXPECT_LE(ratio->as_double(), 1e-3);
+}
+
+TEST(SceneFileTest, ParsesAndRefusesTypos) {
+  const SceneOptions o = ParseScene(R"(
+[contact]
+model = "linear"
+modulus = 2e8
+[bond]
+tensile = { kind = "weibull", mean = 5e6, modulus = 3 }
+[sample]
+pick = "random"
+count = 12
+[compression]
+target_stress = 5e6
+[output]
+grading_at = [1e6, 2e6]
+)");
+  EXPECT_EQ(o.contact.modulus, 2e8);
+  EXPECT_EQ(o.bond.tensile.kind, dem::Strength::Kind::kWeibull);
+  EXPECT_EQ(o.sample.count, 12);
+  EXPECT_EQ(o.grading_at.size(), 2u);
+  EXPECT_THROW(ParseScene("[compression]\ntargt_stress = 1e6\n"), InvalidArgument);
+  try {
+    ParseScene("[compression]\ntarget_stress = 1e6\ntargt = 2\n");
+    ADD_FAILURE();
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("compression.targt"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(ParseScene("[compresion]\n"), InvalidArgument);
+  EXPECT_THROW(ParseScene("[compression]\ntarget_stress = \"big\"\n"), InvalidArgument);
+  EXPECT_THROW(ParseScene("[compression]\ntarget_stress = -1\n"), InvalidArgument);
+}
+
+int Main(int argc, char** argv) { return RunMain("dem", argc, argv, RunOedometer); }
+
+void WriteLibrary(const std::filesystem::path& path, const std::vector<Agglomerate>& lib) {
+  h5::File f = h5::File::Create(path);
+  WriteProvenance(f,
+                  {std::string(kAgglomeratesSchema), kAgglomeratesVersion, "test", Json(), {}, ""});
+  WriteAgglomerates(f, lib, 1.0);
+  f.Commit();
+}
+
+TEST(OedometerCliTest, WritesResultsAndPlots) {
+  ct2dem::testing::TempDir dir;
+  WriteLibrary(dir / "agg.h5", SmallLibrary());
+  {
+    std::ofstream s(dir / "scene.toml");
+    s << "[contact]\nmodulus = 1e8\n[bond]\nmodulus = 1e8\ntensile = 2e6\nshear = 2e6\n"
+         "[time]\ndensity_scale = 100\n[sample]\npick = \"random\"\ncount = 6\n"
+         "initial_fraction = 0.3\n[deposition]\ngravity = 0\n[compression]\ngravity = 0\n"
+         "target_stress = 0.2e6\nstrain_rate = 40\n[output]\nstrain_step = 0.05\n"
+         "grading_at = [0.1e6]\n";
+  }
+  const auto out = dir / "res.h5";
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(
+                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
+                       (dir / "scene.toml").string(), "-o", out.string(), "-q"}),
+            0);
+  ASSERT_TRUE(std::filesystem::exists(out));
+  EXPECT_TRUE(std::filesystem::exists(dir / "res_e_log_sigma.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "res_grading.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "res_breakage.png"));
+  h5::File f = h5::File::Open(out);
+  EXPECT_EQ(ReadProvenance(f).schema, "ct2dem/results");
+  EXPECT_GT(f.Read<double>("series/void_ratio").size(), 2u);
+  EXPECT_TRUE(f.Exists("gradings/0/passing"));
+
+  // An unreachable target: exit 2, no results.h5, the state reached in res2.failed.h5.
+  {
+    std::ofstream s(dir / "scene.toml", std::ios::app);
+    s << "[material]\ndensity = 2650\n";
+  }
+  {
+    std::ofstream s(dir / "bad.toml");
+    s << "[time]\ndensity_scale = 100\n[contact]\nmodulus = 1e8\n[sample]\npick = \"random\"\n"
+         "count = 6\ninitial_fraction = 0.3\n[deposition]\ngravity = 0\n[compression]\n"
+         "gravity = 0\ntarget_stress = 1e12\nmax_strain = 0.6\nstrain_rate = 40\n";
+  }
+  const auto out2 = dir / "res2.h5";
+  EXPECT_EQ(
+      ct2dem::testing::CallWithArgs(Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
+                                           (dir / "bad.toml").string(), "-o", out2.string(), "-q"}),
+      2);
+  EXPECT_FALSE(std::filesystem::exists(out2));
+  EXPECT_TRUE(std::filesystem::exists(dir / "res2.failed.h5"));
+  // A typo in the scene: exit 2 before anything runs.
+  {
+    std::ofstream s(dir / "typo.toml");
+    s << "[compression]\ntarget_stres = 1e6\n";
+  }
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(
+                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
+                       (dir / "typo.toml").string(), "-o", (dir / "x.h5").string(), "-q"}),
+            2);
+}
+
+}  // namespace
+}  // namespace ct2dem::oedometer
