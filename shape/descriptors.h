@@ -17,6 +17,7 @@
 ///    with r's derivatives from the SH expansion (no finite differences).
 
 #include <span>
+#include <vector>
 
 #include "shape/sh_transform.h"
 
@@ -36,6 +37,17 @@ struct SurfaceDescriptors {
 /// the coefficients' degree). A grid of n_θ ≥ 2L + 8 rings integrates the volume exactly and the
 /// area to ~1e-8 relative for smooth grains (tested against core's MeasureSurface).
 SurfaceDescriptors DescribeSurface(std::span<const double> coefficients, const ShTransform& grid);
+
+/// Per-node geometry of an SH surface on a grid, from GridFields.
+struct CurvatureFields {
+  std::vector<double> mean;        ///< mean curvature (κ1 + κ2)/2, convex > 0 (1/units of r)
+  std::vector<double> max;         ///< largest principal curvature, convex > 0
+  std::vector<double> cos_radial;  ///< cosine between the outward normal and the radial direction
+  std::vector<double> area;        ///< area element of the node, w_i Δφ |X_θ × X_φ| / sin θ
+};
+
+/// Curvatures from the first and second fundamental forms of X = r(θ,φ) u(θ,φ).
+CurvatureFields Curvatures(const GridFields& fields, const ShTransform& grid);
 
 /// Rings of the descriptor grid recommended for degree L: max(2L + 8, 24).
 int DescriptorRings(int degree);

@@ -4,6 +4,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <numbers>
 
@@ -166,13 +167,19 @@ void BlurAxis(std::vector<float>& v, const std::array<int64_t, 3>& n, int axis,
   }
 }
 
+double Seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
 [[noreturn]] void Bad(uint32_t id, const std::string& what) {
   throw InvalidArgument(fmt::format("shape: grain {}: {}", id, what));
 }
 
 }  // namespace
 
-void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& transforms) {
+void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& transforms,
+                  FitInfo* timing) {
+  double t0 = Seconds();
   const uint32_t id = rec.id;
   const int degree = rec.degree;
   const std::vector<double>& c = rec.coefficients;
@@ -189,6 +196,8 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
   rec.sphericity = d.sphericity;
   rec.roundness = d.roundness;
   rec.equivalent_diameter = std::cbrt(6 * d.volume / std::numbers::pi);
+  if (timing) timing->t_describe = Seconds() - t0;
+  t0 = Seconds();
 
   // Mesh, checked before it can be written.
   rec.mesh = BuildShMesh(c, options.mesh_level);
@@ -213,12 +222,16 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
   std::sort(rec.principal_lengths.begin(), rec.principal_lengths.end(), std::greater<>());
   rec.elongation = rec.principal_lengths[1] / rec.principal_lengths[0];
   rec.flatness = rec.principal_lengths[2] / rec.principal_lengths[1];
+  if (timing) timing->t_mesh = Seconds() - t0;
+  t0 = Seconds();
   const double hull = ConvexHullVolume(rec.mesh.vertices);
   rec.convexity = hull > 0 ? std::min(1.0, check.volume / hull) : 0.0;
+  if (timing) timing->t_hull = Seconds() - t0;
 }
 
 GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache& transforms) {
   const uint32_t id = box.id;
+  double t0 = Seconds();
   const int64_t nx = box.size[0], ny = box.size[1], nz = box.size[2];
   const size_t n = static_cast<size_t>(nx * ny * nz);
   if (box.labels.size() != n || (!box.gray.empty() && box.gray.size() != n)) {
@@ -326,9 +339,12 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
     for (float& v : field.v) v -= 0.5f;
   }
 
+  fit.info.t_setup = Seconds() - t0;
+  t0 = Seconds();
   // Rays from the centroid along u(θ_i, φ_j) of the grain frame.
+  const bool from_mask = box.gray.empty();
   const ShTransform& grid =
-      transforms.Get(analysis_degree, options.RingsFor(analysis_degree), false);
+      transforms.Get(analysis_degree, options.RingsFor(analysis_degree), from_mask);
   std::vector<double> samples(grid.size());
   const double q0[3] = {c_rel[0] / s[0], c_rel[1] / s[1], c_rel[2] / s[2]};
   const auto& R = rec.rotation;
@@ -395,11 +411,25 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   }
   fit.info.multi_crossing_rays = multi;
   rec.star_shaped = multi == 0;
+  fit.info.t_rays = Seconds() - t0;
+  t0 = Seconds();
 
   // Analysis and degree choice. On the Gauss–Legendre grid the samples split discretely
   // orthogonally into the degree-L_a fit and a residual, so the weighted RMS error of the fit
   // truncated at L is sqrt(res² + Σ_{l>L} c_lm² / 4π), exactly, without re-synthesis.
   std::vector<double> c = grid.Analyze(samples);
+  if (from_mask) {
+    // The 0.5 level of a Gaussian-smoothed indicator moves inwards by σ² H (H the mean
+    // curvature; the blur is the heat equation run for t = σ²/2 and the level set of an erf
+    // profile moves with normal speed 2H), i.e. −σ²/R for a ball: −0.85 % of volume at R = 15
+    // voxels. Undo it to first order from the curvature of the first fit, along each ray.
+    const double sigma = options.smoothing * h;
+    const CurvatureFields cf = Curvatures(grid.SynthesizeFields(c), grid);
+    for (size_t k = 0; k < samples.size(); ++k) {
+      samples[k] += sigma * sigma * cf.mean[k] / std::max(cf.cos_radial[k], 0.2);
+    }
+    c = grid.Analyze(samples);
+  }
   std::vector<double> synth = grid.Synthesize(c);
   for (size_t k = 0; k < samples.size(); ++k) synth[k] = samples[k] - synth[k];
   const double res = grid.WeightedRms(synth);
@@ -434,8 +464,9 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   rec.degree = degree;
   rec.coefficients = c;
   rec.fit_rms = rms;
+  fit.info.t_transform = Seconds() - t0;
 
-  FinishRecord(rec, options, transforms);
+  FinishRecord(rec, options, transforms, &fit.info);
 
   const double v_vox = static_cast<double>(pts.size()) * s[0] * s[1] * s[2];
   fit.info.volume_vs_voxels = (rec.volume - v_vox) / v_vox;

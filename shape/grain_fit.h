@@ -74,6 +74,9 @@ struct FitInfo {
   int multi_crossing_rays = 0;  ///< rays with > 1 crossing (0 for a star-shaped grain)
   double volume_vs_voxels = 0;  ///< (V_SH − V_voxels) / V_voxels
   int analysis_degree = 0;      ///< degree of the transform before truncation
+  /// Wall time (s) of the phases: box set-up + moments + field, rays, SH analysis and degree
+  /// choice, descriptors, mesh + checks, convex hull.
+  double t_setup = 0, t_rays = 0, t_transform = 0, t_describe = 0, t_mesh = 0, t_hull = 0;
 };
 
 /// Result of FitGrain.
@@ -98,7 +101,8 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
 
 /// Fills the descriptors, mesh and checks of `record` from its id, degree and coefficients
 /// (grain frame). Throws NumericalError when the surface has r ≤ 0 or its mesh fails CheckMesh.
-void FinishRecord(ShapeRecord& record, const FitOptions& options, TransformCache& transforms);
+void FinishRecord(ShapeRecord& record, const FitOptions& options, TransformCache& transforms,
+                  FitInfo* timing = nullptr);
 
 /// Fits a closed triangle mesh given in world coordinates (e.g. read from STL): principal frame
 /// from the solid's volume moments, then regularised least squares (FitLeastSquares, penalty

@@ -234,17 +234,17 @@ double ConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
   std::vector<Point> p;
   p.reserve(points.size());
   for (const Vec3& v : points) p.emplace_back(v[0], v[1], v[2]);
-  SurfaceMesh hull;
-  CGAL::convex_hull_3(p.begin(), p.end(), hull);
-  if (hull.number_of_faces() < 4) return 0.0;  // coplanar or collinear points
+  // The indexed-triangle-set output avoids building a halfedge structure for the hull.
+  std::vector<Point> hull_points;
+  std::vector<std::array<std::size_t, 3>> hull_faces;
+  CGAL::convex_hull_3(p.begin(), p.end(), hull_points, hull_faces);
+  if (hull_faces.size() < 4) return 0.0;  // coplanar or collinear points
   double v = 0;
-  for (auto f : hull.faces()) {
+  for (const auto& f : hull_faces) {
     std::array<Vec3, 3> tri{};
-    int k = 0;
-    for (auto vtx : CGAL::vertices_around_face(hull.halfedge(f), hull)) {
-      if (k == 3) break;  // convex_hull_3 into a Surface_mesh gives triangles
-      const Point& q = hull.point(vtx);
-      tri[static_cast<size_t>(k++)] = {q.x(), q.y(), q.z()};
+    for (size_t k = 0; k < 3; ++k) {
+      const Point& q = hull_points[f[k]];
+      tri[k] = {q.x(), q.y(), q.z()};
     }
     v += Det(tri[0], tri[1], tri[2]);
   }

@@ -1,0 +1,388 @@
+// Benchmarks of the shape stage (bench/shape/RESULTS.md):
+//   1. error against degree L = 2..40 for voxelised SH grains ~30 voxels across (mask and grey
+//      surfaces): RMS radial error of the fitted surface against the truth, volume and
+//      sphericity errors, time per grain;
+//   2. transform against regularised least squares on the same samples;
+//   3. throughput of the whole command (labels.h5 → shapes.h5) on the threads given.
+// Usage: shape_bench OUT_DIR [--quick]. Writes CSV files and PNG plots into OUT_DIR.
+
+#include <fmt/format.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "core/cli.h"
+#include "core/log.h"
+#include "core/plot.h"
+#include "core/sh_basis.h"
+#include "shape/cli.h"
+#include "shape/grain_fit.h"
+#include "shape/sh_transform.h"
+#include "tests/shape/shape_test_util.h"
+
+namespace fs = std::filesystem;
+using namespace ct2dem;
+using namespace ct2dem::shape;
+
+namespace {
+
+constexpr double kVoxel = 1e-5;
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+std::array<double, 9> RandomRotation(std::mt19937_64& rng) {
+  std::normal_distribution<double> n(0, 1);
+  double q[4], s = 0;
+  for (double& x : q) {
+    x = n(rng);
+    s += x * x;
+  }
+  for (double& x : q) x /= std::sqrt(s);
+  const double w = q[0], x = q[1], y = q[2], z = q[3];
+  return {1 - 2 * (y * y + z * z), 2 * (x * y - z * w),     2 * (x * z + y * w),
+          2 * (x * y + z * w),     1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+          2 * (x * z - y * w),     2 * (y * z + x * w),     1 - 2 * (x * x + y * y)};
+}
+
+// A sand-like truth grain: an ellipsoid (b/a, c/b ~ 0.8) times (1 + 5 % random SH of degrees
+// 2..12), projected on SH of degree 30 (in voxels).
+std::vector<double> TruthCoefficients(double radius, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(0.7, 0.9);
+  const double a = 1.0, b = u(rng), c = b * u(rng);
+  const double k = radius / std::cbrt(a * b * c);
+  const auto pert = testing::RandomGrainCoefficients(12, 1.0, 0.08, rng());
+  ShTransform t(30, 62);
+  std::vector<double> r(t.size());
+  for (int i = 0; i < t.n_theta(); ++i) {
+    for (int j = 0; j < t.n_phi(); ++j) {
+      const double st = std::sin(t.theta(i)), ct = std::cos(t.theta(i));
+      const double x = st * std::cos(t.phi(j)), y = st * std::sin(t.phi(j)), z = ct;
+      const double e = 1.0 / std::sqrt(x * x / (a * a) + y * y / (b * b) + z * z / (c * c));
+      const double p = sh::Evaluate(12, pert, t.theta(i), t.phi(j));  // ≈ 1 + perturbation
+      r[static_cast<size_t>(i * t.n_phi() + j)] = k * e * p;
+    }
+  }
+  return t.Analyze(r);
+}
+
+struct Grain {
+  testing::SyntheticGrain g;
+  double volume, sphericity;  // truth (m³, -)
+};
+
+GrainBox MakeBox(const std::array<uint64_t, 3>& shape, const std::vector<uint32_t>& labels,
+                 const std::vector<float>* gray, uint32_t id) {
+  GrainBox b;
+  b.id = id;
+  b.size = {static_cast<int64_t>(shape[2]), static_cast<int64_t>(shape[1]),
+            static_cast<int64_t>(shape[0])};
+  b.labels = labels;
+  if (gray) b.gray = *gray;
+  b.threshold = 0.5;
+  b.voxel_size = {kVoxel, kVoxel, kVoxel};
+  return b;
+}
+
+// RMS over the mesh vertices of the radial distance to the truth surface, along the truth
+// frame's rays (voxels).
+double RadialErrorVsTruth(const ShapeRecord& r, const testing::SyntheticGrain& g) {
+  const int tl = static_cast<int>(std::lround(std::sqrt(g.coefficients.size()))) - 1;
+  double sum = 0;
+  for (const auto& v : r.mesh.vertices) {
+    double w[3];
+    for (int a = 0; a < 3; ++a) {
+      w[a] = r.centroid[static_cast<size_t>(a)] / kVoxel +
+             (r.rotation[static_cast<size_t>(3 * a)] * v[0] +
+              r.rotation[static_cast<size_t>(3 * a + 1)] * v[1] +
+              r.rotation[static_cast<size_t>(3 * a + 2)] * v[2]) /
+                 kVoxel -
+             g.centre[static_cast<size_t>(a)];
+    }
+    double q[3];
+    for (int a = 0; a < 3; ++a) {
+      q[a] = g.rotation[static_cast<size_t>(a)] * w[0] +
+             g.rotation[static_cast<size_t>(3 + a)] * w[1] +
+             g.rotation[static_cast<size_t>(6 + a)] * w[2];
+    }
+    const double rq = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+    const double th = std::acos(std::clamp(q[2] / rq, -1.0, 1.0)), ph = std::atan2(q[1], q[0]);
+    const double e = rq - sh::Evaluate(tl, g.coefficients, th, ph);
+    sum += e * e;
+  }
+  return std::sqrt(sum / static_cast<double>(r.mesh.vertices.size()));
+}
+
+void ErrorVsDegree(const fs::path& out, int n_grains) {
+  std::mt19937_64 rng(2026);
+  const std::array<uint64_t, 3> shape{44, 44, 44};
+  struct Sample {
+    std::vector<uint32_t> labels;
+    std::vector<float> gray;
+    Grain truth;
+  };
+  std::vector<Sample> grains;
+  for (int k = 0; k < n_grains; ++k) {
+    Sample s;
+    s.truth.g.id = 1;
+    s.truth.g.coefficients = TruthCoefficients(15.0, rng);
+    std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+    s.truth.g.centre = {21.5 + jitter(rng), 21.5 + jitter(rng), 21.5 + jitter(rng)};
+    s.truth.g.rotation = RandomRotation(rng);
+    s.labels = testing::Rasterize(shape, {s.truth.g}, &s.gray);
+    const auto m = sh::MeasureSurface(30, s.truth.g.coefficients);
+    s.truth.volume = m.volume * std::pow(kVoxel, 3);
+    s.truth.sphericity = std::cbrt(36 * std::numbers::pi * m.volume * m.volume) / m.area;
+    grains.push_back(std::move(s));
+  }
+  std::ofstream phases(out / "phases.csv");
+  phases << "surface,degree,setup_ms,rays_ms,transform_ms,describe_ms,mesh_checks_ms,hull_ms\n";
+  std::ofstream csv(out / "error_vs_degree.csv");
+  csv << "surface,degree,rms_radial_vox,volume_err_pct,sphericity_err,fit_rms_vox,ms_per_grain,cpu_"
+         "ms_per_grain\n";
+  plot::Figure rms_fig{
+      "Shape fit error vs SH degree (30-voxel grains, median of " + std::to_string(n_grains) + ")",
+      "degree L",
+      "error",
+      false,
+      true,
+      {}};
+  plot::Figure time_fig{"CPU time per grain vs SH degree (1 thread)",
+                        "degree L",
+                        "CPU ms per grain",
+                        false,
+                        true,
+                        {}};
+  for (int use_gray = 0; use_gray < 2; ++use_gray) {
+    const std::string name = use_gray ? "grey" : "mask";
+    plot::Series rms{name + ": RMS radial (voxels)", {}, {}, plot::Style::kLineMarkers};
+    plot::Series vol{name + ": |volume error| (fraction)", {}, {}, plot::Style::kLineMarkers};
+    plot::Series sph{name + ": |sphericity error|", {}, {}, plot::Style::kLineMarkers};
+    plot::Series tim{name, {}, {}, plot::Style::kLineMarkers};
+    for (int degree = 2; degree <= 40; degree += degree < 10 ? 2 : 5) {
+      TransformCache cache;
+      FitOptions opt;
+      opt.degree = degree;
+      std::vector<double> e_r, e_v, e_s, e_fit, t_ms, cpu_ms;
+      std::array<std::vector<double>, 6> ph;
+      // Warm the caches (transforms, mesh basis) outside the timing.
+      FitGrain(MakeBox(shape, grains[0].labels, use_gray ? &grains[0].gray : nullptr, 1), opt,
+               cache);
+      for (const Sample& s : grains) {
+        const GrainBox box = MakeBox(shape, s.labels, use_gray ? &s.gray : nullptr, 1);
+        const double t0 = Now();
+        const std::clock_t c0 = std::clock();
+        const GrainFit f = FitGrain(box, opt, cache);
+        t_ms.push_back(1e3 * (Now() - t0));
+        cpu_ms.push_back(1e3 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
+        e_r.push_back(RadialErrorVsTruth(f.record, s.truth.g));
+        const double p[6] = {f.info.t_setup,    f.info.t_rays, f.info.t_transform,
+                             f.info.t_describe, f.info.t_mesh, f.info.t_hull};
+        for (size_t k = 0; k < 6; ++k) ph[k].push_back(1e3 * p[k]);
+        e_v.push_back(f.record.volume / s.truth.volume - 1);
+        e_s.push_back(f.record.sphericity - s.truth.sphericity);
+        e_fit.push_back(f.record.fit_rms / kVoxel);
+      }
+      csv << fmt::format("{},{},{:.4f},{:.4f},{:.5f},{:.4f},{:.3f},{:.3f}\n", name, degree,
+                         Median(e_r), 100 * Median(e_v), Median(e_s), Median(e_fit), Median(t_ms),
+                         Median(cpu_ms));
+      phases << fmt::format("{},{},{:.3f},{:.3f},{:.3f},{:.3f},{:.3f},{:.3f}\n", name, degree,
+                            Median(ph[0]), Median(ph[1]), Median(ph[2]), Median(ph[3]),
+                            Median(ph[4]), Median(ph[5]));
+      rms.x.push_back(degree);
+      rms.y.push_back(Median(e_r));
+      vol.x.push_back(degree);
+      vol.y.push_back(std::abs(Median(e_v)));
+      sph.x.push_back(degree);
+      sph.y.push_back(std::abs(Median(e_s)));
+      tim.x.push_back(degree);
+      tim.y.push_back(Median(cpu_ms));
+      fmt::print(
+          stderr, "{} L={}: rms {:.3f} vox, vol {:+.3f} %, sph {:+.4f}, {:.2f} ms ({:.2f} cpu)\n",
+          name, degree, Median(e_r), 100 * Median(e_v), Median(e_s), Median(t_ms), Median(cpu_ms));
+    }
+    rms_fig.series.push_back(rms);
+    rms_fig.series.push_back(vol);
+    rms_fig.series.push_back(sph);
+    time_fig.series.push_back(tim);
+  }
+  plot::WritePng(out / "error_vs_degree.png", rms_fig);
+  plot::WritePng(out / "time_vs_degree.png", time_fig);
+}
+
+// Transform vs least squares on the same Gauss–Legendre samples of a degree-30 truth with
+// 0.1-voxel noise, fitted at degree 20; and least squares on as many random scattered points.
+void TransformVsLeastSquares(const fs::path& out) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0, 0.1);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::ofstream csv(out / "transform_vs_lsq.csv");
+  csv << "method,degree,points,rms_coefficient_error_vox,ms\n";
+  for (int degree : {10, 20, 30}) {
+    const auto truth = TruthCoefficients(15.0, rng);
+    FitOptions opt;
+    ShTransform t(degree, opt.RingsFor(degree));
+    std::vector<double> th, ph, r;
+    for (int i = 0; i < t.n_theta(); ++i) {
+      for (int j = 0; j < t.n_phi(); ++j) {
+        th.push_back(t.theta(i));
+        ph.push_back(t.phi(j));
+        r.push_back(sh::Evaluate(30, truth, th.back(), ph.back()) + noise(rng));
+      }
+    }
+    auto err = [&](const std::vector<double>& c) {
+      double e = 0;
+      for (size_t k = 0; k < truth.size(); ++k) {
+        const double v = k < c.size() ? c[k] : 0.0;
+        e += (v - truth[k]) * (v - truth[k]);
+      }
+      return std::sqrt(e / (4 * std::numbers::pi));  // = RMS radial error over the sphere
+    };
+    const int reps = 20;
+    double t0 = Now();
+    std::vector<double> ct;
+    for (int k = 0; k < reps; ++k) ct = t.Analyze(r);
+    const double ms_t = 1e3 * (Now() - t0) / reps;
+    t0 = Now();
+    const auto cl = FitLeastSquares(degree, th, ph, r, 0.0);
+    const double ms_l = 1e3 * (Now() - t0);
+    t0 = Now();
+    const auto cr = FitLeastSquares(degree, th, ph, r, 1e-7);
+    const double ms_r = 1e3 * (Now() - t0);
+    std::vector<double> sth, sph, sr;
+    for (size_t k = 0; k < r.size(); ++k) {
+      sth.push_back(std::acos(2 * u(rng) - 1));
+      sph.push_back(2 * std::numbers::pi * u(rng));
+      sr.push_back(sh::Evaluate(30, truth, sth.back(), sph.back()) + noise(rng));
+    }
+    t0 = Now();
+    const auto cs = FitLeastSquares(degree, sth, sph, sr, 1e-7);
+    const double ms_s = 1e3 * (Now() - t0);
+    const size_t n = r.size();
+    csv << fmt::format("transform (GL grid),{},{},{:.4f},{:.3f}\n", degree, n, err(ct), ms_t);
+    csv << fmt::format("least squares (GL grid),{},{},{:.4f},{:.3f}\n", degree, n, err(cl), ms_l);
+    csv << fmt::format("regularised LS 1e-7 (GL grid),{},{},{:.4f},{:.3f}\n", degree, n, err(cr),
+                       ms_r);
+    csv << fmt::format("regularised LS 1e-7 (random points),{},{},{:.4f},{:.3f}\n", degree, n,
+                       err(cs), ms_s);
+    fmt::print(stderr,
+               "L={} n={}: transform {:.4f} vox {:.3f} ms | LS {:.4f} {:.1f} ms | rLS {:.4f} | "
+               "scattered rLS {:.4f} {:.1f} ms\n",
+               degree, n, err(ct), ms_t, err(cl), ms_l, err(cr), err(cs), ms_s);
+  }
+}
+
+// Whole command on a labels.h5 of n grains (30 voxels across, one per 36³ cell).
+void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axis_z) {
+  std::mt19937_64 rng(11);
+  const int cell = 36;
+  const std::array<uint64_t, 3> shape{static_cast<uint64_t>(per_axis_z * cell),
+                                      static_cast<uint64_t>(per_axis_y * cell),
+                                      static_cast<uint64_t>(per_axis_x * cell)};
+  std::vector<testing::SyntheticGrain> grains;
+  uint32_t id = 1;
+  for (int z = 0; z < per_axis_z; ++z)
+    for (int y = 0; y < per_axis_y; ++y)
+      for (int x = 0; x < per_axis_x; ++x) {
+        testing::SyntheticGrain g;
+        g.id = id++;
+        g.coefficients = TruthCoefficients(15.0, rng);
+        g.coefficients.resize(static_cast<size_t>(sh::CoefficientCount(16)));
+        g.centre = {x * cell + 17.5, y * cell + 17.5, z * cell + 17.5};
+        g.rotation = RandomRotation(rng);
+        grains.push_back(std::move(g));
+      }
+  std::vector<float> gray;
+  const auto labels = testing::Rasterize(shape, grains, &gray);
+  const fs::path labels_path = out / "throughput_labels.h5";
+  testing::WriteLabels(labels_path, shape, labels, kVoxel, &gray);
+  std::ofstream csv(out / "throughput.csv");
+  csv << "threads,variant,grains,seconds,grains_per_second,cpu_seconds,grains_per_cpu_second\n";
+  struct Variant {
+    std::string name;
+    std::vector<std::string> args;
+  };
+  const std::vector<Variant> variants = {
+      {"default (L=20, mesh level 4, CGAL self-intersection)", {}},
+      {"no CGAL self-intersection test", {"--no-self-intersection-check"}},
+      {"mesh level 3, no CGAL test", {"--mesh-level", "3", "--no-self-intersection-check"}},
+  };
+  for (int threads : {1, 2}) {
+    for (const Variant& v : variants) {
+      std::vector<std::string> args = {"ct2dem-shape",
+                                       labels_path.string(),
+                                       "-o",
+                                       (out / "throughput_shapes.h5").string(),
+                                       "--threads",
+                                       std::to_string(threads),
+                                       "--progress=none",
+                                       "-q",
+                                       "--keep-border"};
+      args.insert(args.end(), v.args.begin(), v.args.end());
+      std::vector<char*> argv;
+      for (auto& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      const double t0 = Now();
+      const std::clock_t c0 = std::clock();
+      const int rc = RunMain("shape", static_cast<int>(args.size()), argv.data(), RunShape);
+      const double s = Now() - t0;
+      const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+      const double n = static_cast<double>(grains.size());
+      csv << fmt::format("{},{},{},{:.3f},{:.1f},{:.3f},{:.1f}\n", threads, v.name, grains.size(),
+                         s, n / s, cpu, n / cpu);
+      fmt::print(stderr,
+                 "threads {} {}: rc {} {} grains in {:.2f} s = {:.0f} grains/s ({:.2f} CPU s, "
+                 "{:.0f} grains per CPU s)\n",
+                 threads, v.name, rc, grains.size(), s, n / s, cpu, n / cpu);
+    }
+  }
+  if (!std::getenv("SHAPE_BENCH_KEEP")) {
+    fs::remove(labels_path);
+    fs::remove(out / "throughput_shapes.h5");
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    fmt::print(stderr, "usage: shape_bench OUT_DIR [--quick]\n");
+    return 2;
+  }
+  const fs::path out = argv[1];
+  const std::string mode = argc > 2 ? argv[2] : "";
+  const bool quick = mode == "--quick";
+  fs::create_directories(out);
+  SetLogLevel(LogLevel::kError);
+  omp_set_num_threads(1);
+  if (mode == "--throughput") {
+    Throughput(out, 4, 4, 2);
+    return 0;
+  }
+  ErrorVsDegree(out, quick ? 3 : 12);
+  TransformVsLeastSquares(out);
+  if (quick) {
+    Throughput(out, 4, 4, 2);
+  } else {
+    Throughput(out, 8, 8, 6);
+  }
+  return 0;
+}
