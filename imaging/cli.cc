@@ -118,6 +118,10 @@ int RunImaging(int argc, char** argv) {
   app.add_option("--h", seg.h, "h of the h-maxima markers of the distance map (voxels)")
       ->capture_default_str();
   app.add_option("--connectivity", seg.connectivity, "6 or 26")->capture_default_str();
+  app.add_option("--watershed", seg.watershed,
+                 "ascent (raster-order steepest ascent + pass merging, fast) or flood (priority "
+                 "flooding); same h-maxima criterion")
+      ->capture_default_str();
   app.add_option("--merge-ratio", seg.merge_ratio,
                  "Merge neighbours whose contact area exceeds this fraction of the smaller "
                  "grain's surface (0 = off)")

@@ -117,6 +117,20 @@ WatershedStats Watershed(std::vector<uint32_t>& labels, std::span<const float> d
                          const Grid& grid, double h, int connectivity,
                          Progress* progress = nullptr);
 
+/// The same segmentation criterion as Watershed, computed in raster order (several times faster
+/// on large volumes, where the flooding order defeats the caches): every solid voxel points to
+/// its highest neighbour when that is strictly higher (steepest ascent; first in neighbour order on
+/// ties); groups of equal distance with no way up are regional maxima (one basin each), other
+/// groups drain through their exits by breadth-first distance. Adjacent basins meet at their pass
+/// value (the highest min(d(p), d(q)) over adjacent voxels of the two); processing the passes in
+/// decreasing order with the rule of Watershed (the lower peak P vanishes if P − pass < h) merges
+/// exactly the basins whose maxima have a dynamic below h. Basin boundaries follow steepest
+/// ascent instead of flooding order, so a few boundary voxels differ from Watershed. Falls back
+/// to Watershed for volumes of 2³² − 256 voxels or more. Parallel where it reads only `distance`.
+WatershedStats WatershedAscent(std::vector<uint32_t>& labels, std::span<const float> distance,
+                               const Grid& grid, double h, int connectivity,
+                               Progress* progress = nullptr);
+
 /// Merges adjacent grains whose shared face area (6-connected voxel faces, weighted by face
 /// area) exceeds `ratio` times the surface area of the smaller of the two (its faces to any
 /// other label or background). Pairs are merged in decreasing order of that ratio. Labels are

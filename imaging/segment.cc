@@ -110,6 +110,10 @@ void SegmentOptions::Validate() const {
     throw InvalidArgument(
         fmt::format("imaging: --connectivity {}: expected 6 or 26", connectivity));
   }
+  if (watershed != "ascent" && watershed != "flood") {
+    throw InvalidArgument(
+        fmt::format("imaging: --watershed '{}': expected ascent or flood", watershed));
+  }
   if (!(std::isfinite(merge_ratio) && merge_ratio >= 0 && merge_ratio < 1)) {
     throw InvalidArgument(
         fmt::format("imaging: --merge-ratio {}: must be in [0, 1) (0 = off)", merge_ratio));
@@ -128,6 +132,7 @@ Json SegmentOptions::ToJson() const {
   j["fov"] = fov;
   j["h"] = h;
   j["connectivity"] = connectivity;
+  j["watershed"] = watershed;
   j["merge_ratio"] = merge_ratio;
   j["min_voxels"] = min_voxels;
   return j;
@@ -417,7 +422,10 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
       distance = DistanceTransform(labels, scaled, &progress);
     }
     PassTimer t(result.timings, "watershed");
-    const WatershedStats ws = Watershed(labels, distance, grid, o.h, o.connectivity, &progress);
+    const WatershedStats ws =
+        o.watershed == "flood"
+            ? Watershed(labels, distance, grid, o.h, o.connectivity, &progress)
+            : WatershedAscent(labels, distance, grid, o.h, o.connectivity, &progress);
     result.maxima = ws.maxima;
     result.markers = ws.markers;
     LogInfo("{} distance maxima, {} h-maxima markers (h = {} voxels)", ws.maxima, ws.markers, o.h);

@@ -23,16 +23,17 @@ namespace ct2dem::imaging {
 struct SegmentOptions {
   std::array<double, 3> voxel_size{1.0, 1.0, 1.0};  ///< metres (x, y, z), > 0
   std::string denoise = "gaussian";                 ///< gaussian | median (3×3×3) | none
-  double sigma = 1.0;               ///< Gaussian sigma, in voxels (of the smallest voxel size)
-  std::optional<double> threshold;  ///< grey value of the solid/pore boundary; unset = Otsu
-  std::string solid = "bright";     ///< bright | dark: which side of the threshold is solid
-  bool fill_holes = true;           ///< fill pores enclosed in the solid (3-D)
-  uint64_t min_speck = 27;          ///< remove solid components below this many voxels (0 = off)
-  std::string fov = "auto";         ///< auto | none | cx,cy,r (pixels of the original slices)
-  double h = 2.0;                   ///< h of the h-maxima markers, voxels
-  int connectivity = 6;             ///< 6 or 26: solid connectivity (watershed, specks)
-  double merge_ratio = 0.0;         ///< merge pairs with contact/smaller surface > ratio; 0 = off
-  uint64_t min_voxels = 50;         ///< drop grains with fewer voxels
+  double sigma = 1.0;                ///< Gaussian sigma, in voxels (of the smallest voxel size)
+  std::optional<double> threshold;   ///< grey value of the solid/pore boundary; unset = Otsu
+  std::string solid = "bright";      ///< bright | dark: which side of the threshold is solid
+  bool fill_holes = true;            ///< fill pores enclosed in the solid (3-D)
+  uint64_t min_speck = 27;           ///< remove solid components below this many voxels (0 = off)
+  std::string fov = "auto";          ///< auto | none | cx,cy,r (pixels of the original slices)
+  double h = 2.0;                    ///< h of the h-maxima markers, voxels
+  int connectivity = 6;              ///< 6 or 26: solid connectivity (watershed, specks)
+  std::string watershed = "ascent";  ///< ascent (raster order, fast) | flood (priority flooding)
+  double merge_ratio = 0.0;          ///< merge pairs with contact/smaller surface > ratio; 0 = off
+  uint64_t min_voxels = 50;          ///< drop grains with fewer voxels
 
   /// Throws InvalidArgument naming the option and value.
   void Validate() const;

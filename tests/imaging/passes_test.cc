@@ -179,7 +179,9 @@ TEST(Watershed, SeparatesTwoTouchingSpheresAndMergesThemForLargeH) {
   for (int connectivity : {6, 26}) {
     std::vector<uint32_t> labels = SolidOf(truth);
     const std::vector<float> d = DistanceTransform(labels, g);
-    const WatershedStats stats = Watershed(labels, d, g, 2.0, connectivity);
+    std::vector<uint32_t> flood = labels;
+    EXPECT_EQ(Watershed(flood, d, g, 2.0, connectivity).markers, 2u);
+    const WatershedStats stats = WatershedAscent(labels, d, g, 2.0, connectivity);
     EXPECT_EQ(stats.markers, 2u);
     for (uint32_t k = 1; k <= 2; ++k) {
       const uint32_t found = testing::BestMatch(truth, k, labels);
@@ -187,7 +189,7 @@ TEST(Watershed, SeparatesTwoTouchingSpheresAndMergesThemForLargeH) {
     }
     EXPECT_NE(testing::BestMatch(truth, 1, labels), testing::BestMatch(truth, 2, labels));
     std::vector<uint32_t> merged = SolidOf(truth);
-    EXPECT_EQ(Watershed(merged, d, g, 6.0, connectivity).markers, 1u);
+    EXPECT_EQ(WatershedAscent(merged, d, g, 6.0, connectivity).markers, 1u);
   }
 }
 
@@ -202,10 +204,41 @@ TEST(Watershed, APlateauIsOneMaximum) {
     }
   }
   const std::vector<float> d = DistanceTransform(labels, g);
-  const WatershedStats stats = Watershed(labels, d, g, 0.0, 6);
+  std::vector<uint32_t> flood = labels;
+  EXPECT_EQ(Watershed(flood, d, g, 0.0, 6).maxima, 1u);
+  const WatershedStats stats = WatershedAscent(labels, d, g, 0.0, 6);
   EXPECT_EQ(stats.maxima, 1u);
   EXPECT_EQ(stats.markers, 1u);
   for (size_t i = 0; i < labels.size(); ++i) EXPECT_LE(labels[i], 1u);
+}
+
+// Both watershed implementations apply the same h-maxima criterion, so they keep the same
+// markers; their basin boundaries differ only where flooding order and steepest ascent disagree
+// (a thin layer of voxels), hence the IoU bound.
+TEST(Watershed, AscentAndFloodingAgree) {
+  const Grid g = MakeGrid(48, 48, 40);
+  std::vector<Ball> balls;
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> u(-1.5, 1.5);
+  for (int k = 0; k < 18; ++k) {
+    balls.push_back({(k % 3 + 0.5) * 16 + u(rng), ((k / 3) % 3 + 0.5) * 16 + u(rng),
+                     (k / 9 + 0.5) * 16 + 4 + u(rng), 8.5 + u(rng), 8.5, 8.5 - u(rng)});
+  }
+  const std::vector<uint32_t> truth = testing::TruthLabels(g, balls);
+  for (int connectivity : {6, 26}) {
+    for (double h : {0.5, 2.0}) {
+      std::vector<uint32_t> flood = SolidOf(truth), ascent = SolidOf(truth);
+      const std::vector<float> d = DistanceTransform(flood, g);
+      const WatershedStats a = Watershed(flood, d, g, h, connectivity);
+      const WatershedStats b = WatershedAscent(ascent, d, g, h, connectivity);
+      EXPECT_EQ(a.maxima, b.maxima);
+      ASSERT_EQ(a.markers, b.markers) << "connectivity " << connectivity << " h " << h;
+      for (uint32_t k = 1; k <= a.markers; ++k) {
+        const uint32_t m = testing::BestMatch(flood, k, ascent);
+        EXPECT_GT(testing::IoU(flood, k, ascent, m), 0.9) << "basin " << k;
+      }
+    }
+  }
 }
 
 TEST(MergeOverSegmented, MergesHalvesButNotTouchingBalls) {
