@@ -252,22 +252,9 @@ void Engine::Initialize(uint64_t seed) {
 
   // Bonds: geometry, stiffness, strengths (one seeded generator, drawn in bond order).
   const size_t nb = bi_.size();
-  bkn_a_.resize(nb);
-  bks_a_.resize(nb);
-  bkn_i_.resize(nb);
-  bks_j_.resize(nb);
-  barea_.resize(nb);
-  bi2_.resize(nb);
-  bj2_.resize(nb);
-  bsig_.resize(nb);
-  btau_.resize(nb);
-  bfn_.assign(nb, 0);
-  bmt_.assign(nb, 0);
-  bfs_.assign(nb, {});
-  bmb_.assign(nb, {});
-  bf_.assign(nb, {});
-  bti_.assign(nb, {});
-  btj_.assign(nb, {});
+  bc_.resize(nb);
+  bs_.assign(nb, {});
+  bout_.assign(nb, {});
   bstate_.assign(nb, 0);
   bbreak_.assign(nb, -1);
   broken_tension_ = broken_shear_ = 0;
@@ -299,15 +286,16 @@ void Engine::Initialize(uint64_t seed) {
     const double polar = 2 * inertia;
     const double kn = bond_.modulus / (r_[bi_[b]] + r_[bj_[b]]);
     const double ks = kn / bond_.stiffness_ratio;
-    barea_[b] = area;
-    bi2_[b] = inertia;
-    bj2_[b] = polar;
-    bkn_a_[b] = kn * area;
-    bks_a_[b] = ks * area;
-    bkn_i_[b] = kn * inertia;
-    bks_j_[b] = ks * polar;
-    bsig_[b] = draw(bond_.tensile);
-    btau_[b] = draw(bond_.shear);
+    BondConst& c = bc_[b];
+    c.kn_a = kn * area;
+    c.ks_a = ks * area;
+    c.kn_i = kn * inertia;
+    c.ks_j = ks * polar;
+    c.inv_area = 1 / area;
+    c.r_over_i = rb / inertia;
+    c.r_over_j = rb / polar;
+    c.sigma_c = draw(bond_.tensile);
+    c.tau_c = draw(bond_.shear);
   }
   BuildBondGather();
 
@@ -521,9 +509,7 @@ void Engine::BuildNeighbors() {
   pkey_.resize(np);
   pshear_.assign(np, {});
   pfn_.assign(np, 0);
-  pf_.resize(np);
-  pti_.resize(np);
-  ptj_.resize(np);
+  pout_.resize(np);
 #pragma omp parallel for schedule(static) if (np > kBlock)
   for (size_t p = 0; p < np; ++p) {
     const uint64_t a = id_[pi_[p]], b = id_[pj_[p]];
@@ -633,10 +619,11 @@ double Engine::ComputeCriticalTimeStep() const {
     const uint32_t i = bi_[b], j = bj_[b];
     double ks = 0;
     const double kn = contact_k(i, j, 0, ks);
-    add(i, kn + bkn_a_[b], ks + bks_a_[b], r_[i]);
-    add(j, kn + bkn_a_[b], ks + bks_a_[b], r_[j]);
-    kr[i] += bkn_i_[b] + bks_j_[b];
-    kr[j] += bkn_i_[b] + bks_j_[b];
+    const BondConst& c = bc_[b];
+    add(i, kn + c.kn_a, ks + c.ks_a, r_[i]);
+    add(j, kn + c.kn_a, ks + c.ks_a, r_[j]);
+    kr[i] += c.kn_i + c.ks_j;
+    kr[j] += c.kn_i + c.ks_j;
   }
   for (size_t p = 0; p < pi_.size(); ++p) {
     const uint32_t i = pi_[p], j = pj_[p];
@@ -872,10 +859,8 @@ void Engine::PairPass() {
       const Vec3 fs_total = sliding ? fs : fs - cs * vs;
       const double fn_total = fne - cn * vn;
       if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
-      pf_[p] = fn_total * n + fs_total;
       const Vec3 nxf = Cross(n, fs_total);
-      pti_[p] = -li * nxf;
-      ptj_[p] = -lj * nxf;
+      pout_[p] = {fn_total * n + fs_total, -li * nxf, -lj * nxf};
     }
     if constexpr (kEnergy) {
       block_sums_[2 * blk] = e_fric;
@@ -900,6 +885,8 @@ void Engine::BondPass() {
   for (size_t b = 0; b < nb; ++b) {
     if (bstate_[b] != 0) continue;
     const uint32_t i = bi_[b], j = bj_[b];
+    const BondConst& c = bc_[b];
+    BondForce& st = bs_[b];
     const Vec3 d = x_[j] - x_[i];
     const double dist = Norm(d);
     const Vec3 n = d * (1.0 / dist);
@@ -909,35 +896,33 @@ void Engine::BondPass() {
     const double vn = Dot(vrel, n);
     const Vec3 vs = vrel - vn * n;
     // P&C 2004 eqs. 4–9, incremental, tension positive.
-    const double fn = bfn_[b] + bkn_a_[b] * vn * dt;
-    const Vec3 fs = ToPlane(bfs_[b], n) - bks_a_[b] * dt * vs;
+    const double fn = st.fn + c.kn_a * vn * dt;
+    const Vec3 fs = ToPlane(st.fs, n) - c.ks_a * dt * vs;
     const Vec3 dth = (w_[j] - w_[i]) * dt;
     const double dtt = Dot(dth, n);
     const Vec3 dtb = dth - dtt * n;
-    const double mt = bmt_[b] - bks_j_[b] * dtt;
-    const Vec3 mb = ToPlane(bmb_[b], n) - bkn_i_[b] * dtb;
-    bfn_[b] = fn;
-    bfs_[b] = fs;
-    bmt_[b] = mt;
-    bmb_[b] = mb;
+    const double mt = st.mt - c.ks_j * dtt;
+    const Vec3 mb = ToPlane(st.mb, n) - c.kn_i * dtb;
+    st = {fn, mt, fs, mb};
     if (breakable) {
-      // P&C 2004 eqs. 10–11.
-      const double rb = brad_[b];
-      const double sigma = fn / barea_[b] + Norm(mb) * rb / bi2_[b];
-      const double tau = Norm(fs) / barea_[b] + std::abs(mt) * rb / bj2_[b];
-      if (sigma >= bsig_[b] || tau >= btau_[b]) {
-        bstate_[b] = sigma >= bsig_[b] ? 1 : 2;
+      // P&C 2004 eqs. 10–11, σ ≥ σ̄c ⇔ |M̄b| R̄/Ī ≥ σ̄c − F̄n/Ā, compared squared (no sqrt).
+      const double rs = c.sigma_c - fn * c.inv_area;
+      const bool tension = rs <= 0 || Norm2(mb) * (c.r_over_i * c.r_over_i) >= rs * rs;
+      bool shear = false;
+      if (!tension) {
+        const double rt = c.tau_c - std::abs(mt) * c.r_over_j;
+        shear = rt <= 0 || Norm2(fs) * (c.inv_area * c.inv_area) >= rt * rt;
+      }
+      if (tension || shear) {
+        bstate_[b] = tension ? 1 : 2;
         bbreak_[b] = step_;
         ++newly_broken;
         continue;
       }
     }
-    const Vec3 force = -fn * n + fs;
-    bf_[b] = force;
     const Vec3 moment = mt * n + mb;
     const Vec3 nxf = Cross(n, fs);
-    bti_[b] = -li * nxf - moment;
-    btj_[b] = -lj * nxf + moment;
+    bout_[b] = {-fn * n + fs, -li * nxf - moment, -lj * nxf + moment};
   }
   if (newly_broken > 0) {
     for (size_t b = 0; b < nb; ++b) {
@@ -948,16 +933,17 @@ void Engine::BondPass() {
         ++broken_shear_;
       }
       if (first_break_step_ < 0) first_break_step_ = step_;
-      const double kn_a = bkn_a_[b], ks_a = bks_a_[b];
-      acc_energy_.bond_released +=
-          0.5 * (bfn_[b] * bfn_[b] / kn_a + Norm2(bfs_[b]) / ks_a + bmt_[b] * bmt_[b] / bks_j_[b] +
-                 Norm2(bmb_[b]) / bkn_i_[b]);
-      bfn_[b] = 0;
-      bmt_[b] = 0;
-      bfs_[b] = {};
-      bmb_[b] = {};
+      acc_energy_.bond_released += BondEnergy(b);
+      bs_[b] = {};
     }
   }
+}
+
+double Engine::BondEnergy(size_t b) const {
+  const BondConst& c = bc_[b];
+  const BondForce& st = bs_[b];
+  return 0.5 * (st.fn * st.fn / c.kn_a + Norm2(st.fs) / c.ks_a + st.mt * st.mt / c.ks_j +
+                Norm2(st.mb) / c.kn_i);
 }
 
 template <bool kEnergy>
@@ -982,12 +968,13 @@ void Engine::GatherIntegrate() {
         const uint32_t e = gather_idx_[k];
         const uint32_t p = e >> 1;
         if (pfn_[p] == 0) continue;
+        const Out& o = pout_[p];
         if (e & 1) {
-          f += pf_[p];
-          t += ptj_[p];
+          f += o.f;
+          t += o.tj;
         } else {
-          f -= pf_[p];
-          t += pti_[p];
+          f -= o.f;
+          t += o.ti;
         }
       }
       if (bonds) {
@@ -995,12 +982,13 @@ void Engine::GatherIntegrate() {
           const uint32_t e = bgather_idx_[k];
           const uint32_t b = e >> 1;
           if (bstate_[b] != 0) continue;
+          const Out& o = bout_[b];
           if (e & 1) {
-            f += bf_[b];
-            t += btj_[b];
+            f += o.f;
+            t += o.tj;
           } else {
-            f -= bf_[b];
-            t += bti_[b];
+            f -= o.f;
+            t += o.ti;
           }
         }
       }
@@ -1160,9 +1148,10 @@ void Engine::Check() {
 // --- diagnostics ---
 
 std::array<double, 2> Engine::BondStresses(size_t b) const {
-  const double rb = brad_[b];
-  return {bfn_[b] / barea_[b] + Norm(bmb_[b]) * rb / bi2_[b],
-          Norm(bfs_[b]) / barea_[b] + std::abs(bmt_[b]) * rb / bj2_[b]};
+  const BondConst& c = bc_[b];
+  const BondForce& st = bs_[b];
+  return {st.fn * c.inv_area + Norm(st.mb) * c.r_over_i,
+          Norm(st.fs) * c.inv_area + std::abs(st.mt) * c.r_over_j};
 }
 
 int64_t Engine::CountContacts() const {
@@ -1224,8 +1213,7 @@ Energy Engine::ComputeEnergy() const {
   double bstrain = 0;
   for (size_t b = 0; b < bi_.size(); ++b) {
     if (bstate_[b] != 0) continue;
-    bstrain += 0.5 * (bfn_[b] * bfn_[b] / bkn_a_[b] + Norm2(bfs_[b]) / bks_a_[b] +
-                      bmt_[b] * bmt_[b] / bks_j_[b] + Norm2(bmb_[b]) / bkn_i_[b]);
+    bstrain += BondEnergy(b);
   }
   e.bond_strain = bstrain;
   return e;

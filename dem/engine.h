@@ -196,14 +196,14 @@ class Engine {
   int64_t bond_break_step(size_t b) const { return bbreak_[b]; }
   /// Bond force state: normal force (N, tension > 0), shear force (N, on ball j), twisting
   /// moment (N·m), bending moment (N·m, on ball j).
-  double bond_normal_force(size_t b) const { return bfn_[b]; }
-  Vec3 bond_shear_force(size_t b) const { return bfs_[b]; }
-  double bond_twist_moment(size_t b) const { return bmt_[b]; }
-  Vec3 bond_bending_moment(size_t b) const { return bmb_[b]; }
+  double bond_normal_force(size_t b) const { return bs_[b].fn; }
+  Vec3 bond_shear_force(size_t b) const { return bs_[b].fs; }
+  double bond_twist_moment(size_t b) const { return bs_[b].mt; }
+  Vec3 bond_bending_moment(size_t b) const { return bs_[b].mb; }
   /// Bond geometry: radius R̄ (m), area Ā, Ī, J̄; strengths σ̄_c, τ̄_c (Pa).
   double bond_radius(size_t b) const { return brad_[b]; }
-  double bond_tensile_strength(size_t b) const { return bsig_[b]; }
-  double bond_shear_strength(size_t b) const { return btau_[b]; }
+  double bond_tensile_strength(size_t b) const { return bc_[b].sigma_c; }
+  double bond_shear_strength(size_t b) const { return bc_[b].tau_c; }
   /// Stresses σ_max and τ_max of bond b now (Pa), as in the failure criterion.
   std::array<double, 2> BondStresses(size_t b) const;
   int64_t broken_tension() const { return broken_tension_; }
@@ -253,6 +253,7 @@ class Engine {
   void SaveGood();
   void RestoreGood();
   double WallContactStiffness(double r, double m, double& ks) const;
+  double BondEnergy(size_t b) const;
 
   ContactParams contact_;
   BondParams bond_;
@@ -267,19 +268,34 @@ class Engine {
   std::vector<uint8_t> driven_;
   size_t num_owned_ = 0;
 
+  // Output of one interaction: force on ball j, torques on i and j.
+  struct Out {
+    Vec3 f, ti, tj;
+  };
   // Verlet pair list (i < j by index) with contact history.
   std::vector<uint32_t> pi_, pj_;
-  std::vector<uint64_t> pkey_;        // (min id << 32) | max id
-  std::vector<Vec3> pshear_;          // shear force history (on j)
-  std::vector<double> pfn_;           // elastic normal force at the last step (N), 0 = no contact
-  std::vector<Vec3> pf_, pti_, ptj_;  // force on j, torque on i, torque on j
+  std::vector<uint64_t> pkey_;  // (min id << 32) | max id
+  std::vector<Vec3> pshear_;    // shear force history (on j)
+  std::vector<double> pfn_;     // elastic normal force at the last step (N), 0 = no contact
+  std::vector<Out> pout_;
   std::vector<uint32_t> gather_off_, gather_idx_;  // per ball: (pair << 1) | side(j=1)
 
   // Bonds.
   std::vector<uint32_t> bi_, bj_;
-  std::vector<double> brad_, bkn_a_, bks_a_, bkn_i_, bks_j_, barea_, bi2_, bj2_, bsig_, btau_;
-  std::vector<double> bfn_, bmt_;
-  std::vector<Vec3> bfs_, bmb_, bf_, bti_, btj_;
+  // Packed per bond (one stream each, for the bond pass): constants, force state, output.
+  struct BondConst {
+    double kn_a, ks_a, kn_i, ks_j;        // k̄n Ā, k̄s Ā, k̄n Ī, k̄s J̄
+    double inv_area, r_over_i, r_over_j;  // 1/Ā, R̄/Ī, R̄/J̄
+    double sigma_c, tau_c;                // strengths (Pa)
+  };
+  struct BondForce {
+    double fn = 0, mt = 0;  // tension-positive normal force, twisting moment
+    Vec3 fs, mb;            // shear force and bending moment on ball j
+  };
+  std::vector<double> brad_;
+  std::vector<BondConst> bc_;
+  std::vector<BondForce> bs_;
+  std::vector<Out> bout_;
   std::vector<uint8_t> bstate_;
   std::vector<int64_t> bbreak_;
   std::vector<uint32_t> bgather_off_, bgather_idx_;

@@ -1,0 +1,225 @@
+// Throughput of the DEM engine on the scenes of /work/shared/peers (gen_scenes.py): (a) an FCC
+// agglomerate of ~N bonded balls crushed between two platens, (b) a bed of 20,000 balls under
+// gravity compressed by a lid. Same material and numerics as the peers: r = 1e-4 m,
+// ρ = 2650 kg/m³, k_n = 1e5 N/m, k_s = 0.5 k_n, μ = 0.5, Δt = 5e-8 s, bond strength 0.1 N.
+// Prints one JSON line per run.
+//
+//   bench_dem agg [N=10000] [steps=2000] [threads=1]
+//   bench_dem bed [prep_steps=27000] [steps=2500] [threads=1]
+#include <fmt/format.h>
+#include <omp.h>
+#include <sys/resource.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <ctime>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "dem/engine.h"
+
+using namespace ct2dem::dem;
+
+namespace {
+
+constexpr double kR = 1e-4, kRho = 2650, kKn = 1e5, kDt = 5e-8, kMu = 0.5;
+
+// Linear model: k_n = E* π r̄²/(r_i + r_j) = E* π r/2 for equal balls → E* = 2 k_n/(π r).
+ContactParams PeerContact(double restitution) {
+  ContactParams c;
+  c.model = ContactModel::kLinear;
+  c.modulus = 2 * kKn / (M_PI * kR);
+  c.stiffness_ratio = 2.0;
+  c.friction = kMu;
+  c.restitution = restitution;
+  return c;
+}
+
+double CpuSeconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+double PeakRssMb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_maxrss) / 1024.0;
+}
+
+Vec3 Rotate(Vec3 p) {
+  const double a = 17 * M_PI / 180, b = 29 * M_PI / 180, c = 41 * M_PI / 180;
+  double y = p.y * std::cos(c) - p.z * std::sin(c), z = p.y * std::sin(c) + p.z * std::cos(c);
+  p.y = y;
+  p.z = z;
+  double x = p.x * std::cos(b) + p.z * std::sin(b);
+  z = -p.x * std::sin(b) + p.z * std::cos(b);
+  p.x = x;
+  p.z = z;
+  x = p.x * std::cos(a) - p.y * std::sin(a);
+  y = p.x * std::sin(a) + p.y * std::cos(a);
+  return {x, y, p.z};
+}
+
+std::vector<std::array<int, 3>> FccBall(double rc) {
+  const double a = 2 * std::sqrt(2.0) * kR;
+  const int n = static_cast<int>(rc / a) + 2;
+  std::vector<std::array<int, 3>> pts;
+  const int basis[4][3] = {{0, 0, 0}, {1, 1, 0}, {1, 0, 1}, {0, 1, 1}};
+  for (int k = -n; k <= n; ++k) {
+    for (int j = -n; j <= n; ++j) {
+      for (int i = -n; i <= n; ++i) {
+        for (const auto& b : basis) {
+          const std::array<int, 3> h{2 * i + b[0], 2 * j + b[1], 2 * k + b[2]};
+          const double x = h[0] * a / 2, y = h[1] * a / 2, z = h[2] * a / 2;
+          if (x * x + y * y + z * z <= rc * rc * (1 + 1e-12)) pts.push_back(h);
+        }
+      }
+    }
+  }
+  return pts;
+}
+
+int Agg(int target, int64_t steps, int threads) {
+  double rc = 2 * kR, best_rc = rc;
+  size_t best = 0;
+  for (;; rc += 0.05 * kR) {
+    const size_t c = FccBall(rc).size();
+    if (best == 0 ||
+        std::abs(static_cast<double>(c) - target) < std::abs(static_cast<double>(best) - target)) {
+      best = c;
+      best_rc = rc;
+    }
+    if (c > 1.1 * target) break;
+  }
+  const auto pts = FccBall(best_rc);
+  EngineOptions o;
+  o.time_step = kDt;
+  o.allow_supercritical = true;  // the peers' step; our √(m/Σk) bound is conservative
+  o.local_damping = 0;           // the peers run undamped
+  o.skin = 0.4;
+  BondParams bp;
+  bp.modulus = 2 * kKn / (M_PI * kR);  // k̄n Ā = Ē/(2r) π r² = k_n
+  bp.stiffness_ratio = 2.0;
+  bp.tensile.mean = 0.1 / (M_PI * kR * kR);  // 0.1 N over Ā
+  bp.shear.mean = 0.1 / (M_PI * kR * kR);
+  Engine e(PeerContact(1.0), bp, o);
+  const double a = 2 * std::sqrt(2.0) * kR;
+  double zmin = 1e9, zmax = -1e9;
+  for (const auto& h : pts) {
+    const Vec3 x = Rotate({h[0] * a / 2, h[1] * a / 2, h[2] * a / 2});
+    e.AddBall(x, kR, kRho);
+    zmin = std::min(zmin, x.z - kR);
+    zmax = std::max(zmax, x.z + kR);
+  }
+  for (uint32_t i = 0; i < pts.size(); ++i) {
+    for (uint32_t j = i + 1; j < pts.size(); ++j) {
+      const int dx = pts[i][0] - pts[j][0], dy = pts[i][1] - pts[j][1], dz = pts[i][2] - pts[j][2];
+      if (dx * dx + dy * dy + dz * dz == 2 && std::abs(dz) <= 1) e.AddBond(i, j);
+    }
+  }
+  PlaneWall bot, top;
+  bot.point = {0, 0, zmin - 1e-12};
+  bot.velocity = {0, 0, 0.2};
+  top.point = {0, 0, zmax + 1e-12};
+  top.normal = {0, 0, -1};
+  top.velocity = {0, 0, -0.2};
+  e.AddPlane(bot);
+  e.AddPlane(top);
+  omp_set_num_threads(threads);
+  e.Initialize(1);
+  const int64_t bonds0 = static_cast<int64_t>(e.num_bonds());
+  double peak = 0;
+  int64_t peak_step = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  const double c0 = CpuSeconds();
+  for (int64_t s = 0; s < steps; s += 10) {
+    e.Run(10);
+    const double f = e.plane_force(1).z;
+    if (f > peak) {
+      peak = f;
+      peak_step = e.step();
+    }
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double cpu = CpuSeconds() - c0;
+  fmt::print(
+      "{{\"code\":\"ct2dem\",\"scene\":\"agg\",\"N\":{},\"steps\":{},\"threads\":{},\"wall_s\":{:."
+      "3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
+      "\"ball_steps_per_s\":{:.4g},\"bonds_initial\":{},\"bonds_final\":{},\"contacts\":{},"
+      "\"peak_force_top\":{:.5g},\"peak_step\":{},\"first_break_step\":{},\"rebuilds\":{},"
+      "\"peak_rss_mb\":{:.1f}}}\n",
+      pts.size(), steps, threads, wall, cpu, static_cast<double>(pts.size()) * steps / cpu,
+      static_cast<double>(pts.size()) * steps / wall, bonds0,
+      bonds0 - e.broken_tension() - e.broken_shear(), e.CountContacts(), peak, peak_step,
+      e.first_break_step(), e.rebuilds(), PeakRssMb());
+  return 0;
+}
+
+int Bed(int64_t prep, int64_t steps, int threads) {
+  const int nx = 20, ny = 20, nz = 50;
+  const double sp = 2.1 * kR, jit = 0.04 * kR;
+  EngineOptions o;
+  o.time_step = kDt;
+  o.allow_supercritical = true;  // the peers' step; our √(m/Σk) bound is conservative
+  o.local_damping = 0;
+  o.skin = 0.4;
+  o.gravity = {0, 0, -9.81};
+  Engine e(PeerContact(0.5), BondParams{}, o);
+  std::mt19937_64 rng(12345);
+  std::uniform_real_distribution<double> u(-jit, jit);
+  for (int k = 0; k < nz; ++k) {
+    for (int j = 0; j < ny; ++j) {
+      for (int i = 0; i < nx; ++i) {
+        e.AddBall({(i + 0.5) * sp + u(rng), (j + 0.5) * sp + u(rng), (k + 0.5) * sp + u(rng)}, kR,
+                  kRho);
+      }
+    }
+  }
+  const double lx = nx * sp, ly = ny * sp;
+  auto plane = [&](Vec3 p, Vec3 n, Vec3 v = {}) {
+    PlaneWall w;
+    w.point = p;
+    w.normal = n;
+    w.velocity = v;
+    return e.AddPlane(w);
+  };
+  plane({0, 0, 0}, {1, 0, 0});
+  plane({lx, 0, 0}, {-1, 0, 0});
+  plane({0, 0, 0}, {0, 1, 0});
+  plane({0, ly, 0}, {0, -1, 0});
+  plane({0, 0, 0}, {0, 0, 1});
+  const size_t lid = plane({0, 0, nz * sp}, {0, 0, -1}, {0, 0, -2.0});
+  omp_set_num_threads(threads);
+  e.Initialize(1);
+  e.Run(prep);  // as the peers' dense start: the lid has compressed the loose lattice
+  const auto t0 = std::chrono::steady_clock::now();
+  const double c0 = CpuSeconds();
+  e.Run(steps);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double cpu = CpuSeconds() - c0;
+  const size_t n = e.num_balls();
+  fmt::print(
+      "{{\"code\":\"ct2dem\",\"scene\":\"bed\",\"N\":{},\"prep_steps\":{},\"steps\":{},\"threads\":"
+      "{},"
+      "\"wall_s\":{:.3f},\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
+      "\"rebuilds\":{},\"peak_rss_mb\":{:.1f}}}\n",
+      n, prep, steps, threads, wall, cpu, static_cast<double>(n) * steps / cpu,
+      static_cast<double>(n) * steps / wall, e.CountContacts(), e.plane_force(lid).z, e.rebuilds(),
+      PeakRssMb());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::string scene = argc > 1 ? argv[1] : "agg";
+  auto arg = [&](int k, int64_t def) { return argc > k ? std::atoll(argv[k]) : def; };
+  if (scene == "agg")
+    return Agg(static_cast<int>(arg(2, 10000)), arg(3, 2000), static_cast<int>(arg(4, 1)));
+  if (scene == "bed") return Bed(arg(2, 27000), arg(3, 2500), static_cast<int>(arg(4, 1)));
+  fmt::print(stderr, "usage: bench_dem agg [N] [steps] [threads] | bed [prep] [steps] [threads]\n");
+  return 2;
+}
