@@ -93,6 +93,7 @@ std::string ExpectedSchema(const Job& job) {
   if (job.stage == "imaging") return "ct2dem/labels";
   if (job.stage == "shape") return "ct2dem/shapes";
   if (job.stage == "packing") return "ct2dem/agglomerates";
+  if (job.stage == "dem") return "ct2dem/results";
   return "";
 }
 
@@ -120,10 +121,10 @@ std::vector<std::string> OptionArgs(const Json& options) {
   std::vector<std::string> args;
   for (const auto& [key, value] : options.as_object()) {
     if (value.is_bool()) {
-      if (value.as_bool()) args.push_back("--" + key);
+      if (value.as_bool()) args.push_back(fmt::format("--{}", key));
       continue;
     }
-    args.push_back("--" + key);
+    args.push_back(fmt::format("--{}", key));
     if (value.is_array()) {
       std::string joined;
       for (const Json& e : value.as_array()) {
@@ -246,7 +247,8 @@ class Loader {
         const toml::table* ft = node.as_table();
         if (!ft) Fail(LineOf(node), fmt::format("{} must be a table option = \"path\"", what));
         for (auto&& [fk, fn] : *ft) {
-          job.inputs.push_back(MakeInput(fn, std::string(fk.str()), what + "." + std::string(fk)));
+          job.inputs.push_back(
+              MakeInput(fn, std::string(fk.str()), fmt::format("{}.{}", what, fk.str())));
         }
       } else if (k == "output") {
         job.output = Resolve(String(node, what));
@@ -268,7 +270,7 @@ class Loader {
                              "so that its content is tracked",
                              what));
           }
-          job.options[ok_str] = ToJson(on, what + "." + ok_str);
+          job.options[ok_str] = ToJson(on, fmt::format("{}.{}", what, ok_str));
         }
       } else if (k == "grains") {
         std::string text;

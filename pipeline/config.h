@@ -109,7 +109,7 @@ bool HasDirectoryOutput(const Job& job);
 /// The HDF5 file holding the job's provenance: the output itself, or DIR/truth.h5.
 std::filesystem::path ProvenanceFile(const Job& job);
 
-/// The schema the job's output must have ("" when unknown, e.g. dem results).
+/// The schema the job's output must have (ct2dem/truth, labels, shapes, agglomerates, results).
 std::string ExpectedSchema(const Job& job);
 
 /// The option arguments of the job: `--key value` in key order; booleans true as bare `--key`

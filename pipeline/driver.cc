@@ -46,7 +46,7 @@ std::vector<std::string> StageCommand(const Pipeline& pipeline, const Job& job,
   for (std::string& a : OptionArgs(job.options)) cmd.push_back(std::move(a));
   for (const InputSpec& in : job.inputs) {
     if (in.option.empty()) continue;
-    cmd.push_back("--" + in.option);
+    cmd.push_back(fmt::format("--{}", in.option));
     cmd.push_back(InputPath(pipeline, in).string());
   }
   if (grains && job.stage != "phantom" && job.stage != "imaging") {
@@ -143,7 +143,8 @@ namespace {
 
 std::string Shell(const std::vector<std::string>& cmd) {
   std::string s;
-  for (const std::string& w : cmd) s += (s.empty() ? "" : " ") + internal::ShellQuote(w);
+  for (const std::string& w : cmd)
+    s += fmt::format("{}{}", s.empty() ? "" : " ", internal::ShellQuote(w));
   return s;
 }
 
@@ -166,7 +167,7 @@ void RemoveStaleTemps(const fs::path& output) {
   std::error_code ec;
   fs::path dir = output.parent_path();
   if (!fs::is_directory(dir, ec)) return;
-  std::string prefix = "." + output.filename().string() + ".tmp-";
+  std::string prefix = fmt::format(".{}.tmp-", output.filename().string());
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     std::string name = e.path().filename().string();
     if (!name.starts_with(prefix)) continue;
@@ -236,7 +237,7 @@ struct Running {
 };
 
 std::string InputLabel(const InputSpec& in, size_t k) {
-  if (!in.option.empty()) return "--" + in.option;
+  if (!in.option.empty()) return fmt::format("--{}", in.option);
   return k == 0 ? "input" : fmt::format("input{}", k + 1);
 }
 
@@ -386,7 +387,8 @@ class Runner {
       int k = p_.Find(t);
       if (k < 0) {
         std::string names;
-        for (const Job& j : p_.jobs) names += (names.empty() ? "" : ", ") + j.name;
+        for (const Job& j : p_.jobs)
+          names += fmt::format("{}{}", names.empty() ? "" : ", ", j.name);
         throw InvalidArgument(
             fmt::format("pipeline: {}: no job named '{}' (jobs: {})", p_.file.string(), t, names));
       }
@@ -480,7 +482,8 @@ class Runner {
       int producer = in.job.empty() ? -1 : p_.Find(in.job);
       if (producer >= 0 && IsPerGrainStage(job.stage) && IsPerGrainStage(p_.jobs[producer].stage) &&
           demand_[producer] && bases_.count(static_cast<size_t>(producer))) {
-        p.inputs.emplace_back(label, "per-grain:" + bases_.at(static_cast<size_t>(producer)));
+        p.inputs.emplace_back(
+            label, fmt::format("per-grain:{}", bases_.at(static_cast<size_t>(producer))));
         continue;
       }
       p.inputs.emplace_back(label, HashPath(state_, path));
@@ -677,7 +680,7 @@ class Runner {
                       prep.selection->size() - missing.size(), prep.selection->size()));
     } else if (HasDirectoryOutput(job)) {
       r.partial_dir =
-          job.output.parent_path() / ("." + job.output.filename().string() + ".partial");
+          job.output.parent_path() / fmt::format(".{}.partial", job.output.filename().string());
       fs::remove_all(r.partial_dir, ec);
       target = r.partial_dir;
     }

@@ -30,7 +30,8 @@ fs::path Target(const Job& job) { return ProvenanceFile(job); }
 
 std::string Shell(const std::vector<std::string>& cmd) {
   std::string s;
-  for (const std::string& w : cmd) s += (s.empty() ? "" : " ") + internal::ShellQuote(w);
+  for (const std::string& w : cmd)
+    s += fmt::format("{}{}", s.empty() ? "" : " ", internal::ShellQuote(w));
   return s;
 }
 
@@ -97,11 +98,12 @@ std::string GraphDot(const Pipeline& p) {
   for (const Job& job : p.jobs) {
     std::string label =
         fmt::format("{}\\n[{}{}]\\n{}", job.name, job.stage,
-                    job.command.empty() ? "" : " " + job.command, DotEscape(Rel(p, job.output)));
+                    job.command.empty() ? std::string() : fmt::format(" {}", job.command),
+                    DotEscape(Rel(p, job.output)));
     dot += fmt::format("  \"{}\" [label=\"{}\"];\n", DotEscape(job.name), label);
     for (const InputSpec& in : job.inputs) {
       if (!in.job.empty()) continue;
-      std::string id = "file:" + Rel(p, in.path);
+      std::string id = fmt::format("file:{}", Rel(p, in.path));
       dot += fmt::format("  \"{}\" [label=\"{}\", shape=note];\n", DotEscape(id),
                          DotEscape(Rel(p, in.path)));
       dot += fmt::format("  \"{}\" -> \"{}\";\n", DotEscape(id), DotEscape(job.name));

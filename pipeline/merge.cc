@@ -99,7 +99,8 @@ size_t MergeShards(const std::vector<fs::path>& shards, const GrainSet& ids, con
   }
   WriteProvenance(out, provenance);
   std::string from;
-  for (const fs::path& s : shards) from += (from.empty() ? "" : "\n") + s.string();
+  for (const fs::path& s : shards)
+    from += fmt::format("{}{}", from.empty() ? "" : "\n", s.string());
   out.SetAttribute("merged_from", from);
   out.Commit();
   return count;

@@ -22,7 +22,7 @@ std::string AttributeText(const h5::Object& object, const std::string& name) {
   try {
     std::vector<double> v = object.GetArray<double>(name);
     std::string out;
-    for (double x : v) out += (out.empty() ? "" : ", ") + fmt::format("{:.6g}", x);
+    for (double x : v) out += fmt::format("{}{:.6g}", out.empty() ? "" : ", ", x);
     return v.size() == 1 ? out : "[" + out + "]";
   } catch (const Error&) {
   }
@@ -91,7 +91,26 @@ void DescribeOutput(std::string& md, const Job& job, const fs::path& base) {
       if (!names.empty()) {
         md += "\n| summary | value |\n| --- | --- |\n";
         for (const std::string& name : names) {
-          md += fmt::format("| {} | {} |\n", name, AttributeText(summary, name));
+          std::string text = AttributeText(summary, name);
+          // A JSON summary (the DEM writes one) gets a row per member.
+          Json parsed;
+          bool is_object = false;
+          try {
+            parsed = Json::Parse(summary.GetString(name));
+            is_object = parsed.is_object();
+          } catch (const Error&) {
+          }
+          if (!is_object) {
+            md += fmt::format("| {} | {} |\n", name, text);
+            continue;
+          }
+          for (const auto& [key, value] : parsed.as_object()) {
+            std::string v = value.is_number()   ? fmt::format("{:.6g}", value.as_double())
+                            : value.is_string() ? value.as_string()
+                                                : value.Dump();
+            std::replace(v.begin(), v.end(), '|', '/');
+            md += fmt::format("| {}.{} | {} |\n", name, key, v);
+          }
         }
         md += "\n";
       }
@@ -116,8 +135,8 @@ std::string RunReportMarkdown(const Pipeline& pipeline, const RunReport& report,
   md += "| --- | --- | --- | ---: | --- | --- |\n";
   for (const JobOutcome& o : report.jobs) {
     std::string why;
-    for (const std::string& r : o.reasons) why += (why.empty() ? "" : "; ") + r;
-    if (!o.error.empty()) why += (why.empty() ? "" : "; ") + o.error;
+    for (const std::string& r : o.reasons) why += fmt::format("{}{}", why.empty() ? "" : "; ", r);
+    if (!o.error.empty()) why += fmt::format("{}{}", why.empty() ? "" : "; ", o.error);
     std::replace(why.begin(), why.end(), '|', '/');
     md += fmt::format("| {} | {} | {} | {:.1f} | {} | {} |\n", o.name, o.stage, o.action, o.seconds,
                       o.grains.empty() ? "all" : o.grains, why);
