@@ -405,8 +405,20 @@ std::vector<float> DistanceTransform(std::span<const uint32_t> labels, const Gri
     for (int64_t z = 0; z < nz; ++z) {
       for (int64_t y = 0; y < ny; ++y) {
         const int64_t base = (z * ny + y) * nx;
-        for (int64_t x = 0; x < nx; ++x) f[x] = labels[base + x] == 0 ? 0.0f : kInf;
-        LowerEnvelope(f.data(), nx, w[0], d.data() + base, v.data(), zb.data());
+        // On a binary line the envelope reduces to two scans for the nearest background voxel.
+        float* out_line = d.data() + base;
+        int64_t last = -1;
+        for (int64_t x = 0; x < nx; ++x) {
+          if (labels[base + x] == 0) last = x;
+          out_line[x] = last < 0 ? kInf : static_cast<float>(w[0] * (x - last) * (x - last));
+        }
+        last = -1;
+        for (int64_t x = nx - 1; x >= 0; --x) {
+          if (labels[base + x] == 0) last = x;
+          if (last >= 0) {
+            out_line[x] = std::min(out_line[x], static_cast<float>(w[0] * (last - x) * (last - x)));
+          }
+        }
       }
       CheckCancel(progress);
     }
