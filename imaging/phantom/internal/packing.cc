@@ -68,10 +68,11 @@ class CellGrid {
 // Radial penetration of the sample points of a into b (table of b): max of r_b(dir) − |p − c_b|
 // over the points of `a` within b's bounding sphere grown by `reach`.
 double TablePenetration(const Grain& a, const std::vector<Vec3>& samples, const Grain& b,
-                        double reach) {
+                        double reach, Vec3* normal = nullptr) {
   const double r_reach = b.scale * b.table.max_radius() + reach;
   const double r2 = r_reach * r_reach;
   double best = kNone;
+  Vec3 best_d{0, 0, 0};
   for (const Vec3& q : samples) {
     const double dx = a.centre[0] + a.scale * q[0] - b.centre[0];
     const double dy = a.centre[1] + a.scale * q[1] - b.centre[1];
@@ -80,8 +81,13 @@ double TablePenetration(const Grain& a, const std::vector<Vec3>& samples, const 
     if (dd >= r2) continue;
     const double rr = std::sqrt(dd);
     if (rr < 1e-9) return b.scale * b.table.max_radius();
-    best = std::max(best, b.scale * b.table.Lookup(dx, dy, dz) - rr);
+    const double pen = b.scale * b.table.Lookup(dx, dy, dz) - rr;
+    if (pen > best) {
+      best = pen;
+      best_d = {dx / rr, dy / rr, dz / rr};
+    }
   }
+  if (normal) *normal = best_d;
   return best;
 }
 
@@ -190,9 +196,16 @@ bool RelaxSweep(std::vector<Grain>& grains, const Container& c, const PackingOpt
                    dz = a.centre[2] - b.centre[2];
       const double dist = std::sqrt(dx * dx + dy * dy + dz * dz);
       if (dist >= a.scale * a.table.max_radius() + b.scale * b.table.max_radius() + g0) return;
-      const double pen =
-          std::max(TablePenetration(a, a.coarse, b, g0), TablePenetration(b, b.coarse, a, g0));
+      // Push along the mean of the centre line and the radial direction (of the grain entered)
+      // at the deepest sample: for elongated grains side by side the latter is much closer to
+      // the contact normal.
+      Vec3 n_ab, n_ba;
+      const double pen_ab = TablePenetration(a, a.coarse, b, g0, &n_ab);
+      const double pen_ba = TablePenetration(b, b.coarse, a, g0, &n_ba);
+      const double pen = std::max(pen_ab, pen_ba);
       if (pen <= -g0) return;
+      Vec3 contact = n_ab;
+      if (pen_ba > pen_ab) contact = {-n_ba[0], -n_ba[1], -n_ba[2]};
       worst[static_cast<size_t>(i)] = std::max(worst[static_cast<size_t>(i)], pen);
       if (pen > -0.5 * g0) overlap = true;
       Vec3 nrm{1, 0, 0};
@@ -200,6 +213,13 @@ bool RelaxSweep(std::vector<Grain>& grains, const Container& c, const PackingOpt
         nrm = {dx / dist, dy / dist, dz / dist};
       } else if (static_cast<size_t>(i) < j) {
         nrm = {-1, 0, 0};
+      }
+      if (o.contact_normal_weight > 0) {
+        const double w = o.contact_normal_weight;
+        Vec3 m{(1 - w) * nrm[0] + w * contact[0], (1 - w) * nrm[1] + w * contact[1],
+               (1 - w) * nrm[2] + w * contact[2]};
+        const double len = std::sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]);
+        if (len > 1e-6) nrm = {m[0] / len, m[1] / len, m[2] / len};
       }
       const double push = o.push_factor * (pen + g0);
       for (int k = 0; k < 3; ++k)
@@ -350,13 +370,13 @@ PackingResult PackGrains(std::vector<Grain>& grains, const Container& c, const S
     if (worst < allowed) {
       scale *= 1.0 + rate;
       stalled = 0;
-    } else if (++stalled >= 20) {
+    } else if (++stalled >= o.patience) {
       scale *= 1.0 - 0.5 * rate;
       rate *= 0.5;
       stalled = 0;
     }
     SetScale(grains, scale);
-    if (sweeps % 25 == 0) {
+    if (sweeps % 100 == 0) {
       LogDebug("sweep {} scale {:.4f} fraction {:.3f} worst {:.3f} allowed {:.3f} rate {:.5f}",
                sweeps, scale, scale * scale * scale * unit_volume / c.Volume(), worst, allowed,
                rate);
@@ -376,7 +396,9 @@ PackingResult PackGrains(std::vector<Grain>& grains, const Container& c, const S
   result.iterations = sweeps;
 
   LogDebug("inflation done");
-  // Exact check: dense samples of the exact surfaces, the exact SH near the other surface.
+  // Exact check: dense samples of the exact surfaces, the exact SH near the other surface. The
+  // coarse samples miss tips between them; relaxing with the dense samples instead was tried
+  // and does not converge in a few sweeps, so offenders are shrunk by 0.3 % steps.
   for (Grain& g : grains) {
     const int count =
         std::clamp(static_cast<int>(o.fine_density * g.area * scale * scale), 1000, 40000);

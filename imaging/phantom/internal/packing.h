@@ -29,8 +29,13 @@ struct PackingOptions {
   double contact_gap = 1.0;       ///< neighbours: grains closer than this
   int max_iterations = 3000;      ///< relaxation sweeps in all (deterministic budget)
   double push_factor = 0.8;       ///< each grain of an overlapping pair moves by this × overlap
-  double allowed_overlap = 0.06;  ///< the scale grows while the mean overlap / radius is below
-  double fine_density = 2.0;      ///< final-check samples per voxel² of surface
+  double contact_normal_weight = 0.5;  ///< push direction: 0 = centre line, 1 = contact normal
+  int patience = 20;                   ///< sweeps without growth before the growth rate halves
+  /// The scale grows while the mean overlap / mean radius is below this: a soft compression
+  /// (larger values reach denser packings; the strict relaxation at the end removes every
+  /// overlap). 0.15 reaches 0.47-0.48 for 60 grains in 128³, 0.06 only ~0.46.
+  double allowed_overlap = 0.15;
+  double fine_density = 2.0;  ///< final-check samples per voxel² of surface
 };
 
 /// What the packing reached.
