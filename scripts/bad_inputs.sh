@@ -11,6 +11,7 @@ src="$(cd "$(dirname "$0")/.." && pwd)"
 work="${2:-$(mktemp -d)}"
 mkdir -p "$work"
 cd "$work"
+rm -rf fx
 failures=0
 cases=0
 
