@@ -656,6 +656,11 @@ class Scene {
     const double stored = row.kinetic + row.contact_strain + row.bond_strain - stored0_;
     const double dissipated = row.friction + row.viscous + row.local_damping + row.bond_released;
     row.balance_error = input > 0 ? (input - stored - dissipated) / input : 0;
+    LogInfo(
+        "step {} strain {:.4f}: sigma top {:.4g} Pa, bottom {:.4g} Pa, lateral {:.4g} Pa, e "
+        "{:.4f}, bonds broken {}/{}, Br {:.4f} (Einav), energy error {:.2g}",
+        row.step, row.strain, row.stress_top, row.stress_bottom, row.stress_lateral, row.void_ratio,
+        row.broken_tension, row.broken_shear, row.breakage_einav, row.balance_error);
     res_.rows.push_back(row);
     last_x_.assign(x.begin(), x.begin() + engine_->num_owned());
     if (on_row_ && !on_row_(row)) throw RunFailure{"oedometer: cancelled", 1};

@@ -78,17 +78,14 @@ class TableReader {
       }
     }
   }
+  // A strength table as in the crush scene: distribution = "constant" | "normal" | "weibull",
+  // mean (Pa; Weibull: scale), sd (Pa, normal), modulus (Weibull m).
   void Strength(const char* key, dem::Strength& out) {
     if (const toml::node* n = Get(key)) {
-      if (n->is_floating_point() || n->is_integer()) {
-        out.kind = dem::Strength::Kind::kConstant;
-        out.mean = *n->value<double>();
-        return;
-      }
-      if (!n->is_table()) Wrong(key, "a number (Pa) or a table {kind, mean, sd, modulus}");
+      if (!n->is_table()) Wrong(key, "a table {distribution, mean, sd, modulus}");
       TableReader r(n->as_table(), prefix_ + key + ".", origin_);
       std::string kind = "constant";
-      r.String("kind", kind);
+      r.String("distribution", kind);
       if (kind == "constant") {
         out.kind = dem::Strength::Kind::kConstant;
       } else if (kind == "normal") {
@@ -96,8 +93,8 @@ class TableReader {
       } else if (kind == "weibull") {
         out.kind = dem::Strength::Kind::kWeibull;
       } else {
-        Bad(fmt::format("{}: {}{}.kind = \"{}\": expected constant, normal or weibull", origin_,
-                        prefix_, key, kind));
+        Bad(fmt::format("{}: {}{}.distribution = \"{}\": expected constant, normal or weibull",
+                        origin_, prefix_, key, kind));
       }
       r.Double("mean", out.mean);
       r.Double("sd", out.sd);
@@ -140,7 +137,7 @@ void SceneOptions::Validate() const {
   auto check = [](bool ok, const char* key, double v, const char* why) {
     if (!ok) Bad(fmt::format("scene key {} = {}: {}", key, v, why));
   };
-  check(density > 0, "material.density", density, "must be > 0 (kg/m^3)");
+  check(density > 0, "ball.density", density, "must be > 0 (kg/m^3)");
   check(gravity >= 0, "deposition.gravity", gravity, "must be >= 0 (m/s^2)");
   check(equilibrium_ratio > 0, "deposition.equilibrium_ratio", equilibrium_ratio, "must be > 0");
   check(kinetic_ratio > 0, "deposition.kinetic_ratio", kinetic_ratio, "must be > 0");
@@ -226,13 +223,13 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     return n->as_table();
   };
   // Root: only the known tables.
-  static const std::set<std::string> kTables = {"contact", "bond",       "time",        "material",
+  static const std::set<std::string> kTables = {"contact", "bond",       "time",        "ball",
                                                 "sample",  "deposition", "compression", "output"};
   for (auto&& [k, v] : root) {
     if (!kTables.count(std::string(k.str()))) {
       Bad(
           fmt::format("{}: unknown scene key '{}' (line {}); known tables: contact, bond, time, "
-                      "material, sample, deposition, compression, output",
+                      "ball, sample, deposition, compression, output",
                       origin, k.str(), k.source().begin.line));
     }
   }
@@ -261,8 +258,8 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Double("modulus", o.bond.modulus);
     r.Double("stiffness_ratio", o.bond.stiffness_ratio);
     r.Double("radius_multiplier", o.bond.radius_multiplier);
-    r.Strength("tensile", o.bond.tensile);
-    r.Strength("shear", o.bond.shear);
+    r.Strength("tensile_strength", o.bond.tensile);
+    r.Strength("shear_strength", o.bond.shear);
     r.Bool("unbreakable", o.bond.unbreakable);
     r.Done();
   }
@@ -275,10 +272,12 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Double("density_scale", o.engine.density_scale);
     r.Double("skin", o.engine.skin);
     r.Int("check_interval", o.engine.check_interval);
+    r.Double("blowup_factor", o.engine.blowup_factor);
+    r.Double("hertz_reference_overlap", o.engine.hertz_reference_overlap);
     r.Done();
   }
   {
-    TableReader r(table("material"), "material.", origin);
+    TableReader r(table("ball"), "ball.", origin);
     r.Double("density", o.density);
     r.Done();
   }

@@ -186,7 +186,7 @@ TEST(SceneFileTest, ParsesAndRefusesTypos) {
 model = "linear"
 modulus = 2e8
 [bond]
-tensile = { kind = "weibull", mean = 5e6, modulus = 3 }
+tensile_strength = { distribution = "weibull", mean = 5e6, modulus = 3 }
 [sample]
 pick = "random"
 count = 12
@@ -211,6 +211,15 @@ grading_at = [1e6, 2e6]
   EXPECT_THROW(ParseScene("[compression]\ntarget_stress = -1\n"), InvalidArgument);
 }
 
+TEST(SceneFileTest, BundledSampleSceneIsValid) {
+  const auto src = ct2dem::testing::SourceDir();
+  if (src.empty()) GTEST_SKIP() << "CT2DEM_SOURCE_DIR is not set";
+  const SceneOptions o = ReadScene(src / "samples" / "oedometer_scene.toml");
+  EXPECT_EQ(o.target_stress, 20e6);
+  EXPECT_EQ(o.bond.tensile.kind, dem::Strength::Kind::kWeibull);
+  EXPECT_EQ(o.grading_at.size(), 4u);
+}
+
 int Main(int argc, char** argv) { return RunMain("dem", argc, argv, RunOedometer); }
 
 void WriteLibrary(const std::filesystem::path& path, const std::vector<Agglomerate>& lib) {
@@ -226,7 +235,8 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
   WriteLibrary(dir / "agg.h5", SmallLibrary());
   {
     std::ofstream s(dir / "scene.toml");
-    s << "[contact]\nmodulus = 1e8\n[bond]\nmodulus = 1e8\ntensile = 2e6\nshear = 2e6\n"
+    s << "[contact]\nmodulus = 1e8\n[bond]\nmodulus = 1e8\n"
+         "tensile_strength = { mean = 2e6 }\nshear_strength = { mean = 2e6 }\n"
          "[time]\ndensity_scale = 100\n[sample]\npick = \"random\"\ncount = 6\n"
          "initial_fraction = 0.3\n[deposition]\ngravity = 0\n[compression]\ngravity = 0\n"
          "target_stress = 0.2e6\nstrain_rate = 40\n[output]\nstrain_step = 0.05\n"
@@ -249,7 +259,7 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
   // An unreachable target: exit 2, no results.h5, the state reached in res2.failed.h5.
   {
     std::ofstream s(dir / "scene.toml", std::ios::app);
-    s << "[material]\ndensity = 2650\n";
+    s << "[ball]\ndensity = 2650\n";
   }
   {
     std::ofstream s(dir / "bad.toml");
