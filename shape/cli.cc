@@ -204,7 +204,10 @@ int RunShape(int argc, char** argv) {
   app.add_option("--mesh-level", o.fit.mesh_level, "Icosphere subdivision level of the meshes")
       ->capture_default_str();
   app.add_option("--smoothing", o.fit.smoothing,
-                 "Gaussian σ (voxels) applied to the label mask when there is no /gray")
+                 "Gaussian σ (voxels) applied to the label mask or the grey values")
+      ->capture_default_str();
+  app.add_option("--gray-blur", o.fit.gray_blur,
+                 "Known Gaussian blur (voxels) already in /gray, for the curvature correction")
       ->capture_default_str();
   app.add_option("--grains", o.grains, "Only these grains, e.g. 3,17,40-45");
   app.add_option("--shard", o.shard, "Only the i-th of n interleaved parts of the grains, i/n");

@@ -32,6 +32,9 @@ void FitOptions::Validate() const {
   if (mesh_level < 0 || mesh_level > 7) {
     throw InvalidArgument(fmt::format("shape: --mesh-level {} is outside 0..7", mesh_level));
   }
+  if (!(gray_blur >= 0 && gray_blur <= 5.0)) {
+    throw InvalidArgument(fmt::format("shape: --gray-blur {} is outside 0..5 voxels", gray_blur));
+  }
   if (!(smoothing >= 0.3 && smoothing <= 3.0)) {
     throw InvalidArgument(fmt::format("shape: --smoothing {} is outside 0.3..3 voxels", smoothing));
   }
@@ -45,6 +48,7 @@ Json FitOptions::ToJson() const {
   j["rings"] = rings;
   j["mesh_level"] = mesh_level;
   j["smoothing"] = smoothing;
+  j["gray_blur"] = gray_blur;
   j["check_self_intersection"] = check_self_intersection;
   return j;
 }
@@ -325,7 +329,11 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
                        : kOutside;
     }
   } else {
-    for (size_t k = 0; k < n; ++k) field.v[k] = box.labels[k] == id ? 1.0f : 0.0f;
+    for (size_t k = 0; k < n; ++k) field.v[k] = box.labels[k] == id ? 0.5f : -0.5f;
+  }
+  {
+    // Gaussian smoothing of either field (the mask's staircase, the grey values' noise); the
+    // ±0.5 plateaus keep their values, so the 0 level is the 0.5 level of the indicator.
     const double sigma = options.smoothing;
     const int radius = static_cast<int>(std::ceil(3 * sigma));
     std::vector<float> kernel(static_cast<size_t>(2 * radius + 1));
@@ -335,8 +343,10 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       kernel[static_cast<size_t>(i + radius)] =
           static_cast<float>(std::exp(-0.5 * i * i / (sigma * sigma)) / ksum);
     }
+    // Zero padding would pull the field towards 0 at the box edge; shift so outside is 0.
+    for (float& v : field.v) v -= kOutside;
     for (int axis = 0; axis < 3; ++axis) BlurAxis(field.v, box.size, axis, kernel);
-    for (float& v : field.v) v -= 0.5f;
+    for (float& v : field.v) v += kOutside;
   }
 
   fit.info.t_setup = Seconds() - t0;
@@ -344,7 +354,7 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   // Rays from the centroid along u(θ_i, φ_j) of the grain frame.
   const bool from_mask = box.gray.empty();
   const ShTransform& grid =
-      transforms.Get(analysis_degree, options.RingsFor(analysis_degree), from_mask);
+      transforms.Get(analysis_degree, options.RingsFor(analysis_degree), true);
   std::vector<double> samples(grid.size());
   const double q0[3] = {c_rel[0] / s[0], c_rel[1] / s[1], c_rel[2] / s[2]};
   const auto& R = rec.rotation;
@@ -418,12 +428,15 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   // orthogonally into the degree-L_a fit and a residual, so the weighted RMS error of the fit
   // truncated at L is sqrt(res² + Σ_{l>L} c_lm² / 4π), exactly, without re-synthesis.
   std::vector<double> c = grid.Analyze(samples);
-  if (from_mask) {
+  {
     // The 0.5 level of a Gaussian-smoothed indicator moves inwards by σ² H (H the mean
     // curvature; the blur is the heat equation run for t = σ²/2 and the level set of an erf
     // profile moves with normal speed 2H), i.e. −σ²/R for a ball: −0.85 % of volume at R = 15
-    // voxels. Undo it to first order from the curvature of the first fit, along each ray.
-    const double sigma = options.smoothing * h;
+    // voxels. Undo it to first order from the curvature of the first fit, along each ray. Grey
+    // values carry the scanner's and imaging's blur too (--gray-blur), which adds in quadrature.
+    const double sigma_vox =
+        from_mask ? options.smoothing : std::hypot(options.smoothing, options.gray_blur);
+    const double sigma = sigma_vox * h;
     const CurvatureFields cf = Curvatures(grid.SynthesizeFields(c), grid);
     for (size_t k = 0; k < samples.size(); ++k) {
       samples[k] += sigma * sigma * cf.mean[k] / std::max(cf.cos_radial[k], 0.2);

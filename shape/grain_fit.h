@@ -4,9 +4,12 @@
 ///
 /// Surface placement. Without grey values the grain's label mask (1 inside, 0 outside; other
 /// grains count as outside) is smoothed by a Gaussian of σ = `smoothing` voxels and the surface
-/// is its 0.5 level set. With /gray the surface is where the trilinearly interpolated grey value
-/// equals the threshold, after setting the voxels of other grains to the mirrored pore level
-/// 2·threshold − (mean grey of the grain), so touching neighbours do not merge into the grain.
+/// is its 0.5 level set. With /gray the surface is where the smoothed, trilinearly interpolated
+/// grey value equals the threshold, after setting the voxels of other grains to the mirrored
+/// pore level 2·threshold − (mean grey of the grain), so touching neighbours do not merge into
+/// the grain. Blurring moves a curved level set inwards by σ² H (H the mean curvature); this is
+/// corrected to first order from the curvature of a first fit (σ² = smoothing² for the mask,
+/// smoothing² + gray_blur² for grey values).
 /// Each ray marches from the centroid in steps of ≤ 0.5 voxel to the edge of the grain's box;
 /// every inside→outside change is a crossing; the last one is refined by bisection.
 ///
@@ -42,7 +45,9 @@ struct FitOptions {
   int max_degree = 40;      ///< upper bound of L with --target-error (--max-degree)
   int rings = 0;            ///< θ rings of the ray grid, ≥ L + 1; 0 = auto (--rings)
   int mesh_level = 4;       ///< icosphere subdivision of the output mesh (--mesh-level)
-  double smoothing = 0.8;   ///< voxels, σ of the Gaussian applied to the label mask
+  double smoothing = 0.8;   ///< voxels, σ of the Gaussian applied to the mask or grey values
+  double gray_blur = 0;     ///< voxels, known blur σ already in /gray (PSF + filters), for the
+                            ///< curvature correction (--gray-blur)
   bool check_self_intersection = true;  ///< run CGAL's does_self_intersect on every mesh
   /// Throws InvalidArgument naming the option and value.
   void Validate() const;

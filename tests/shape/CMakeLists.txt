@@ -10,3 +10,11 @@ ct2dem_add_test(NAME shape_cli_tests
   SOURCES cli_test.cc
   LIBS ct2dem_shape ct2dem_shape_test_util
   LABELS integration)
+
+# Accuracy on the phantom's grains (needs imaging/phantom, i.e. CT2DEM_STAGES with imaging).
+if(TARGET ct2dem_phantom)
+  ct2dem_add_test(NAME shape_phantom_tests
+    SOURCES phantom_fit_test.cc
+    LIBS ct2dem_shape ct2dem_phantom
+    LABELS unit)
+endif()
