@@ -669,7 +669,7 @@ Agglomerate PackGrain(const GrainInput& grain, const PackingOptions& o, uint64_t
     double avail = m.volume - m.area * t + m.area * m.area * t * t / (3 * m.volume) -
                    4.0 / 3.0 * kPi * t * t * t;
     avail = std::max(avail, 0.25 * m.volume);
-    const double aim = o.solid_fraction + 0.025;
+    const double aim = o.solid_fraction + 0.03;
     double ball_volume = aim * avail;
     double best_fraction = -1;
     for (int pass = 0; pass < 3; ++pass) {
@@ -692,7 +692,7 @@ Agglomerate PackGrain(const GrainInput& grain, const PackingOptions& o, uint64_t
         balls = std::move(b);
         env = e;
       }
-      if (!interior_ok || fraction >= o.solid_fraction + 0.005) break;
+      if (!interior_ok || fraction >= o.solid_fraction) break;
       ball_volume *= std::min(1.15, aim / std::max(fraction, 0.3));
     }
   } else {

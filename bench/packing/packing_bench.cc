@@ -77,11 +77,12 @@ int Main(int argc, char** argv) {
   CLI::App app("packing resolution study");
   std::string out = "bench-packing-out", shapes;
   int repeats = 3;
-  bool skip_throughput = false;
+  bool skip_throughput = false, only_throughput = false;
   app.add_option("--out", out, "output directory");
   app.add_option("--shapes", shapes, "optional shapes.h5 with real grains (first 3 are used)");
   app.add_option("--repeats", repeats, "timing repeats (median)");
   app.add_flag("--skip-throughput", skip_throughput, "skip the 100-agglomerate case");
+  app.add_flag("--only-throughput", only_throughput, "run only the 100-agglomerate case");
   CommonOptions common;
   AddCommonOptions(app, common, "packing_bench");
   ParseCommandLine(app, argc, argv, common);
@@ -104,7 +105,11 @@ int Main(int argc, char** argv) {
       grains.push_back(std::move(g));
     }
   }
-  const std::vector<double> ratios = {4, 6, 8, 10, 12, 16, 20};
+  std::vector<double> ratios = {4, 6, 8, 10, 12, 16, 20};
+  if (only_throughput) {
+    grains.clear();
+    ratios.clear();
+  }
   std::ofstream csv(fs::path(out) / "resolution.csv");
   csv << "grain,method,ratio,balls,volume_error,hausdorff_over_deq,rms_over_deq,coordination,"
          "solid_fraction,max_overlap,seconds\n";
@@ -172,9 +177,11 @@ int Main(int argc, char** argv) {
     }
   }
 #ifdef CT2DEM_HAVE_PLOT
-  plot::WritePng(fs::path(out) / "resolution_volume_error.png", verr);
-  plot::WritePng(fs::path(out) / "resolution_hausdorff.png", haus);
-  plot::WritePng(fs::path(out) / "resolution_time.png", time);
+  if (!only_throughput) {
+    plot::WritePng(fs::path(out) / "resolution_volume_error.png", verr);
+    plot::WritePng(fs::path(out) / "resolution_hausdorff.png", haus);
+    plot::WritePng(fs::path(out) / "resolution_time.png", time);
+  }
 #endif
   if (skip_throughput) return 0;
 
