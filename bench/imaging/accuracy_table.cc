@@ -1,7 +1,7 @@
-// accuracy_table [SIZE] [THREADS]: issue 3's phantom table. For a SIZE³ phantom (default 256,
-// ~200 grains at d50 = 20) it varies noise (SNR 10, 5, 3), grain size (12, 20, 40 voxels across)
-// and elongation, segments with the default options and prints a Markdown table: matched
-// fraction at IoU >= 0.8, over-/under-segmentation, median volume error, run time.
+// accuracy_table [SIZE] [THREADS] [FIRST_CASE]: issue 3's phantom table. For a SIZE³ phantom
+// (default 256, ~200 grains at d50 = 20) it varies noise (SNR 10, 5, 3), grain size (12, 20, 40
+// voxels across) and elongation, segments with the default options and prints a Markdown table:
+// matched fraction at IoU >= 0.8, over-/under-segmentation, median volume error, run time.
 #include <fmt/format.h>
 #include <omp.h>
 
@@ -29,7 +29,9 @@ int Table(int argc, char** argv) {
   std::cout << fmt::format(
       "| SNR | d50 (vox) | b/a | grains | found | matched @0.8 | over | under | median |ΔV|/V | "
       "segment (s) |\n|---|---|---|---|---|---|---|---|---|---|\n");
-  for (const Case& c : cases) {
+  const size_t first = argc > 3 ? std::stoul(argv[3]) : 0;
+  for (size_t k = first; k < cases.size(); ++k) {
+    const Case& c = cases[k];
     ct2dem::phantom::PhantomOptions po;
     po.size = size;
     po.snr = c.snr;
@@ -40,6 +42,8 @@ int Table(int argc, char** argv) {
     po.grains = std::max(8, static_cast<int>(std::lround(200.0 * std::pow(size / 256.0, 3) *
                                                          std::pow(20.0 / c.d50, 3))));
     po.seed = 11;
+    // Few large grains in a cylinder jam at a lower fill than many small ones.
+    po.min_solid_fraction = c.d50 > 30 ? 0.35 : 0.45;
     const ct2dem::phantom::Phantom ph = ct2dem::phantom::GeneratePhantom(po);
     ct2dem::imaging::InputVolume in;
     in.shape = ph.geometry.shape;

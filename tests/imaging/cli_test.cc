@@ -276,6 +276,8 @@ TEST_F(BadInput, VoxelSizeRoiAndOptions) {
   Expect({good, "--connectivity", "8"}, "--connectivity 8");
   Expect({good, "--denoise", "nlmeans"}, "--denoise 'nlmeans'");
   Expect({good, "--fov", "1,2"}, "--fov");
+  Expect({good, "--memory-limit", "100K"}, "--memory-limit 100K");
+  Expect({good, "--memory-limit", "lots"}, "--memory-limit 'lots'");
 }
 
 TEST_F(BadInput, AllBackgroundAllSolidOrNoGrains) {
