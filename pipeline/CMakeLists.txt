@@ -17,3 +17,8 @@ target_link_libraries(ct2dem_pipeline PUBLIC ct2dem_core
 
 add_executable(ct2dem main.cc)
 target_link_libraries(ct2dem PRIVATE ct2dem_pipeline ct2dem_warnings)
+# The report draws descriptor plots when the lead's plot library is built.
+if(TARGET ct2dem_plot)
+  target_link_libraries(ct2dem_pipeline PRIVATE ct2dem_plot)
+  target_compile_definitions(ct2dem_pipeline PRIVATE CT2DEM_HAVE_PLOT)
+endif()

@@ -104,6 +104,7 @@ Json RunReport::ToJson() const {
     e["stage_runs"] = o.stage_runs;
     e["merged"] = o.merged;
     e["seconds"] = o.seconds;
+    e["last_seconds"] = o.last_seconds;
     if (!o.error.empty()) e["error"] = o.error;
     if (!o.log.empty()) e["log"] = o.log.string();
     list.push_back(std::move(e));
@@ -149,7 +150,7 @@ std::string Shell(const std::vector<std::string>& cmd) {
 }
 
 std::string Short(const std::string& hash) {
-  size_t colon = hash.find(':');
+  size_t colon = hash.rfind(':');
   std::string hex = colon == std::string::npos ? hash : hash.substr(colon + 1);
   return hex.substr(0, 10);
 }
@@ -297,6 +298,9 @@ class Runner {
         out.grains = prep.selection ? FormatGrainRanges(*prep.selection) : "";
         out.command =
             Shell(StageCommand(p_, p_.jobs[i], bin_dir_, prep.selection, p_.jobs[i].output));
+        if (auto rec = state_.jobs.find(out.name); rec != state_.jobs.end()) {
+          out.last_seconds = rec->second.seconds;
+        }
         if (!prep.stale) {
           out.action = "up_to_date";
           done[i] = "ok";
@@ -504,9 +508,9 @@ class Runner {
           (std::binary_search(have->begin(), have->end(), id) ? kept : dropped).push_back(id);
         }
         if (!dropped.empty()) {
-          p.note = fmt::format("grains {} are not in {} (skipped upstream); {} of {} kept",
-                               FormatGrainRanges(dropped), first.filename().string(),
-                               p.selection->size() - dropped.size(), p.selection->size());
+          p.note = fmt::format("{} of the {} selected grains are not in {} (skipped upstream)",
+                               dropped.size(), p.selection->size(), first.filename().string());
+          if (dropped.size() <= 8) p.note += fmt::format(": {}", FormatGrainRanges(dropped));
         }
         if (kept.empty()) {
           throw InvalidArgument(fmt::format(
@@ -596,7 +600,8 @@ class Runner {
       if (old == r.inputs.end()) {
         why.push_back(fmt::format("new input {} ({})", label, path));
       } else if (old->second != hash) {
-        why.push_back(fmt::format("input {} changed: {} ({} -> {})", label, path,
+        why.push_back(fmt::format("{} changed: {} ({} -> {})",
+                                  label == "input" ? label : fmt::format("input {}", label), path,
                                   Short(old->second), Short(hash)));
       }
     }
@@ -749,6 +754,7 @@ class Runner {
     rec.seconds = std::chrono::duration<double>(Clock::now() - r.start).count();
     rec.finished = UtcNow();
     out.seconds = rec.seconds;
+    out.last_seconds = rec.seconds;
     state_.jobs[job.name] = rec;
   }
 

@@ -33,11 +33,12 @@ struct JobOutcome {
   std::string action;
   std::vector<std::string> reasons;  ///< why it is stale / ran
   std::string fingerprint;
-  std::string command;  ///< shell form of the stage command (last one for sharded jobs)
-  std::string grains;   ///< effective selection ("" = all)
-  int stage_runs = 0;   ///< stage processes started (shards count separately)
-  bool merged = false;  ///< output assembled from shards
-  double seconds = 0;
+  std::string command;      ///< shell form of the stage command (last one for sharded jobs)
+  std::string grains;       ///< effective selection ("" = all)
+  int stage_runs = 0;       ///< stage processes started (shards count separately)
+  bool merged = false;      ///< output assembled from shards
+  double seconds = 0;       ///< wall time spent on the job in this run
+  double last_seconds = 0;  ///< wall time of the run that made the current output (0 = unknown)
   std::string error;
   std::filesystem::path log;
 };

@@ -10,6 +10,9 @@
 #include "core/error.h"
 #include "core/h5.h"
 #include "core/provenance.h"
+#ifdef CT2DEM_HAVE_PLOT
+#include "core/plot.h"
+#endif
 
 namespace ct2dem::pipeline {
 
@@ -56,6 +59,72 @@ std::vector<fs::path> PlotsOf(const Job& job) {
   return plots;
 }
 
+// Quantile of sorted values (linear interpolation).
+double Quantile(const std::vector<double>& sorted, double q) {
+  double pos = q * static_cast<double>(sorted.size() - 1);
+  size_t i = static_cast<size_t>(pos);
+  if (i + 1 >= sorted.size()) return sorted.back();
+  return sorted[i] + (pos - static_cast<double>(i)) * (sorted[i + 1] - sorted[i]);
+}
+
+// Distributions of per-grain columns (shape descriptors, crushing strengths) as a table, and as
+// a cumulative plot next to the report when ct2dem_plot is built.
+void DescribeColumns(std::string& md, const h5::File& f, const Job& job, const fs::path& base) {
+  static const char* kColumns[] = {"sphericity",        "elongation",   "flatness",
+                                   "convexity",         "roundness",    "equivalent_diameter",
+                                   "solid_fraction",    "coordination", "volume_error",
+                                   "crushing_strength", "peak_force",   "largest_fragment_ratio"};
+  std::vector<std::pair<std::string, std::vector<double>>> columns;
+  for (const char* name : kColumns) {
+    std::string path = fmt::format("grains/{}", name);
+    if (!f.Exists(path)) continue;
+    h5::Dataset ds = f.OpenDataset(path);
+    if (ds.dims().size() != 1 || ds.size() == 0) continue;
+    std::vector<double> v = ds.Read<double>();
+    std::sort(v.begin(), v.end());
+    columns.emplace_back(name, std::move(v));
+  }
+  if (columns.empty()) return;
+  md += "\n| per grain | n | min | 10 % | median | 90 % | max |\n";
+  md += "| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n";
+  for (const auto& [name, v] : columns) {
+    md += fmt::format("| {} | {} | {:.4g} | {:.4g} | {:.4g} | {:.4g} | {:.4g} |\n", name, v.size(),
+                      v.front(), Quantile(v, 0.1), Quantile(v, 0.5), Quantile(v, 0.9), v.back());
+  }
+#ifdef CT2DEM_HAVE_PLOT
+  // Dimensionless descriptors share one axis [0, 1]; others are not plotted here.
+  plot::Figure fig{fmt::format("{}: shape descriptors", job.name),
+                   "value",
+                   "fraction of grains",
+                   false,
+                   false,
+                   {}};
+  for (const auto& [name, v] : columns) {
+    if (name != "sphericity" && name != "elongation" && name != "flatness" && name != "convexity" &&
+        name != "roundness") {
+      continue;
+    }
+    plot::Series series{name, {}, {}, plot::Style::kLine};
+    for (size_t i = 0; i < v.size(); ++i) {
+      series.x.push_back(v[i]);
+      series.y.push_back(static_cast<double>(i + 1) / static_cast<double>(v.size()));
+    }
+    fig.series.push_back(std::move(series));
+  }
+  if (fig.series.empty()) return;
+  fs::path png = base / fmt::format("{}_descriptors.png", job.name);
+  try {
+    plot::WritePng(png, fig);
+    md += fmt::format("\n![{} descriptors]({})\n", job.name, png.filename().string());
+  } catch (const Error& e) {
+    md += fmt::format("\n(descriptor plot not drawn: {})\n", e.what());
+  }
+#else
+  (void)job;
+  (void)base;
+#endif
+}
+
 void DescribeOutput(std::string& md, const Job& job, const fs::path& base) {
   static const std::set<std::string> kProvenance = {"schema",      "schema_version", "producer",
                                                     "options",     "inputs",         "created",
@@ -85,6 +154,7 @@ void DescribeOutput(std::string& md, const Job& job, const fs::path& base) {
       if (kProvenance.count(name)) continue;
       md += fmt::format("- {}: {}\n", name, AttributeText(f, name));
     }
+    DescribeColumns(md, f, job, base);
     if (f.Exists("summary")) {
       h5::Group summary = f.OpenGroup("summary");
       std::vector<std::string> names = summary.AttributeNames();
@@ -131,15 +201,15 @@ std::string RunReportMarkdown(const Pipeline& pipeline, const RunReport& report,
   std::string md = "# ct2dem run report\n\n";
   md += fmt::format("Pipeline `{}`, finished {} UTC, {:.1f} s, {}.\n\n", pipeline.file.string(),
                     UtcNow(), report.seconds, report.ok ? "all jobs succeeded" : "**FAILED**");
-  md += "| job | stage | result | time (s) | grains | why it ran |\n";
-  md += "| --- | --- | --- | ---: | --- | --- |\n";
+  md += "| job | stage | result | time (s) | made in (s) | grains | why it ran |\n";
+  md += "| --- | --- | --- | ---: | ---: | --- | --- |\n";
   for (const JobOutcome& o : report.jobs) {
     std::string why;
     for (const std::string& r : o.reasons) why += fmt::format("{}{}", why.empty() ? "" : "; ", r);
     if (!o.error.empty()) why += fmt::format("{}{}", why.empty() ? "" : "; ", o.error);
     std::replace(why.begin(), why.end(), '|', '/');
-    md += fmt::format("| {} | {} | {} | {:.1f} | {} | {} |\n", o.name, o.stage, o.action, o.seconds,
-                      o.grains.empty() ? "all" : o.grains, why);
+    md += fmt::format("| {} | {} | {} | {:.1f} | {:.1f} | {} | {} |\n", o.name, o.stage, o.action,
+                      o.seconds, o.last_seconds, o.grains.empty() ? "all" : o.grains, why);
   }
   for (const JobOutcome& o : report.jobs) {
     int k = pipeline.Find(o.name);

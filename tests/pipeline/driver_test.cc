@@ -184,7 +184,10 @@ TEST_F(DriverTest, SecondRunWithNothingChangedRunsNoStage) {
     EXPECT_EQ(MtimeNs(path), stamp.first) << path;
     EXPECT_EQ(HashFile(path), stamp.second) << path;
   }
-  EXPECT_TRUE(fs::exists(Out("report.md")));
+  std::string report = ReadText(Out("report.md"));
+  EXPECT_NE(report.find("| packing | packing | up_to_date | 0.0 |"), std::string::npos) << report;
+  EXPECT_NE(report.find("| radius_sum |"), std::string::npos) << report;  // fake dem
+  EXPECT_NE(report.find("- grains: 2"), std::string::npos) << report;     // shapes of grains 3, 17
   EXPECT_TRUE(fs::exists(dir_ / ".ct2dem" / "logs" / "packing.log"));
 }
 
