@@ -11,6 +11,7 @@
 #include "core/provenance.h"
 #include "core/results_schema.h"
 #include "core/table.h"
+#include "core/vtk_io.h"
 
 namespace ct2dem::oedometer {
 namespace fs = std::filesystem;
@@ -85,10 +86,25 @@ void WriteResults(const fs::path& path, const OedometerResult& r, const SceneOpt
 
   h5::Group gr = f.RequireGroup("gradings");
   for (size_t k = 0; k < r.gradings.size(); ++k) {
+    const KeptGrading& kg = r.gradings[k];
     h5::Group g = gr.RequireGroup(fmt::format("{}", k));
-    table::Write(g, "size", r.gradings[k].grading.size);
-    table::Write(g, "passing", r.gradings[k].grading.passing);
-    g.SetAttribute("stress", r.gradings[k].stress);
+    table::Write(g, "size", kg.grading.size);
+    table::Write(g, "passing", kg.grading.passing);
+    g.SetAttribute("stress", kg.stress);
+    g.SetAttribute("step", kg.step);
+    // The state of the balls when the grading was taken (the final state is written below).
+    if (!kg.positions.empty() && k + 1 < r.gradings.size()) {
+      BallSnapshot s;
+      s.step = kg.step;
+      s.time = kg.time;
+      s.position = kg.positions;
+      s.velocity.assign(kg.positions.size(), {0, 0, 0});
+      s.radius = r.sample.radii;
+      s.fragment = kg.fragment;
+      s.bond_pairs = r.sample.bonds;
+      s.bond_state = kg.bond_state;
+      if (!f.Exists(fmt::format("snapshots/{}", s.step))) WriteSnapshot(f, s);
+    }
   }
   h5::Group sg = f.RequireGroup("sample");
   sg.SetAttribute("cylinder_radius", r.sample.cylinder_radius);
@@ -126,7 +142,10 @@ void WriteResults(const fs::path& path, const OedometerResult& r, const SceneOpt
     s.radius = r.radii;
     s.fragment = r.fragment_of_ball;
     s.bond_pairs = r.sample.bonds;
-    WriteSnapshot(f, s);
+    if (!r.gradings.empty() && r.gradings.back().bond_state.size() == r.sample.bonds.size()) {
+      s.bond_state = r.gradings.back().bond_state;
+    }
+    if (!f.Exists(fmt::format("snapshots/{}", s.step))) WriteSnapshot(f, s);
     FragmentTable ft;
     ft.ball_fragment = r.fragment_of_ball;
     ft.balls.assign(r.fragment_volume.size(), 0);
@@ -137,6 +156,31 @@ void WriteResults(const fs::path& path, const OedometerResult& r, const SceneOpt
   }
   WriteSummary(f, r.summary);
   f.Commit();
+}
+
+void WriteVtk(const fs::path& path, const OedometerResult& r) {
+  const fs::path dir = path.parent_path();
+  const std::string stem = path.stem().string();
+  std::vector<std::pair<double, std::string>> entries;
+  for (size_t k = 0; k < r.gradings.size(); ++k) {
+    const KeptGrading& kg = r.gradings[k];
+    if (kg.positions.size() != r.sample.radii.size()) continue;
+    std::vector<vtkio::Field> balls(2);
+    balls[0].name = "fragment";
+    balls[1].name = "grain";
+    for (size_t b = 0; b < kg.positions.size(); ++b) {
+      balls[0].values.push_back(b < kg.fragment.size() ? kg.fragment[b] : 0);
+      balls[1].values.push_back(r.sample.ball_grain[b]);
+    }
+    vtkio::Field state{"bond_state", 1, {}};
+    for (size_t p = 0; p < r.sample.bonds.size(); ++p) {
+      state.values.push_back(p < kg.bond_state.size() ? kg.bond_state[p] : 0);
+    }
+    const std::string name = fmt::format("{}_{:03d}.vtu", stem, k);
+    vtkio::WriteBalls(dir / name, kg.positions, r.sample.radii, balls, r.sample.bonds, {state});
+    entries.emplace_back(kg.stress, name);
+  }
+  if (!entries.empty()) vtkio::WritePvd(dir / (stem + ".pvd"), entries);
 }
 
 void WritePlots(const fs::path& path, const OedometerResult& r) {
@@ -228,6 +272,7 @@ int RunOedometer(int argc, char** argv) {
   }
   WriteResults(out, result, options, common, input);
   if (options.plots) WritePlots(out, result);
+  if (options.vtk) WriteVtk(out, result);
 
   const Json& s = result.summary;
   auto num = [&](const char* key) {

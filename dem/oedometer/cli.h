@@ -6,11 +6,12 @@
 ///
 /// Writes results.h5 (schema ct2dem/results: /series, /gradings, /sample, /snapshots, /fragments,
 /// /summary; see dem/oedometer/scene.h for the definitions) and, unless output.plots = false,
-/// <stem>_e_log_sigma.png, <stem>_grading.png and <stem>_breakage.png beside it. When the run
-/// stops early (target stress unreachable, unstable time step, cancel) the state reached is
-/// written to <stem>.failed.h5 instead, never to the requested output (so that the pipeline never
-/// takes a failed run for a finished one), and the error is thrown: exit 2 for bad input
-/// (including a time step forced above the critical one), 1 for a numerical failure.
+/// <stem>_e_log_sigma.png, <stem>_grading.png and <stem>_breakage.png beside it, and unless
+/// output.vtk = false the ParaView snapshots <stem>_NNN.vtu + <stem>.pvd (one per kept grading).
+/// When the run stops early (target stress unreachable, unstable time step, cancel) the state
+/// reached is written to <stem>.failed.h5 instead, never to the requested output (so that the
+/// pipeline never takes a failed run for a finished one), and the error is thrown: exit 2 for bad
+/// input (including a time step forced above the critical one), 1 for a numerical failure.
 
 #include <filesystem>
 
@@ -27,6 +28,10 @@ int RunOedometer(int argc, char** argv);
 void WriteResults(const std::filesystem::path& path, const OedometerResult& result,
                   const SceneOptions& options, const CommonOptions& common,
                   const std::filesystem::path& input);
+
+/// Writes a .vtu per kept grading (balls coloured by fragment and grain, bonds by state) and a
+/// .pvd indexing them by stress, next to `path` (<stem>_NNN.vtu, <stem>.pvd).
+void WriteVtk(const std::filesystem::path& path, const OedometerResult& result);
 
 /// Writes the PNG plots next to `path` (e–log σ, gradings, breakage against stress).
 void WritePlots(const std::filesystem::path& path, const OedometerResult& result);

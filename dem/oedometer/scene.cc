@@ -408,7 +408,7 @@ class Scene {
     res_.hardin_cutoff =
         o_.hardin_cutoff > 0 ? o_.hardin_cutoff : HardinScaledCutoff(d50, 0.5e-3, d_min_);
     Record(0);
-    res_.gradings.push_back({res_.rows.back().stress_top, res_.initial_grading});
+    Keep(res_.rows.back().stress_top, res_.initial_grading);
 
     double rate = o_.strain_rate;
     if (rate <= 0) {
@@ -479,7 +479,7 @@ class Scene {
         while (next_grading < grading_at.size() && stress >= grading_at[next_grading]) {
           Record(1);
           since = 0;
-          res_.gradings.push_back({stress, LastGrading()});
+          Keep(stress, LastGrading());
           ++next_grading;
         }
         if (stress >= o_.target_stress) {
@@ -543,7 +543,7 @@ class Scene {
       Record(3);
       for (double g : o_.grading_at) {
         if (std::abs(g - level) <= o_.servo_tolerance * level) {
-          res_.gradings.push_back({level, LastGrading()});
+          Keep(level, LastGrading());
         }
       }
     }
@@ -567,6 +567,22 @@ class Scene {
     }
     if (vol) *vol = v;
     if (of_ball) *of_ball = frag;
+  }
+
+  void Keep(double stress, Grading grading) {
+    KeptGrading k;
+    k.stress = stress;
+    k.grading = std::move(grading);
+    k.step = engine_->step();
+    k.time = engine_->time();
+    const auto& x = engine_->positions();
+    for (size_t i = 0; i < engine_->num_owned(); ++i)
+      k.positions.push_back({x[i].x, x[i].y, x[i].z});
+    k.fragment = FindFragments(*engine_);
+    for (size_t b = 0; b < engine_->num_bonds(); ++b) {
+      k.bond_state.push_back(static_cast<uint8_t>(engine_->bond_status(b)));
+    }
+    res_.gradings.push_back(std::move(k));
   }
 
   Grading LastGrading() const {
@@ -687,7 +703,7 @@ class Scene {
     if (!res_.initial_grading.size.empty() && !res_.rows.empty()) {
       const double s = res_.rows.back().stress_top;
       if (res_.gradings.empty() || res_.gradings.back().stress != s || res_.gradings.size() == 1) {
-        res_.gradings.push_back({s, LastGrading()});
+        Keep(s, LastGrading());
       }
     }
   }

@@ -36,6 +36,7 @@
 ///    forces are the elastic normal forces from the overlaps; F_ball is the engine's net force
 ///    (after local damping, within a factor 1 ± α of the undamped one).
 
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -91,6 +92,7 @@ struct SceneOptions {
   double hardin_cutoff = 0;        ///< m; 0 = HardinScaledCutoff(D50, 0.5 mm, ball size)
   double fractal_dimension = 2.6;  ///< Einav's ultimate grading
   bool plots = true;               ///< PNG plots next to the results file
+  bool vtk = true;                 ///< .vtu/.pvd snapshots at the kept gradings
 
   /// Throws InvalidArgument naming the scene key and value.
   void Validate() const;
@@ -121,10 +123,15 @@ struct OutputRow {
   double balance_error = 0;
 };
 
-/// A grading kept at a stress.
+/// A grading kept at a stress, with the state of the balls then (a snapshot).
 struct KeptGrading {
   double stress = 0;  ///< Pa (σ_top when it was taken)
   Grading grading;
+  int64_t step = 0;
+  double time = 0;                               ///< s
+  std::vector<std::array<double, 3>> positions;  ///< m
+  std::vector<uint32_t> fragment;                ///< fragment of each ball
+  std::vector<uint8_t> bond_state;               ///< 0 intact, 1 tension, 2 shear (per bond)
 };
 
 /// Everything the scene produces.

@@ -204,6 +204,7 @@ Json SceneOptions::ToJson() const {
   out["hardin_cutoff"] = hardin_cutoff;
   out["fractal_dimension"] = fractal_dimension;
   out["plots"] = plots;
+  out["vtk"] = vtk;
   j["output"] = out;
   return j;
 }
@@ -350,6 +351,7 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Double("hardin_cutoff", o.hardin_cutoff);
     r.Double("fractal_dimension", o.fractal_dimension);
     r.Bool("plots", o.plots);
+    r.Bool("vtk", o.vtk);
     r.Done();
   }
   o.Validate();

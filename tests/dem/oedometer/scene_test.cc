@@ -251,10 +251,14 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
   EXPECT_TRUE(std::filesystem::exists(dir / "res_e_log_sigma.png"));
   EXPECT_TRUE(std::filesystem::exists(dir / "res_grading.png"));
   EXPECT_TRUE(std::filesystem::exists(dir / "res_breakage.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "res.pvd"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "res_000.vtu"));
   h5::File f = h5::File::Open(out);
   EXPECT_EQ(ReadProvenance(f).schema, "ct2dem/results");
   EXPECT_GT(f.Read<double>("series/void_ratio").size(), 2u);
   EXPECT_TRUE(f.Exists("gradings/0/passing"));
+  EXPECT_TRUE(f.Exists("fragments/volume"));
+  EXPECT_GE(f.OpenGroup("snapshots").List().size(), 2u);
 
   // An unreachable target: exit 2, no results.h5, the state reached in res2.failed.h5.
   {
