@@ -60,13 +60,29 @@ void Transform1d(const float* f, float* d, int64_t n, std::vector<int64_t>& v,
 
 }  // namespace
 
-std::vector<float> SquaredDistanceTransform(const std::vector<uint8_t>& seeds, int64_t nx,
-                                            int64_t ny, int64_t nz) {
-  std::vector<float> g(seeds.size());
-  for (size_t i = 0; i < seeds.size(); ++i) g[i] = seeds[i] ? 0.f : kFar;
-  std::vector<float> line, out;
+namespace {
+// Voxel arrays reused across the agglomerates packed by one thread: fresh multi-megabyte
+// allocations cost more in page faults than the transforms themselves.
+struct Scratch {
+  std::vector<float> clearance, d2_reach, d2_out, d2_boundary, line, out;
+  std::vector<uint8_t> reach, outside, boundary;
   std::vector<int64_t> v;
   std::vector<double> z;
+};
+Scratch& ThreadScratch() {
+  thread_local Scratch scratch;
+  return scratch;
+}
+
+void TransformInto(const std::vector<uint8_t>& seeds, int64_t nx, int64_t ny, int64_t nz,
+                   std::vector<float>& g) {
+  Scratch& sc = ThreadScratch();
+  g.resize(seeds.size());
+  for (size_t i = 0; i < seeds.size(); ++i) g[i] = seeds[i] ? 0.f : kFar;
+  std::vector<float>& line = sc.line;
+  std::vector<float>& out = sc.out;
+  std::vector<int64_t>& v = sc.v;
+  std::vector<double>& z = sc.z;
   auto pass = [&](int64_t n, int64_t count, auto index) {
     line.resize(static_cast<size_t>(n));
     out.resize(static_cast<size_t>(n));
@@ -82,6 +98,13 @@ std::vector<float> SquaredDistanceTransform(const std::vector<uint8_t>& seeds, i
     return static_cast<size_t>((zz * ny + i) * nx + x);
   });
   pass(nz, nx * ny, [&](int64_t c, int64_t i) { return static_cast<size_t>(i * nx * ny + c); });
+}
+}  // namespace
+
+std::vector<float> SquaredDistanceTransform(const std::vector<uint8_t>& seeds, int64_t nx,
+                                            int64_t ny, int64_t nz) {
+  std::vector<float> g;
+  TransformInto(seeds, nx, ny, nz, g);
   return g;
 }
 
@@ -121,7 +144,9 @@ EnvelopeMetrics MeasureEnvelope(const std::vector<Eigen::Vector3d>& x, const std
     return Eigen::Vector3d(origin.x() + h * i, origin.y() + h * j, origin.z() + h * k);
   };
   // Clearance = distance to the union of balls (≤ 0 inside a ball), only where it is < probe.
-  std::vector<float> clearance(total, kFar);
+  Scratch& sc = ThreadScratch();
+  std::vector<float>& clearance = sc.clearance;
+  clearance.assign(total, kFar);
   for (size_t b = 0; b < x.size(); ++b) {
     const double reach = r[b] + probe + h;
     int64_t a0[3], a1[3];
@@ -142,7 +167,8 @@ EnvelopeMetrics MeasureEnvelope(const std::vector<Eigen::Vector3d>& x, const std
     }
   }
   // Probe centres reachable from outside: flood fill through voxels of clearance ≥ probe.
-  std::vector<uint8_t> reach(total, 0);
+  std::vector<uint8_t>& reach = sc.reach;
+  reach.assign(total, 0);
   std::vector<size_t> stack;
   const float probe_f = static_cast<float>(probe);
   auto push = [&](int64_t i, int64_t j, int64_t k) {
@@ -174,12 +200,14 @@ EnvelopeMetrics MeasureEnvelope(const std::vector<Eigen::Vector3d>& x, const std
     if (k < nz - 1) push(i, j, k + 1);
   }
   // Outside the envelope: within `probe` of a reachable probe centre (and not in a ball).
-  const std::vector<float> d2_reach = SquaredDistanceTransform(reach, nx, ny, nz);
+  std::vector<float>& d2_reach = sc.d2_reach;
+  TransformInto(reach, nx, ny, nz, d2_reach);
   // The reachable probe centres are voxel centres, up to half a voxel diagonal short of the true
   // boundary of the free region; the slack makes a single ball's envelope the ball (tests).
   const double reach_vox = probe / h + 0.5;
   const float probe_vox2 = static_cast<float>(reach_vox * reach_vox);
-  std::vector<uint8_t> outside(total, 0);
+  std::vector<uint8_t>& outside = sc.outside;
+  outside.assign(total, 0);
   size_t envelope_count = 0, union_count = 0;
   for (size_t id = 0; id < total; ++id) {
     outside[id] = (d2_reach[id] <= probe_vox2 && clearance[id] > 0) ? 1 : 0;
@@ -192,10 +220,12 @@ EnvelopeMetrics MeasureEnvelope(const std::vector<Eigen::Vector3d>& x, const std
   // noise of each ball cap averages out over the many balls of an agglomerate (tests/packing).
   out.envelope_volume = static_cast<double>(envelope_count) * h3;
   // Interior: envelope voxels deeper than `depth` below the envelope surface.
-  const std::vector<float> d2_out = SquaredDistanceTransform(outside, nx, ny, nz);
+  std::vector<float>& d2_out = sc.d2_out;
+  TransformInto(outside, nx, ny, nz, d2_out);
   const float depth_vox2 = static_cast<float>((depth / h) * (depth / h));
   size_t interior = 0, covered = 0;
-  std::vector<uint8_t> boundary(total, 0);
+  std::vector<uint8_t>& boundary = sc.boundary;
+  boundary.assign(total, 0);
   std::vector<Eigen::Vector3d> boundary_points;
   for (int64_t k = 0; k < nz; ++k) {
     for (int64_t j = 0; j < ny; ++j) {
@@ -235,7 +265,8 @@ EnvelopeMetrics MeasureEnvelope(const std::vector<Eigen::Vector3d>& x, const std
     sum_d2 += d * d;
     ++count;
   }
-  const std::vector<float> d2_boundary = SquaredDistanceTransform(boundary, nx, ny, nz);
+  std::vector<float>& d2_boundary = sc.d2_boundary;
+  TransformInto(boundary, nx, ny, nz, d2_boundary);
   std::vector<Eigen::Vector3d> samples;
   samples.reserve(mesh.vertices.size() + mesh.faces.size());
   for (const auto& v : mesh.vertices) samples.emplace_back(v[0], v[1], v[2]);

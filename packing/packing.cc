@@ -161,6 +161,7 @@ struct WallAnchor {
 
 struct RelaxResult {
   int iterations = 0;
+  int rebuilds = 0;  // of the Verlet pair list
   double max_overlap = 0;
 };
 
@@ -209,6 +210,7 @@ class RandomPacker {
       }
     }
     RelaxResult rr = Relax(b, s0);
+    LogDebug("{}: {} sweeps, {} pair-list rebuilds", what, rr.iterations, rr.rebuilds);
     if (iterations) *iterations = rr.iterations;
     return b;
   }
@@ -246,7 +248,7 @@ class RandomPacker {
     std::vector<std::array<uint32_t, 2>> pairs;
     CellGrid grid;
     double s_built = 0;
-    const double skin = 0.3 * law_.r_min;
+    const double skin = 0.6 * law_.r_min;
     int stuck = 0;
     const int max_sweeps = 20000;
     for (int sweep = 0; sweep < max_sweeps; ++sweep) {
@@ -264,6 +266,7 @@ class RandomPacker {
         });
         built_at = b.x;
         s_built = s;
+        ++res.rebuilds;
       }
       disp.assign(n, Vec::Zero());
       overlap_sum.assign(n, 0.0);
