@@ -10,6 +10,7 @@
 #include "core/error.h"
 #include "core/h5.h"
 #include "core/log.h"
+#include "core/progress.h"
 #include "core/provenance.h"
 #include "imaging/output.h"
 #include "imaging/reader.h"
@@ -155,7 +156,11 @@ int RunImaging(int argc, char** argv) {
                                       out_path.parent_path().string()));
   }
 
-  imaging::InputVolume input = imaging::ReadVolume(read, nullptr);
+  imaging::InputVolume input;
+  {
+    Progress read_progress(common.progress_mode());
+    input = imaging::ReadVolume(read, &read_progress);
+  }
   LogInfo("read {} x {} x {} voxels (z, y, x) of {} from {}", input.shape[0], input.shape[1],
           input.shape[2], imaging::DtypeName(input.dtype), read.input);
   if (memory_limit > 0) {
