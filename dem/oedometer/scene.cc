@@ -172,6 +172,9 @@ class Scene {
       double peak = 0;
       for (const auto& r : res_.rows) peak = std::max(peak, r.stress_top);
       res_.summary["peak_stress"] = peak;
+      res_.summary["compression_steps"] = last.step;
+      res_.summary["ball_steps"] = static_cast<double>(res_.sample.radii.size()) *
+                                   static_cast<double>(res_.settle_steps + last.step);
       res_.summary["final_void_ratio"] = last.void_ratio;
       res_.summary["initial_void_ratio"] = res_.rows.front().void_ratio;
       res_.summary["breakage_hardin"] = last.breakage_hardin;
