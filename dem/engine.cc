@@ -153,6 +153,7 @@ Json EngineOptions::ToJson() const {
   j["hertz_reference_overlap"] = hertz_reference_overlap;
   j["gravity"] = std::vector<double>{gravity.x, gravity.y, gravity.z};
   j["track_energy"] = track_energy;
+  j["allow_wall_overlap"] = allow_wall_overlap;
   return j;
 }
 
@@ -311,7 +312,7 @@ void Engine::Initialize(uint64_t seed) {
   for (size_t k = 0; k < planes_.size(); ++k) {
     for (size_t i = 0; i < n; ++i) {
       const double d = Dot(x_[i] - planes_[k].point, planes_[k].normal);
-      if (d < r_[i]) {
+      if (d < r_[i] && !options_.allow_wall_overlap) {
         throw InvalidArgument(
             fmt::format("dem: wall {} starts inside ball {} (distance {:.6g} m from the plane, "
                         "radius {:.6g} m)",
@@ -324,7 +325,7 @@ void Engine::Initialize(uint64_t seed) {
     for (size_t i = 0; i < n; ++i) {
       const Vec3 rel = x_[i] - c.point;
       const Vec3 rho = rel - Dot(rel, c.axis) * c.axis;
-      if (c.radius - Norm(rho) < r_[i]) {
+      if (c.radius - Norm(rho) < r_[i] && !options_.allow_wall_overlap) {
         throw InvalidArgument(
             fmt::format("dem: cylinder {} (radius {:.6g} m) starts inside ball {} (axis distance "
                         "{:.6g} m, radius {:.6g} m)",
@@ -365,6 +366,7 @@ void Engine::Initialize(uint64_t seed) {
   dt_ = 0;
   const bool energy = options_.track_energy;
   options_.track_energy = false;
+  direct_ = omp_get_max_threads() == 1;
   WallPass();
   if (contact_.model == ContactModel::kLinear) {
     PairPass<ContactModel::kLinear, false>();
@@ -801,7 +803,8 @@ void Engine::PairPass() {
   const double lin_mod = contact_.modulus * M_PI, inv_kappa = 1.0 / contact_.stiffness_ratio;
   const size_t nbk = NumBlocks(np);
   if constexpr (kEnergy) block_sums_.assign(2 * nbk, 0);
-#pragma omp parallel for schedule(static) if (nbk > 1)
+  const bool direct = direct_;
+#pragma omp parallel for schedule(static) if (nbk > 1 && !direct)
   for (size_t blk = 0; blk < nbk; ++blk) {
     double e_fric = 0, e_visc = 0;
     const size_t end = std::min(np, (blk + 1) * kBlock);
@@ -860,7 +863,16 @@ void Engine::PairPass() {
       const double fn_total = fne - cn * vn;
       if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
       const Vec3 nxf = Cross(n, fs_total);
-      pout_[p] = {fn_total * n + fs_total, -li * nxf, -lj * nxf};
+      const Vec3 force = fn_total * n + fs_total;
+      if (direct) {
+        // One thread: add in pass order, which is the gather's order per ball (bit-identical).
+        acc_f_[i] -= force;
+        acc_t_[i] -= li * nxf;
+        acc_f_[j] += force;
+        acc_t_[j] -= lj * nxf;
+      } else {
+        pout_[p] = {force, -li * nxf, -lj * nxf};
+      }
     }
     if constexpr (kEnergy) {
       block_sums_[2 * blk] = e_fric;
@@ -881,7 +893,8 @@ void Engine::BondPass() {
   const double dt = dt_;
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
-#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (nb > kBlock)
+  const bool direct = direct_;
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (nb > kBlock && !direct)
   for (size_t b = 0; b < nb; ++b) {
     if (bstate_[b] != 0) continue;
     const uint32_t i = bi_[b], j = bj_[b];
@@ -922,7 +935,15 @@ void Engine::BondPass() {
     }
     const Vec3 moment = mt * n + mb;
     const Vec3 nxf = Cross(n, fs);
-    bout_[b] = {-fn * n + fs, -li * nxf - moment, -lj * nxf + moment};
+    const Vec3 force = -fn * n + fs;
+    if (direct) {
+      acc_f_[i] -= force;
+      acc_t_[i] += -li * nxf - moment;
+      acc_f_[j] += force;
+      acc_t_[j] += -lj * nxf + moment;
+    } else {
+      bout_[b] = {force, -li * nxf - moment, -lj * nxf + moment};
+    }
   }
   if (newly_broken > 0) {
     for (size_t b = 0; b < nb; ++b) {
@@ -954,6 +975,7 @@ void Engine::GatherIntegrate() {
   const Vec3 g = options_.gravity;
   const bool gravity = Norm2(g) > 0;
   const bool bonds = !bi_.empty();
+  const bool direct = direct_;
   const size_t nbk = NumBlocks(n);
   if constexpr (kEnergy) block_sums_.assign(nbk, 0);
 #pragma omp parallel for schedule(static) if (nbk > 1)
@@ -964,7 +986,7 @@ void Engine::GatherIntegrate() {
       Vec3 f = acc_f_[i], t = acc_t_[i];
       acc_f_[i] = {};
       acc_t_[i] = {};
-      for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+      for (uint32_t k = direct ? 0 : gather_off_[i]; k < (direct ? 0 : gather_off_[i + 1]); ++k) {
         const uint32_t e = gather_idx_[k];
         const uint32_t p = e >> 1;
         if (pfn_[p] == 0) continue;
@@ -977,7 +999,7 @@ void Engine::GatherIntegrate() {
           t += o.ti;
         }
       }
-      if (bonds) {
+      if (bonds && !direct) {
         for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
           const uint32_t e = bgather_idx_[k];
           const uint32_t b = e >> 1;
@@ -1055,6 +1077,7 @@ void Engine::Step() {
   const double max_d = std::sqrt(max_d2);
   if (2 * max_d > skin_ || max_d + wall_d > skin_) BuildNeighbors();
 
+  direct_ = omp_get_max_threads() == 1;
   if (!planes_.empty() || !cylinders_.empty()) WallPass();
   const bool energy = options_.track_energy;
   if (contact_.model == ContactModel::kLinear) {

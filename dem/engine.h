@@ -117,6 +117,9 @@ struct EngineOptions {
       0.01;                   ///< δ/R* at which Hertz stiffness enters the critical step
   Vec3 gravity;               ///< m/s²
   bool track_energy = false;  ///< accumulate friction/damping/bond energies every step
+  /// Accept balls overlapping walls at set-up (restarting from a state made elsewhere). Off: a
+  /// wall starting inside a ball is an InvalidArgument.
+  bool allow_wall_overlap = false;
   void Validate() const;
   Json ToJson() const;
 };
@@ -260,6 +263,7 @@ class Engine {
   EngineOptions options_;
   bool initialized_ = false;
   bool rebaseline_ = false;
+  bool direct_ = false;  // one thread: passes add into the ball accumulators, no gather
 
   // Ball state (SoA).
   std::vector<Vec3> x_, v_, w_, f_, t_, acc_f_, acc_t_, x_build_;

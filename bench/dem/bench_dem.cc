@@ -14,7 +14,10 @@
 #include <cmath>
 #include <cstdlib>
 #include <ctime>
+#include <fstream>
+#include <map>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -158,7 +161,8 @@ int Agg(int target, int64_t steps, int threads) {
   return 0;
 }
 
-int Bed(int64_t prep, int64_t steps, int threads) {
+int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
+        const std::string& lid_file = "") {
   const int nx = 20, ny = 20, nz = 50;
   const double sp = 2.1 * kR, jit = 0.04 * kR;
   EngineOptions o;
@@ -167,10 +171,41 @@ int Bed(int64_t prep, int64_t steps, int threads) {
   o.local_damping = 0;
   o.skin = 0.4;
   o.gravity = {0, 0, -9.81};
+  o.allow_wall_overlap = !data.empty();  // the peers' dense state has balls overlapping walls
   Engine e(PeerContact(0.5), BondParams{}, o);
   std::mt19937_64 rng(12345);
   std::uniform_real_distribution<double> u(-jit, jit);
-  for (int k = 0; k < nz; ++k) {
+  double z_lid = nz * sp;
+  std::map<int64_t, std::array<double, 6>> vel;
+  if (!data.empty()) {
+    // The peers' dense start (LAMMPS write_data, atom_style sphere): "id type d rho x y z ...",
+    // then "Velocities": "id vx vy vz wx wy wz".
+    std::ifstream in(data);
+    std::string line, section;
+    std::map<int64_t, Vec3> pos;
+    while (std::getline(in, line)) {
+      if (line.rfind("Atoms", 0) == 0 || line.rfind("Velocities", 0) == 0) {
+        section = line.substr(0, 5);
+        continue;
+      }
+      std::istringstream ls(line);
+      int64_t id;
+      if (!(ls >> id)) continue;
+      if (section == "Atoms") {
+        int type;
+        double d, rho, x, y, z;
+        if (ls >> type >> d >> rho >> x >> y >> z) pos[id] = {x, y, z};
+      } else if (section == "Veloc") {
+        std::array<double, 6> v{};
+        if (ls >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5]) vel[id] = v;
+      }
+    }
+    for (const auto& [id, x] : pos) e.AddBall(x, kR, kRho);
+    std::ifstream lf(lid_file);
+    std::string w1, w2, w3;
+    lf >> w1 >> w2 >> w3 >> z_lid;  // "variable zlid0 equal <z>"
+  }
+  for (int k = 0; k < (data.empty() ? nz : 0); ++k) {
     for (int j = 0; j < ny; ++j) {
       for (int i = 0; i < nx; ++i) {
         e.AddBall({(i + 0.5) * sp + u(rng), (j + 0.5) * sp + u(rng), (k + 0.5) * sp + u(rng)}, kR,
@@ -191,9 +226,18 @@ int Bed(int64_t prep, int64_t steps, int threads) {
   plane({0, 0, 0}, {0, 1, 0});
   plane({0, ly, 0}, {0, -1, 0});
   plane({0, 0, 0}, {0, 0, 1});
-  const size_t lid = plane({0, 0, nz * sp}, {0, 0, -1}, {0, 0, -2.0});
+  const size_t lid = plane({0, 0, z_lid}, {0, 0, -1}, {0, 0, -2.0});
   omp_set_num_threads(threads);
   e.Initialize(1);
+  if (!vel.empty()) {
+    size_t i = 0;
+    for (const auto& [id, v] : vel) {
+      if (i >= e.num_balls()) break;
+      e.mutable_velocities()[i] = {v[0], v[1], v[2]};
+      e.mutable_angular_velocities()[i] = {v[3], v[4], v[5]};
+      ++i;
+    }
+  }
   e.Run(prep);  // as the peers' dense start: the lid has compressed the loose lattice
   const auto t0 = std::chrono::steady_clock::now();
   const double c0 = CpuSeconds();
@@ -204,11 +248,31 @@ int Bed(int64_t prep, int64_t steps, int threads) {
   fmt::print(
       "{{\"code\":\"ct2dem\",\"scene\":\"bed\",\"N\":{},\"prep_steps\":{},\"steps\":{},\"threads\":"
       "{},"
-      "\"wall_s\":{:.3f},\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
+      "\"wall_s\":{:.3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
+      "\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
       "\"rebuilds\":{},\"peak_rss_mb\":{:.1f}}}\n",
       n, prep, steps, threads, wall, cpu, static_cast<double>(n) * steps / cpu,
       static_cast<double>(n) * steps / wall, e.CountContacts(), e.plane_force(lid).z, e.rebuilds(),
       PeakRssMb());
+  return 0;
+}
+
+// STREAM-like triad a = b + s·c on 3 × 64 MB arrays (well beyond the caches): the sustainable
+// memory bandwidth that bounds the engine's passes.
+int Stream(int threads) {
+  omp_set_num_threads(threads);
+  const size_t n = size_t{8} << 20;
+  std::vector<double> a(n, 0), b(n, 1), c(n, 2);
+  double best = 0;
+  for (int rep = 0; rep < 5; ++rep) {
+    const auto t0 = std::chrono::steady_clock::now();
+#pragma omp parallel for schedule(static)
+    for (size_t i = 0; i < n; ++i) a[i] = b[i] + 3.0 * c[i];
+    const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    best = std::max(best, 3.0 * 8.0 * static_cast<double>(n) / t / 1e9);
+  }
+  fmt::print("{{\"code\":\"stream_triad\",\"threads\":{},\"best_GB_per_s\":{:.2f},\"check\":{}}}\n",
+             threads, best, a[n / 2]);
   return 0;
 }
 
@@ -219,7 +283,12 @@ int main(int argc, char** argv) {
   auto arg = [&](int k, int64_t def) { return argc > k ? std::atoll(argv[k]) : def; };
   if (scene == "agg")
     return Agg(static_cast<int>(arg(2, 10000)), arg(3, 2000), static_cast<int>(arg(4, 1)));
+  if (scene == "stream") return Stream(static_cast<int>(arg(2, 1)));
   if (scene == "bed") return Bed(arg(2, 27000), arg(3, 2500), static_cast<int>(arg(4, 1)));
+  // bench_dem bedfile data/bed_dense.lmp data/bed_dense.lid [steps] [threads]
+  if (scene == "bedfile" && argc > 3) {
+    return Bed(0, arg(4, 2500), static_cast<int>(arg(5, 1)), argv[2], argv[3]);
+  }
   fmt::print(stderr, "usage: bench_dem agg [N] [steps] [threads] | bed [prep] [steps] [threads]\n");
   return 2;
 }
