@@ -182,6 +182,7 @@ Phantom GeneratePhantom(const PhantomOptions& o, Progress* progress) {
                                   o.perturbation_degree, rng);
     g.rotation = internal::RandomRotation(rng);
     g.coefficients = internal::FitSh(g.shape, L);
+    g.packed = eval.Pack(g.coefficients);
     // 2L + 12 rings: the volume (degree 3L) is exact from 3L/2 + 1 rings; the area converges
     // geometrically and is at round-off well before that.
     const sh::SurfaceMeasures m = sh::MeasureSurface(L, g.coefficients, 2 * L + 12);

@@ -47,6 +47,69 @@ ShEvaluator::ShEvaluator(int degree) : degree_(degree) {
       b_[k] = std::sqrt(((l - 1.0) * (l - 1.0) - m * m) / (4.0 * (l - 1.0) * (l - 1.0) - 1.0));
     }
   }
+  for (int m = 0; m <= L; ++m) {
+    for (int l = m; l <= L; ++l) {
+      const size_t k = static_cast<size_t>(sh::LegendreIndex(l, m));
+      am_.push_back(l >= m + 2 ? a_[k] : 0.0);
+      bm_.push_back(l >= m + 2 ? b_[k] : 0.0);
+    }
+  }
+}
+
+std::vector<double> ShEvaluator::Pack(const std::vector<double>& c) const {
+  std::vector<double> packed;
+  packed.reserve(static_cast<size_t>((degree_ + 1) * (degree_ + 2)));
+  for (int m = 0; m <= degree_; ++m) {
+    for (int l = m; l <= degree_; ++l) {
+      packed.push_back(c[static_cast<size_t>(sh::Index(l, m))]);
+      packed.push_back(m > 0 ? c[static_cast<size_t>(sh::Index(l, -m))] : 0.0);
+    }
+  }
+  return packed;
+}
+
+double ShEvaluator::EvalPacked(const double* q, double x, double y, double z) const {
+  const int L = degree_;
+  const double ct = z;
+  const double st = std::sqrt(x * x + y * y);
+  double cp = 1.0, sp = 0.0;
+  if (st > 1e-300) {
+    cp = x / st;
+    sp = y / st;
+  }
+  double pmm = 0.5 / std::sqrt(kPi);
+  double cm = 1.0, sm = 0.0;
+  double r = 0.0;
+  const double* a = am_.data();
+  const double* b = bm_.data();
+  for (int m = 0; m <= L; ++m) {
+    if (m > 0) {
+      pmm *= diag_[static_cast<size_t>(m)] * st;
+      const double cn = cm * cp - sm * sp;
+      sm = sm * cp + cm * sp;
+      cm = cn;
+    }
+    const int count = L - m + 1;
+    double sa = q[0] * pmm, sb = q[1] * pmm;
+    if (count > 1) {
+      double p0 = pmm;
+      double p1 = sub_[static_cast<size_t>(m)] * ct * pmm;
+      sa += q[2] * p1;
+      sb += q[3] * p1;
+      for (int j = 2; j < count; ++j) {
+        const double p2 = a[j] * (ct * p1 - b[j] * p0);
+        sa += q[2 * j] * p2;
+        sb += q[2 * j + 1] * p2;
+        p0 = p1;
+        p1 = p2;
+      }
+    }
+    r += m == 0 ? sa : std::numbers::sqrt2 * (sa * cm + sb * sm);
+    q += 2 * count;
+    a += count;
+    b += count;
+  }
+  return r;
 }
 
 double ShEvaluator::Eval(const double* c, double x, double y, double z) const {
@@ -188,6 +251,7 @@ double FitError(const AnalyticShape& shape, const std::vector<double>& coefficie
 }
 
 Vec3 VolumeCentroid(const ShEvaluator& eval, const std::vector<double>& c) {
+  const std::vector<double> packed = eval.Pack(c);
   const int L = eval.degree();
   const int n_theta = 2 * L + 2;
   const int n_phi = 4 * L + 4;
@@ -201,7 +265,7 @@ Vec3 VolumeCentroid(const ShEvaluator& eval, const std::vector<double>& c) {
     for (int j = 0; j < n_phi; ++j) {
       const double phi = 2.0 * kPi * j / n_phi;
       const Vec3 u{st * std::cos(phi), st * std::sin(phi), ct};
-      const double r = eval.Eval(c.data(), u[0], u[1], u[2]);
+      const double r = eval.EvalPacked(packed.data(), u[0], u[1], u[2]);
       const double wr = w[static_cast<size_t>(i)] * r * r * r;
       volume += wr / 3.0;
       for (int k = 0; k < 3; ++k) moment[k] += wr * r / 4.0 * u[k];
@@ -234,6 +298,7 @@ std::vector<Vec3> FibonacciSphere(int n) {
 
 void RadialTable::Build(const ShEvaluator& eval, const std::vector<double>& c,
                         const Mat3& world_from_grain, int n) {
+  const std::vector<double> packed = eval.Pack(c);
   n_ = n;
   half_ = 0.5 * (n - 1);
   std::vector<double> v(static_cast<size_t>(6 * n * n));
@@ -244,7 +309,7 @@ void RadialTable::Build(const ShEvaluator& eval, const std::vector<double>& c,
         const size_t k = (static_cast<size_t>(face) * n + i) * n + j;
         dirs[k] = CubeDirection(face, -1.0 + 2.0 * i / (n - 1), -1.0 + 2.0 * j / (n - 1));
         const Vec3 g = GrainFromWorld(world_from_grain, dirs[k]);
-        v[k] = eval.Eval(c.data(), g[0], g[1], g[2]);
+        v[k] = eval.EvalPacked(packed.data(), g[0], g[1], g[2]);
       }
     }
   }
@@ -281,7 +346,7 @@ void RadialTable::Build(const ShEvaluator& eval, const std::vector<double>& c,
 
 double Grain::ExactRadius(const ShEvaluator& eval, const Vec3& u) const {
   const Vec3 g = GrainFromWorld(rotation, u);
-  return scale * eval.Eval(coefficients.data(), g[0], g[1], g[2]);
+  return scale * eval.EvalPacked(packed.data(), g[0], g[1], g[2]);
 }
 
 void Grain::MakeFineSamples(const ShEvaluator& eval, int count) {
@@ -289,7 +354,7 @@ void Grain::MakeFineSamples(const ShEvaluator& eval, int count) {
   const std::vector<Vec3> dirs = FibonacciSphere(count);
   for (size_t k = 0; k < dirs.size(); ++k) {
     const Vec3 g = GrainFromWorld(rotation, dirs[k]);
-    const double r = eval.Eval(coefficients.data(), g[0], g[1], g[2]);
+    const double r = eval.EvalPacked(packed.data(), g[0], g[1], g[2]);
     fine[k] = {r * dirs[k][0], r * dirs[k][1], r * dirs[k][2]};
   }
 }

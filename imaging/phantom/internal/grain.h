@@ -24,10 +24,16 @@ class ShEvaluator {
   int degree() const { return degree_; }
   /// r at the unit vector (x, y, z) for coefficients `c` ((L+1)² values).
   double Eval(const double* c, double x, double y, double z) const;
+  /// The coefficients reordered for EvalPacked: for m = 0..L, for l = m..L: (c_lm, c_l,−m), so
+  /// the inner loop reads memory in order ((L+1)(L+2) values).
+  std::vector<double> Pack(const std::vector<double>& c) const;
+  /// Eval on Pack()ed coefficients; the same value, about twice as fast.
+  double EvalPacked(const double* packed, double x, double y, double z) const;
 
  private:
   int degree_;
   std::vector<double> diag_, sub_, a_, b_;
+  std::vector<double> am_, bm_;  // a_, b_ in the packed (m-major) order
 };
 
 /// The analytic radial function the truth is fitted to: an ellipsoid with semi-axes
@@ -124,6 +130,7 @@ struct Grain {
   double drawn_diameter = 0;                 ///< voxels, from the grading (unit scale)
   AnalyticShape shape;                       ///< unit scale
   std::vector<double> coefficients;          ///< truth SH, unit scale, voxels, grain frame
+  std::vector<double> packed;                ///< the same, ShEvaluator::Pack()ed
   Mat3 rotation{1, 0, 0, 0, 1, 0, 0, 0, 1};  ///< world_from_grain
   RadialTable table;                         ///< world-oriented, unit scale
   double volume = 0, area = 0;  ///< unit scale, voxels³ / voxels², by sh::MeasureSurface

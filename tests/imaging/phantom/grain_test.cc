@@ -29,6 +29,9 @@ TEST(ShEvaluator, AgreesWithCoreBasis) {
       const double theta = std::acos(u[2]), phi = std::atan2(u[1], u[0]);
       EXPECT_NEAR(eval.Eval(c.data(), u[0], u[1], u[2]), sh::Evaluate(degree, c, theta, phi),
                   1e-11 * (degree + 1) * (degree + 1));
+      const std::vector<double> packed = eval.Pack(c);
+      EXPECT_NEAR(eval.EvalPacked(packed.data(), u[0], u[1], u[2]),
+                  eval.Eval(c.data(), u[0], u[1], u[2]), 1e-12 * (degree + 1) * (degree + 1));
     }
     // The poles (sin θ = 0) are handled without dividing by zero.
     EXPECT_NEAR(eval.Eval(c.data(), 0, 0, 1), sh::Evaluate(degree, c, 0.0, 0.0), 1e-10);
@@ -95,6 +98,7 @@ TEST(RadialTable, InterpolationStaysWithinItsTolerance) {
     table.Build(eval, c, rot, 49);
     Grain g;
     g.coefficients = c;
+    g.packed = eval.Pack(c);
     g.rotation = rot;
     double worst = 0;
     for (int k = 0; k < 20000; ++k) {
