@@ -327,10 +327,10 @@ int RunShape(int argc, char** argv) {
     }
     selected = static_cast<int>(kept.size());
     if (kept.empty()) {
-      throw InvalidArgument(
-          fmt::format("shape: no grains to fit in {} ({} in the table, {} on the "
-                      "border; use --keep-border to fit those)",
-                      o.input.string(), table.size(), skipped_border));
+      // An empty part is normal for the pipeline's shards and demanded grain sets; the output
+      // is a valid shapes file with no rows.
+      LogWarning("no grains to fit in {} ({} in the table, {} on the border skipped)",
+                 o.input.string(), table.size(), skipped_border);
     }
     LogInfo("fitting {} of {} grains ({} on the border skipped), degree {}", kept.size(),
             table.size(), skipped_border,
@@ -393,9 +393,8 @@ int RunShape(int argc, char** argv) {
       records.push_back(std::move(fits[i].record));
       infos.push_back(fits[i].info);
     }
-    if (records.empty()) {
-      throw InvalidArgument(
-          fmt::format("shape: every one of the {} grains was bad; nothing to write", kept.size()));
+    if (records.empty() && !kept.empty()) {
+      LogWarning("every one of the {} grains was bad; writing an empty shapes file", kept.size());
     }
   }
 

@@ -211,7 +211,7 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
         "centroid); try a lower --degree or a finer --mesh-level",
         id));
   }
-  const MeshCheck check = CheckMesh(rec.mesh, options.check_self_intersection);
+  const MeshCheck check = CheckMesh(rec.mesh, options.check_self_intersection, false);
   if (!check.ok()) {
     throw NumericalError(fmt::format("shape: grain {}: mesh rejected: {}", id, check.problem));
   }

@@ -87,6 +87,10 @@ const MeshBasis& GetMeshBasis(int level, int degree) {
   if (!slot) {
     auto b = std::make_unique<MeshBasis>();
     b->sphere = BuildIcosphere(level);
+    // Checked once here, so meshes built on these faces need no edge test of their own.
+    const MeshCheck check = CheckMesh(b->sphere, false, true);
+    if (!check.ok())
+      throw Error("shape: icosphere level " + std::to_string(level) + ": " + check.problem);
     const int nc = sh::CoefficientCount(degree);
     b->basis.resize(static_cast<Eigen::Index>(b->sphere.vertices.size()), nc);
     std::vector<double> y(static_cast<size_t>(nc));
@@ -157,50 +161,54 @@ bool IsRadialGraph(const TriangleMesh& mesh) {
   return true;
 }
 
-MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection) {
+MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection, bool topology) {
   MeshCheck out;
   const auto nv = static_cast<int64_t>(mesh.vertices.size());
   if (mesh.faces.empty()) {
     out.problem = "mesh has no faces";
     return out;
   }
-  // Directed edges: a closed, consistently oriented 2-manifold has each undirected edge exactly
-  // twice, once in each direction.
-  std::vector<std::pair<uint64_t, int>> edges;
-  edges.reserve(mesh.faces.size() * 3);
-  for (size_t fi = 0; fi < mesh.faces.size(); ++fi) {
-    const auto& f = mesh.faces[fi];
-    for (int k = 0; k < 3; ++k) {
-      const int64_t a = f[static_cast<size_t>(k)], b = f[static_cast<size_t>((k + 1) % 3)];
-      if (a < 0 || a >= nv || b < 0 || b >= nv) {
-        out.problem =
-            fmt::format("face {} refers to vertex {} of {}", fi, a < 0 || a >= nv ? a : b, nv);
+  if (topology) {
+    // Directed edges: a closed, consistently oriented 2-manifold has each undirected edge exactly
+    // twice, once in each direction.
+    std::vector<std::pair<uint64_t, int>> edges;
+    edges.reserve(mesh.faces.size() * 3);
+    for (size_t fi = 0; fi < mesh.faces.size(); ++fi) {
+      const auto& f = mesh.faces[fi];
+      for (int k = 0; k < 3; ++k) {
+        const int64_t a = f[static_cast<size_t>(k)], b = f[static_cast<size_t>((k + 1) % 3)];
+        if (a < 0 || a >= nv || b < 0 || b >= nv) {
+          out.problem =
+              fmt::format("face {} refers to vertex {} of {}", fi, a < 0 || a >= nv ? a : b, nv);
+          return out;
+        }
+        if (a == b) {
+          out.problem = fmt::format("face {} repeats vertex {}", fi, a);
+          return out;
+        }
+        const uint64_t lo = static_cast<uint64_t>(std::min(a, b)),
+                       hi = static_cast<uint64_t>(std::max(a, b));
+        edges.emplace_back((lo << 32) | hi, a < b ? 1 : -1);
+      }
+    }
+    std::sort(edges.begin(), edges.end());
+    out.closed = true;
+    for (size_t i = 0; i < edges.size();) {
+      size_t j = i;
+      int balance = 0;
+      while (j < edges.size() && edges[j].first == edges[i].first) balance += edges[j++].second;
+      if (j - i != 2 || balance != 0) {
+        out.closed = false;
+        out.problem = fmt::format(
+            "mesh is not closed: edge ({}, {}) is used by {} face(s){}", edges[i].first >> 32,
+            edges[i].first & 0xffffffffu, j - i,
+            j - i == 2 ? " with the same orientation (faces are not consistently oriented)" : "");
         return out;
       }
-      if (a == b) {
-        out.problem = fmt::format("face {} repeats vertex {}", fi, a);
-        return out;
-      }
-      const uint64_t lo = static_cast<uint64_t>(std::min(a, b)),
-                     hi = static_cast<uint64_t>(std::max(a, b));
-      edges.emplace_back((lo << 32) | hi, a < b ? 1 : -1);
+      i = j;
     }
-  }
-  std::sort(edges.begin(), edges.end());
-  out.closed = true;
-  for (size_t i = 0; i < edges.size();) {
-    size_t j = i;
-    int balance = 0;
-    while (j < edges.size() && edges[j].first == edges[i].first) balance += edges[j++].second;
-    if (j - i != 2 || balance != 0) {
-      out.closed = false;
-      out.problem = fmt::format(
-          "mesh is not closed: edge ({}, {}) is used by {} face(s){}", edges[i].first >> 32,
-          edges[i].first & 0xffffffffu, j - i,
-          j - i == 2 ? " with the same orientation (faces are not consistently oriented)" : "");
-      return out;
-    }
-    i = j;
+  } else {
+    out.closed = true;
   }
   out.volume = MeshVolume(mesh);
   out.outward = out.volume > 0;

@@ -35,7 +35,9 @@ struct MeshCheck {
 /// Checks a mesh: closed and consistently oriented, outward, and (if `self_intersection`) free
 /// of self-intersections by CGAL::Polygon_mesh_processing::does_self_intersect. Also rejects
 /// out-of-range indices and degenerate (zero-area) faces.
-MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection = true);
+/// `topology` = false skips the edge test (for meshes whose faces are known to be those of a
+/// checked mesh, e.g. BuildShMesh's icosphere faces).
+MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection = true, bool topology = true);
 
 /// True if the mesh is a radial graph about the origin: every face, seen from the origin, turns
 /// counter-clockwise (det[v0 v1 v2] > 0). For meshes built on an icosphere this implies that

@@ -124,6 +124,9 @@ TEST(ShapeCli, SelectionShardAndBorder) {
   EXPECT_EQ(ids("c.h5"), (std::vector<uint32_t>{1, 3}));
   ASSERT_EQ(RunCli({in, "-o", (dir / "d.h5").string(), "--keep-border", "--shard", "1/2"}), 0);
   EXPECT_EQ(ids("d.h5"), (std::vector<uint32_t>{2}));
+  // More shards than grains: the empty part is still a valid (empty) shapes file.
+  ASSERT_EQ(RunCli({in, "-o", (dir / "empty.h5").string(), "--shard", "5/6"}), 0);
+  EXPECT_TRUE(ids("empty.h5").empty());
   ASSERT_EQ(RunCli({in, "-o", (dir / "e.h5").string(), "--target-error", "0.5", "--max-degree",
                     "16", "--mesh-level", "2", "--threads", "2"}),
             0);
