@@ -422,27 +422,39 @@ std::vector<float> DistanceTransform(std::span<const uint32_t> labels, const Gri
       }
       CheckCancel(progress);
     }
-    // y lines within each slice.
+    // y and z lines, gathered kBlock columns at a time: one cache line serves kBlock lines, so
+    // the strided passes cost a cache miss (and a TLB miss for z) per kBlock samples, not per
+    // sample.
+    constexpr int64_t kBlock = 16;
+    std::vector<float> block(kBlock * longest);
+    auto strided = [&](float* base, int64_t count, int64_t stride, int64_t n, double weight,
+                       bool root) {
+      for (int64_t x0 = 0; x0 < count; x0 += kBlock) {
+        const int64_t m = std::min(kBlock, count - x0);
+        for (int64_t i = 0; i < n; ++i) {
+          const float* row = base + i * stride + x0;
+          for (int64_t k = 0; k < m; ++k) block[k * n + i] = row[k];
+        }
+        for (int64_t k = 0; k < m; ++k) {
+          LowerEnvelope(block.data() + k * n, n, weight, out.data(), v.data(), zb.data());
+          std::copy(out.begin(), out.begin() + n, block.begin() + k * n);
+        }
+        for (int64_t i = 0; i < n; ++i) {
+          float* row = base + i * stride + x0;
+          for (int64_t k = 0; k < m; ++k) {
+            row[k] = root ? std::sqrt(block[k * n + i]) : block[k * n + i];
+          }
+        }
+      }
+    };
 #pragma omp for schedule(dynamic)
     for (int64_t z = 0; z < nz; ++z) {
-      for (int64_t x = 0; x < nx; ++x) {
-        float* col = d.data() + z * ny * nx + x;
-        for (int64_t y = 0; y < ny; ++y) f[y] = col[y * nx];
-        LowerEnvelope(f.data(), ny, w[1], out.data(), v.data(), zb.data());
-        for (int64_t y = 0; y < ny; ++y) col[y * nx] = out[y];
-      }
+      strided(d.data() + z * ny * nx, nx, nx, ny, w[1], false);
       CheckCancel(progress);
     }
     // z lines, finished with the square root.
 #pragma omp for schedule(dynamic)
-    for (int64_t y = 0; y < ny; ++y) {
-      for (int64_t x = 0; x < nx; ++x) {
-        float* col = d.data() + y * nx + x;
-        for (int64_t z = 0; z < nz; ++z) f[z] = col[z * nx * ny];
-        LowerEnvelope(f.data(), nz, w[2], out.data(), v.data(), zb.data());
-        for (int64_t z = 0; z < nz; ++z) col[z * nx * ny] = std::sqrt(out[z]);
-      }
-    }
+    for (int64_t y = 0; y < ny; ++y) strided(d.data() + y * nx, nx, nx * ny, nz, w[2], true);
   }
   if (progress) {
     progress->Advance(nz);
