@@ -56,7 +56,10 @@ struct PhantomOptions {
   double flatness = 0.8;               ///< mean c/b
   double roughness = 0.04;             ///< relative amplitude (RMS) of the random SH perturbation
   int perturbation_degree = 10;        ///< max degree of the perturbation (≤ 10)
-  double min_solid_fraction = 0.45;    ///< packing must reach it or GeneratePhantom throws
+  /// Packing must reach it or GeneratePhantom throws InvalidArgument. Walls limit small
+  /// containers: 60 grains in 128³ reach ~0.46-0.48, 200 in 256³ ~0.52, but 14 grains in 64³
+  /// only ~0.41, so small test phantoms should set 0.
+  double min_solid_fraction = 0.45;
   int supersampling = 4;      ///< per axis, for partial-volume grey values of boundary voxels
   double blur = 1.0;          ///< Gaussian PSF sigma, voxels (0 = none)
   double snr = 10;            ///< (solid grey - pore grey) / noise sigma; <= 0 = no noise
