@@ -356,6 +356,21 @@ TEST_F(DriverTest, BadPipelineFilesNameTheLine) {
   EXPECT_NE(m.find("pipeline.toml:28:"), std::string::npos) << m;
   EXPECT_NE(m.find("ct2dem-dem"), std::string::npos) << m;
   EXPECT_EQ(Run(), 2);
+
+  // A missing source input names the line of its `input`.
+  fs::create_symlink(CT2DEM_FAKE_STAGE, bin_ / "ct2dem-dem");
+  Options missing;
+  missing.shape_input = "\"nothere.h5\"";
+  WritePipeline(missing);
+  try {
+    RunPipelineJobs(LoadPipeline(toml_), o);
+    FAIL() << "expected an error";
+  } catch (const InvalidArgument& e) {
+    m = e.what();
+  }
+  EXPECT_NE(m.find("pipeline.toml:17:"), std::string::npos) << m;
+  EXPECT_NE(m.find("does not exist"), std::string::npos) << m;
+  EXPECT_EQ(Run(), 2);
 }
 
 TEST_F(DriverTest, OptionsArePassedGenerically) {
