@@ -8,3 +8,6 @@ ct2dem_add_test(NAME oedometer_tests
   SOURCES ${oedometer_test_sources}
   LIBS ct2dem_oedometer
   LABELS unit)
+# The source tree for the bundled-sample test (CTest's environment may not carry
+# CT2DEM_SOURCE_DIR; see the report of the oedometer issue).
+target_compile_definitions(oedometer_tests PRIVATE CT2DEM_OEDOMETER_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -68,6 +68,16 @@ TEST(SceneTest, ReachesTheTargetAndReports) {
   EXPECT_NE(r.summary.Find("peak_stress"), nullptr);
 }
 
+TEST(SceneTest, LateralStressAndK0) {
+  // In a cylinder only 2.5 grains wide the compressed column pushes on the wall; K0 of a granular
+  // column lies between 0 and 1 (measured 0.05-0.36 here, low because the sample is tiny and
+  // loose and the last row is taken as the platen stress peaks).
+  const OedometerResult& r = BaseRun();
+  EXPECT_GT(r.rows.back().stress_lateral, 0);
+  EXPECT_GT(r.rows.back().k0, 0);
+  EXPECT_LT(r.rows.back().k0, 2);
+}
+
 TEST(SceneTest, FragmentVolumesSumToTheBallVolume) {
   // Nothing is lost by breakage: the fragments partition the balls (rounding only).
   const OedometerResult& r = BaseRun();
@@ -212,7 +222,10 @@ grading_at = [1e6, 2e6]
 }
 
 TEST(SceneFileTest, BundledSampleSceneIsValid) {
-  const auto src = ct2dem::testing::SourceDir();
+  std::filesystem::path src = ct2dem::testing::SourceDir();
+#ifdef CT2DEM_OEDOMETER_SOURCE_DIR
+  if (src.empty()) src = CT2DEM_OEDOMETER_SOURCE_DIR;
+#endif
   if (src.empty()) GTEST_SKIP() << "CT2DEM_SOURCE_DIR is not set";
   const SceneOptions o = ReadScene(src / "samples" / "oedometer_scene.toml");
   EXPECT_EQ(o.target_stress, 20e6);
