@@ -42,8 +42,8 @@ int Table(int argc, char** argv) {
     po.grains = std::max(8, static_cast<int>(std::lround(200.0 * std::pow(size / 256.0, 3) *
                                                          std::pow(20.0 / c.d50, 3))));
     po.seed = 11;
-    // Few large grains in a cylinder jam at a lower fill than many small ones.
-    po.min_solid_fraction = c.d50 > 30 ? 0.35 : 0.45;
+    // A floor, not a target: few large grains, or elongated ones, jam below the default 45 %.
+    po.min_solid_fraction = 0.35;
     const ct2dem::phantom::Phantom ph = ct2dem::phantom::GeneratePhantom(po);
     ct2dem::imaging::InputVolume in;
     in.shape = ph.geometry.shape;
