@@ -79,6 +79,29 @@ TEST(CrushTest, SameResultForAnyThreadCount) {
   EXPECT_EQ(r1.broken_tension, r2.broken_tension);
 }
 
+TEST(CrushTest, LoadingAxisSelectsTheGrainAxis) {
+  // A row of four balls along the grain's x (= a, the longest axis): loaded along c (default)
+  // the platens are one ball diameter apart, along a four.
+  Agglomerate a;
+  a.id = 1;
+  for (int k = 0; k < 4; ++k) {
+    a.positions.push_back({2 * kR * k, 0, 0});
+    a.radii.push_back(kR);
+  }
+  for (uint32_t k = 0; k + 1 < 4; ++k) {
+    a.bonds.push_back({k, k + 1});
+    a.bond_radii.push_back(kR);
+  }
+  CrushScene s = FastScene();
+  s.max_steps = 100;
+  const double clear = 2 * 0.01 * kR;  // two clearances of 1 % of the mean radius
+  EXPECT_NEAR(RunCrush(a, s, 1).initial_gap, 2 * kR + clear, 1e-12);
+  s.axis = "a";
+  EXPECT_NEAR(RunCrush(a, s, 1).initial_gap, 8 * kR + clear, 1e-12);
+  s.axis = "b";
+  EXPECT_NEAR(RunCrush(a, s, 1).initial_gap, 2 * kR + clear, 1e-12);
+}
+
 TEST(CrushTest, PatternRules) {
   FragmentTable t;
   t.volume = {10};
