@@ -612,6 +612,15 @@ class Scene {
     row.k0 = sv > 0 ? row.stress_lateral / sv : 0;
     const double volume = area_ * row.gap;
     row.void_ratio_surface = volume > solid_surface_ ? VoidRatio(volume, solid_surface_) : 0;
+    if (volume <= solid_surface_ && !warned_surface_) {
+      // Balls fill only part of each surface; pulverised agglomerates (or soft contacts) can pack
+      // into less than the grains' surface volume, where e_surface means nothing.
+      warned_surface_ = true;
+      LogWarning(
+          "oedometer: step {}: the platen gap holds less than the grains' SH-surface volume; "
+          "void_ratio_surface is clamped to 0 from here (use void_ratio_balls)",
+          engine_->step());
+    }
     row.void_ratio_balls = volume > solid_balls_ ? VoidRatio(volume, solid_balls_) : 0;
     row.void_ratio = o_.solid_from_surface ? row.void_ratio_surface : row.void_ratio_balls;
     row.broken_tension = engine_->broken_tension();
@@ -724,6 +733,7 @@ class Scene {
   std::vector<Vec3> last_x_;  // positions at the last output, kept in case the engine's go bad
   bool engine_state_bad_ = false;
   bool compressing_ = false;
+  bool warned_surface_ = false;
 };
 
 }  // namespace

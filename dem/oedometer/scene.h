@@ -13,7 +13,9 @@
 ///  - σ_lateral: Σ normal forces on the cylinder / (2π R h), h the platen gap; K0 = σ_lateral /
 ///    σ_v with σ_v = (σ_top + σ_bottom)/2.
 ///  - void ratio: e = (π R² h − V_s)/V_s with V_s from the SH surfaces or the balls (see
-///    dem/oedometer/analysis.h); both are written, `void_ratio` is the one chosen.
+///    dem/oedometer/analysis.h); both are written, `void_ratio` is the one chosen. e_surface is
+///    clamped to 0 (with a warning) once the gap holds less than the surface volume, which
+///    pulverised agglomerates or soft contacts can reach at high stress.
 ///  - fragments: clusters of balls joined by intact bonds (union-find). The equivalent diameter of
 ///    a fragment is that of its ball volume divided by the solid fraction φ_g of the grain it
 ///    came from (ball volume / surface volume), d = (6 V_balls / (π φ_g))^(1/3), so that an
