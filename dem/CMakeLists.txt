@@ -19,5 +19,10 @@ if(TARGET ct2dem_plot)
   target_compile_definitions(ct2dem_dem PRIVATE CT2DEM_DEM_HAVE_PLOT=1)
 endif()
 
-add_executable(ct2dem-dem main.cc)
+add_executable(ct2dem-dem main.cc dispatch.cc)
 target_link_libraries(ct2dem-dem PRIVATE ct2dem_dem ct2dem_warnings)
+# `ct2dem-dem oedometer` runs ct2dem_oedometer's command when its scene is built.
+if(TARGET ct2dem_oedometer AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/oedometer/cli.h)
+  target_link_libraries(ct2dem-dem PRIVATE ct2dem_oedometer)
+  target_compile_definitions(ct2dem-dem PRIVATE CT2DEM_DEM_WITH_OEDOMETER=1)
+endif()
