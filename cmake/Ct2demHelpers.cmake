@@ -21,9 +21,11 @@ function(ct2dem_add_test)
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} ct2dem_test_support GTest::gtest GTest::gtest_main
                         ct2dem_warnings)
   set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  # One ENVIRONMENT entry only: gtest_discover_tests splits a list of them into separate
+  # properties. The source dir reaches the tests as a compile definition of the support library.
   gtest_discover_tests(${T_NAME}
     WORKING_DIRECTORY ${CMAKE_BINARY_DIR}
     PROPERTIES LABELS "${T_LABELS}"
-               ENVIRONMENT "CT2DEM_BIN_DIR=${CMAKE_BINARY_DIR}/bin;CT2DEM_SOURCE_DIR=${CMAKE_SOURCE_DIR}"
+               ENVIRONMENT "CT2DEM_BIN_DIR=${CMAKE_BINARY_DIR}/bin"
     DISCOVERY_TIMEOUT 60)
 endfunction()

@@ -39,12 +39,12 @@ int CallWithArgs(int (*fn)(int, char**), std::vector<std::string> args) {
 
 fs::path BinDir() {
   const char* d = std::getenv("CT2DEM_BIN_DIR");
-  return d ? fs::path(d) : fs::path();
+  return d ? fs::path(d) : fs::path(CT2DEM_TEST_BIN_DIR);
 }
 
 fs::path SourceDir() {
   const char* d = std::getenv("CT2DEM_SOURCE_DIR");
-  return d ? fs::path(d) : fs::path();
+  return d ? fs::path(d) : fs::path(CT2DEM_TEST_SOURCE_DIR);
 }
 
 fs::path SharedDataDir() {

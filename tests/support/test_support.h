@@ -25,9 +25,9 @@ class TempDir {
 /// Calls RunXxx(argc, argv) style functions with a vector of arguments (argv[0] included).
 int CallWithArgs(int (*fn)(int, char**), std::vector<std::string> args);
 
-/// Directory holding the built executables (CT2DEM_BIN_DIR, set by CTest), or "" if unknown.
+/// Directory holding the built executables (CT2DEM_BIN_DIR if set, else the build's bin/).
 std::filesystem::path BinDir();
-/// The source tree root (CT2DEM_SOURCE_DIR), or "".
+/// The source tree root (CT2DEM_SOURCE_DIR if set, else the configured source dir).
 std::filesystem::path SourceDir();
 /// ../shared/data relative to the source tree, or "" when absent (tests then GTEST_SKIP).
 std::filesystem::path SharedDataDir();
