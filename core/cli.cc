@@ -5,8 +5,11 @@
 #include <csignal>
 #include <cstdio>
 #include <exception>
+#include <filesystem>
 #include <iostream>
 #include <new>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "core/log.h"
@@ -113,6 +116,20 @@ int RunMain(std::string_view stage, int argc, char** argv,
   }
   std::signal(SIGINT, previous);
   return code;
+}
+
+void RequireInputFile(std::string_view option, const std::string& path) {
+  std::error_code ec;
+  const auto status = std::filesystem::status(path, ec);
+  if (path.empty()) {
+    throw InvalidArgument(fmt::format("{}: no input file given", option));
+  }
+  if (ec || !std::filesystem::exists(status)) {
+    throw InvalidArgument(fmt::format("{}: input file '{}' does not exist", option, path));
+  }
+  if (std::filesystem::is_directory(status)) {
+    throw InvalidArgument(fmt::format("{}: '{}' is a directory, expected a file", option, path));
+  }
 }
 
 void PrintSummary(const CommonOptions& options, const Json& json, std::string_view text) {

@@ -55,6 +55,12 @@ struct ExitRequest {
 int RunMain(std::string_view stage, int argc, char** argv,
             const std::function<int(int, char**)>& fn);
 
+/// Checks that `path`, given by command-line option `option` (e.g. "--input"), names an
+/// existing regular file; otherwise throws InvalidArgument (exit 2) naming both. Every stage
+/// calls this for its inputs before any work, so a missing input is exit 2 everywhere (a file
+/// that exists but cannot be read or has the wrong schema stays IoError/SchemaError, exit 3).
+void RequireInputFile(std::string_view option, const std::string& path);
+
 /// Prints the result summary: `json` as one line on stdout with --json, otherwise `text`.
 void PrintSummary(const CommonOptions& options, const Json& json, std::string_view text);
 

@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <fstream>
+
 #include "core/error.h"
 #include "tests/support/test_support.h"
 
@@ -79,3 +82,22 @@ TEST(RunMain, CommonFlagsHelpVersionAndUsageErrors) {
 
 }  // namespace
 }  // namespace ct2dem
+
+TEST(RequireInputFile, MissingEmptyAndDirectoryAreUsageErrorsNamingOptionAndPath) {
+  const auto dir = std::filesystem::temp_directory_path();
+  const std::string missing = (dir / "ct2dem-no-such-file.h5").string();
+  try {
+    ct2dem::RequireInputFile("--input", missing);
+    FAIL() << "no throw for a missing file";
+  } catch (const ct2dem::InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("--input"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find(missing), std::string::npos);
+    EXPECT_EQ(e.exit_code(), ct2dem::ExitCode::kUsage);
+  }
+  EXPECT_THROW(ct2dem::RequireInputFile("--input", ""), ct2dem::InvalidArgument);
+  EXPECT_THROW(ct2dem::RequireInputFile("--input", dir.string()), ct2dem::InvalidArgument);
+  const auto file = dir / "ct2dem-require-input-test.txt";
+  { std::ofstream(file) << "x"; }
+  EXPECT_NO_THROW(ct2dem::RequireInputFile("--input", file.string()));
+  std::filesystem::remove(file);
+}
