@@ -15,7 +15,7 @@ case "$verb" in build|demo|test) ;; *) echo "usage: $0 [build|demo|test]" >&2; e
 
 packages=(
   build-essential cmake pkg-config git ca-certificates
-  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-photo-dev
   libcgal-dev libeigen3-dev libfftw3-dev libhdf5-dev hdf5-tools libvtk9-dev
   libcli11-dev libtomlplusplus-dev libfmt-dev libgtest-dev libxxhash-dev libtiff-dev
 )

@@ -10,12 +10,13 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 pkg_check_modules(FFTW3 REQUIRED IMPORTED_TARGET fftw3)
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
 # OpenCVConfig.cmake ships only in libopencv-dev, which pulls every OpenCV module (contrib,
-# dnn, viz, ...). We need three, so the set-up installs only their -dev packages and this falls
-# back to finding headers and libraries directly, as imported targets of the same names.
-find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs)
+# dnn, viz, ...). We need four (photo: non-local means in imaging), so the set-up installs only
+# their -dev packages and this falls back to finding headers and libraries directly, as imported
+# targets of the same names.
+find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs photo)
 if(NOT OpenCV_FOUND)
   find_path(CT2DEM_OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
-  foreach(component IN ITEMS core imgproc imgcodecs)
+  foreach(component IN ITEMS core imgproc imgcodecs photo)
     find_library(CT2DEM_OPENCV_${component}_LIBRARY opencv_${component} REQUIRED)
     if(NOT TARGET opencv_${component})
       add_library(opencv_${component} UNKNOWN IMPORTED)
@@ -24,7 +25,7 @@ if(NOT OpenCV_FOUND)
         INTERFACE_INCLUDE_DIRECTORIES ${CT2DEM_OPENCV_INCLUDE_DIR})
     endif()
   endforeach()
-  message(STATUS "OpenCV (core, imgproc, imgcodecs) found in ${CT2DEM_OPENCV_INCLUDE_DIR}")
+  message(STATUS "OpenCV (core, imgproc, imgcodecs, photo) found in ${CT2DEM_OPENCV_INCLUDE_DIR}")
 endif()
 # CGAL 5.5 is header-only; it pulls in GMP/MPFR for exact kernels.
 find_package(CGAL 5.5 REQUIRED)
