@@ -93,7 +93,7 @@ row 3 "shape: wrong schema (agglomerates.h5 given)" o.h5 "$bin/ct2dem-shape" fx/
 row 2 "shape: grain id that does not exist" o.h5 "$bin/ct2dem-shape" fx/labels.h5 -o o.h5 --grains 99999 --keep-border $P
 row 2 "shape: negative degree" o.h5 "$bin/ct2dem-shape" fx/labels.h5 -o o.h5 --degree -1 $P
 row 2 "shape: degree too high for the grains" o.h5 "$bin/ct2dem-shape" fx/labels.h5 -o o.h5 --degree 150 --keep-border $P
-row - "packing: shapes file missing" o.h5 "$bin/ct2dem-packing" fx/none.h5 -o o.h5 $P
+row 2 "packing: shapes file missing" o.h5 "$bin/ct2dem-packing" fx/none.h5 -o o.h5 $P
 row 3 "packing: wrong schema (labels.h5 given)" o.h5 "$bin/ct2dem-packing" fx/labels.h5 -o o.h5 $P
 row 2 "packing: open mesh (one triangle)" o.h5 "$bin/ct2dem-packing" fx/open.stl -o o.h5 --ball-radius 0.05 $P
 row 2 "packing: inverted orientation" o.h5 "$bin/ct2dem-packing" fx/inverted.stl -o o.h5 --ball-radius 0.02 $P
@@ -101,7 +101,7 @@ row 2 "packing: r_min > r_max" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 -
 row 2 "packing: grain smaller than one ball" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --ball-radius 1e-2 $P
 row 2 "packing: empty selection (unknown grain)" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --grains 99999 $P
 row 2 "packing: solid fraction that cannot be reached" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --solid-fraction 0.95 $P
-row - "dem: agglomerates file missing" o.h5 "$bin/ct2dem-dem" crush fx/none.h5 --scene "$scene" -o o.h5 --grain 1 $P
+row 2 "dem: agglomerates file missing" o.h5 "$bin/ct2dem-dem" crush fx/none.h5 --scene "$scene" -o o.h5 --grain 1 $P
 row - "dem: wrong schema (shapes.h5 given)" o.h5 "$bin/ct2dem-dem" crush fx/shapes.h5 --scene "$scene" -o o.h5 --grain 1 $P
 row 2 "dem: unknown grain" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene "$scene" -o o.h5 --grain 99999 $P
 row 2 "dem: scene key with a typo" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/typo.toml -o o.h5 --all $P
@@ -109,7 +109,7 @@ row 2 "dem: friction < 0" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/negf
 row 2 "dem: negative stiffness (modulus)" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/negmodulus.toml -o o.h5 --all $P
 row 2 "dem: zero density" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/zerodensity.toml -o o.h5 --all $P
 row 2 "dem: time step above critical" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/bigstep.toml -o o.h5 --all $P
-row - "dem: scene file missing" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/none.toml -o o.h5 --all $P
+row 2 "dem: scene file missing" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/none.toml -o o.h5 --all $P
 row 2 "pipeline: unknown key in the TOML" fx/p "$bin/ct2dem" run fx/unknown.toml $P
 row 2 "pipeline: a cycle" fx/a.h5 "$bin/ct2dem" run fx/cycle.toml $P
 row 2 "pipeline: unknown stage / missing executable" fx/p "$bin/ct2dem" run fx/noexe.toml $P
