@@ -154,6 +154,9 @@ int Crush(const CommonOptions& common, const std::string& input, const std::stri
   if (scene_path.empty()) throw InvalidArgument("dem: crush needs --scene scene.toml");
   const int selectors = (grain >= 0) + !grains.empty() + all;
   if (selectors > 1) throw InvalidArgument("dem: give only one of --grain, --grains, --all");
+  // Missing inputs are bad usage (exit 2), found before any work.
+  RequireInputFile("input", input);
+  RequireInputFile("--scene", scene_path);
   CrushScene scene = LoadCrushScene(scene_path);
   if (allow_supercritical) scene.engine.allow_supercritical = true;
 

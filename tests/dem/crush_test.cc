@@ -207,7 +207,12 @@ TEST_F(CrushCliTest, BadInputIsRefusedWithoutOutput) {
                                             "-o",
                                             (dir_ / "results.h5").string(),
                                             "-q"};
-  EXPECT_EQ(ct2dem::testing::CallWithArgs(Main, missing), 3);  // DESIGN.md: I/O error
+  // A missing input is bad usage (core's RequireInputFile), exit 2, before any work.
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(Main, missing), 2);
+  std::vector<std::string> no_scene = missing;
+  no_scene[2] = (dir_ / "agglomerates.h5").string();
+  no_scene[4] = (dir_ / "none.toml").string();
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(Main, no_scene), 2);
   EXPECT_FALSE(fs::exists(dir_ / "results.h5"));
 }
 
