@@ -216,6 +216,12 @@ int RunPacking(int argc, char** argv) {
                  "i/n: pack only every n-th selected grain from the i-th (0-based)");
   app.add_option("--vtu", vtu, "Also write the balls and bonds (world frame) for ParaView");
   ParseCommandLine(app, argc, argv, common);
+  // A missing input is bad usage (exit 2), found before any option is checked or work done.
+  try {
+    RequireInputFile("input", input);
+  } catch (const Error& e) {
+    Rethrow(e);
+  }
   o.method = method == "hcp"   ? packing::Method::kHcp
              : method == "fcc" ? packing::Method::kFcc
                                : packing::Method::kRandom;

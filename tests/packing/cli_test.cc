@@ -212,7 +212,11 @@ TEST(RunPacking, BadInputExitsWithCodeAndLeavesNoOutput) {
       {"unknown grain", {"--grains", "3,99"}, "shapes.h5", 2, "grain 99"},
       {"bad grain list", {"--grains", "3,,4"}, "shapes.h5", 2, "--grains"},
       {"wrong schema", {}, "agg.h5", 3, "schema"},
-      {"missing input", {}, "nothing.h5", 3, "nothing.h5"},
+      // Missing input: usage error (exit 2, core's RequireInputFile), for both input kinds, and
+      // a directory is refused the same way.
+      {"missing input", {}, "nothing.h5", 2, "nothing.h5"},
+      {"missing mesh file", {}, "nothing.stl", 2, "nothing.stl"},
+      {"directory as input", {}, ".", 2, "is a directory"},
   };
   const auto before = ListFiles(dir.path());
   for (const BadCase& c : cases) {
