@@ -5,3 +5,7 @@ foreach(stage IN ITEMS imaging shape packing dem pipeline)
     add_subdirectory(${stage})
   endif()
 endforeach()
+# bench_report: bench/REPORT.md from every stage's CSVs (bench/report.sh).
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/report/CMakeLists.txt)
+  add_subdirectory(report)
+endif()
