@@ -233,6 +233,23 @@ size_t Engine::AddCylinder(const CylinderWall& wall) {
 
 void Engine::SetDriven(uint32_t i, bool driven) { driven_.at(i) = driven ? 1 : 0; }
 
+void Engine::SetFriction(double ball_ball) {
+  if (!(ball_ball >= 0)) {
+    throw InvalidArgument(
+        fmt::format("dem: contact.friction = {}: must be >= 0 (ball-ball)", ball_ball));
+  }
+  contact_.friction = ball_ball;
+}
+
+void Engine::SetWallFriction(double ball_wall) {
+  if (std::isnan(ball_wall)) {
+    throw InvalidArgument("dem: wall friction = nan: must be >= 0, or < 0 for the ball-ball value");
+  }
+  const double mu = ball_wall < 0 ? -1 : ball_wall;
+  for (PlaneWall& w : planes_) w.friction = mu;
+  for (CylinderWall& c : cylinders_) c.friction = mu;
+}
+
 void Engine::Initialize(uint64_t seed) {
   const size_t n = x_.size();
   num_owned_ = n;
@@ -1061,14 +1078,39 @@ void Engine::Step() {
     w.point += dt * w.velocity;
   }
   double max_d2 = 0;
-#pragma omp parallel for schedule(static) reduction(max : max_d2) if (n > kBlock)
-  for (size_t i = 0; i < n; ++i) {
-    if (!driven_[i]) {
-      v_[i] += (h * inv_m_[i]) * f_[i];
-      w_[i] += (h * inv_i_[i]) * t_[i];
+  const Vec3 g = options_.gravity;
+  if (Norm2(g) > 0) {
+    // Gravity work of this step, Σ m g·Δx with Δx = dt v(t + dt/2), summed over fixed blocks
+    // (thread-count independent), so the energy budget closes at every step.
+    const size_t nbk = NumBlocks(n);
+    std::vector<double> work(nbk, 0);
+#pragma omp parallel for schedule(static) reduction(max : max_d2) if (nbk > 1)
+    for (size_t blk = 0; blk < nbk; ++blk) {
+      double wsum = 0;
+      const size_t end = std::min(n, (blk + 1) * kBlock);
+      for (size_t i = blk * kBlock; i < end; ++i) {
+        if (!driven_[i]) {
+          v_[i] += (h * inv_m_[i]) * f_[i];
+          w_[i] += (h * inv_i_[i]) * t_[i];
+        }
+        const Vec3 dx = dt * v_[i];
+        x_[i] += dx;
+        wsum += m_[i] * Dot(g, dx);
+        max_d2 = std::max(max_d2, Norm2(x_[i] - x_build_[i]));
+      }
+      work[blk] = wsum;
     }
-    x_[i] += dt * v_[i];
-    max_d2 = std::max(max_d2, Norm2(x_[i] - x_build_[i]));
+    for (double w : work) acc_energy_.gravity_work += w;
+  } else {
+#pragma omp parallel for schedule(static) reduction(max : max_d2) if (n > kBlock)
+    for (size_t i = 0; i < n; ++i) {
+      if (!driven_[i]) {
+        v_[i] += (h * inv_m_[i]) * f_[i];
+        w_[i] += (h * inv_i_[i]) * t_[i];
+      }
+      x_[i] += dt * v_[i];
+      max_d2 = std::max(max_d2, Norm2(x_[i] - x_build_[i]));
+    }
   }
   double wall_d = 0;
   for (size_t k = 0; k < planes_.size(); ++k) {
@@ -1113,6 +1155,7 @@ void Engine::SaveGood() {
   good_.v = v_;
   good_.w = w_;
   good_.planes = planes_;
+  good_.energy = acc_energy_;
 }
 
 void Engine::RestoreGood() {
@@ -1123,6 +1166,7 @@ void Engine::RestoreGood() {
   v_ = good_.v;
   w_ = good_.w;
   planes_ = good_.planes;
+  acc_energy_ = good_.energy;
 }
 
 void Engine::Check() {
@@ -1143,12 +1187,6 @@ void Engine::Check() {
     }
   }
   const Energy e = ComputeEnergy();
-  double gravity_work = 0;
-  if (Norm2(options_.gravity) > 0 && !good_.x.empty()) {
-    for (size_t i = 0; i < n; ++i)
-      gravity_work += m_[i] * Dot(options_.gravity, x_[i] - good_.x[i]);
-  }
-  acc_energy_.gravity_work += gravity_work;
   const double put_in = energy_in_ + std::abs(acc_energy_.boundary_work) +
                         std::abs(acc_energy_.gravity_work) + 1e-300;
   if (e.kinetic > options_.blowup_factor * put_in) {

@@ -133,7 +133,7 @@ struct Energy {
   double contact_strain = 0;  ///< elastic energy in contacts
   double bond_strain = 0;     ///< elastic energy in intact bonds
   double boundary_work = 0;   ///< work done by walls on the balls
-  double gravity_work = 0;    ///< work done by gravity
+  double gravity_work = 0;    ///< work done by gravity (accumulated every step: Σ m g·Δx)
   double friction = 0;        ///< dissipated by sliding (track_energy)
   double viscous = 0;         ///< dissipated by dashpots (track_energy)
   double local_damping = 0;   ///< dissipated by local damping (track_energy)
@@ -154,6 +154,13 @@ class Engine {
   size_t AddPlane(const PlaneWall& wall);
   /// Adds a cylinder wall; returns its index.
   size_t AddCylinder(const CylinderWall& wall);
+  /// Sets μ ball–ball (≥ 0) after construction, before or after Initialize; it applies from
+  /// the next step (shear springs above the new Coulomb limit slide back to it then). Walls
+  /// whose own friction is < 0 follow it. Throws InvalidArgument for μ < 0 or NaN.
+  void SetFriction(double ball_ball);
+  /// Sets μ ball–wall of every plane and cylinder wall (≥ 0), or < 0 to make the walls follow
+  /// the ball–ball μ again. Applies from the next step. Throws InvalidArgument for NaN.
+  void SetWallFriction(double ball_wall);
   /// Marks a ball as driven: its velocity and ω are not changed by forces (tests, boundary
   /// balls). Call before or after Initialize.
   void SetDriven(uint32_t i, bool driven);
@@ -337,6 +344,7 @@ class Engine {
     double time = 0;
     std::vector<Vec3> x, v, w;
     std::vector<PlaneWall> planes;
+    Energy energy;
   } good_;
 };
 

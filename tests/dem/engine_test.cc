@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <memory>
 #include <random>
 #include <string>
 
@@ -452,6 +453,96 @@ TEST(EngineTest, GravityFreeFallIsExact) {
   // Velocity Verlet integrates constant acceleration exactly (to rounding).
   EXPECT_NEAR(e.positions()[0].z, -0.5 * 9.81 * t * t, 1e-12);
   EXPECT_NEAR(e.velocities()[0].z, -9.81 * t, 1e-12);
+}
+
+TEST(EngineTest, GravityWorkIsAccumulatedEveryStep) {
+  // Between checks too: after 137 steps (check_interval 1000) the gravity work equals the kinetic
+  // energy of the free fall. Velocity Verlet is exact for constant g, so only rounding remains.
+  EngineOptions o = Quiet(0.25);
+  o.gravity = {0, 0, -9.81};
+  Engine e(Contact(ContactModel::kLinear), BondParams{}, o);
+  e.AddBall({0, 0, 0}, kR, kRho);
+  e.AddBall({1, 0, 0}, 2 * kR, kRho);
+  e.Initialize(1);
+  for (int64_t steps : {137, 1, 500}) {
+    e.Run(steps);
+    const Energy en = e.ComputeEnergy();
+    ASSERT_GT(en.kinetic, 0);
+    EXPECT_NEAR(en.gravity_work / en.kinetic, 1.0, 1e-9) << "after step " << e.step();
+  }
+}
+
+TEST_P(ContactModelTest, EnergyBudgetWithGravityClosesAtAnyStep) {
+  // A ball bouncing on a floor, no damping: kinetic + strain − gravity work is constant at every
+  // step, not only at check intervals. Tolerance 1e-3 of the energy put in: the velocity-Verlet
+  // energy error at 1/50 of the critical step is of order (ω dt)² ≈ 1e-3 inside a contact.
+  EngineOptions o = Quiet(0.02);
+  o.gravity = {0, 0, -9.81};
+  Engine e(Contact(GetParam()), BondParams{}, o);
+  e.AddBall({0, 0, 1.002 * kR}, kR, kRho);  // 40 µs before impact
+  PlaneWall floor;
+  e.AddPlane(floor);
+  e.Initialize(1);
+  e.mutable_velocities()[0] = {0, 0, -0.05};
+  const Energy e0 = e.ComputeEnergy();
+  const double total0 = e0.kinetic + e0.contact_strain;
+  double worst = 0;
+  bool touched = false;
+  for (int k = 0; k < 20000 && e.time() < 2e-4; ++k) {
+    e.Run(7);  // not a divisor of check_interval
+    const Energy en = e.ComputeEnergy();
+    touched = touched || en.contact_strain > 0;
+    worst = std::max(worst, std::abs(en.kinetic + en.contact_strain - en.gravity_work - total0));
+  }
+  EXPECT_TRUE(touched);
+  EXPECT_LT(worst / total0, 1e-3);
+}
+
+// Speed of a ball sliding on a floor after `time` s, starting at 0.1 m/s without spin.
+double SlidingSpeed(Engine& e, double time) {
+  e.Run(static_cast<int64_t>(time / e.time_step()));
+  return e.velocities()[0].x;
+}
+
+TEST(EngineTest, FrictionSettersApplyAfterConstruction) {
+  // While it slides, a ball on a floor decelerates at μ g (Coulomb). The ball starts at its
+  // equilibrium overlap so the normal force is m g. Tolerance 2 %: the shear spring needs a few
+  // steps to reach the Coulomb limit, and the normal force oscillates slightly about m g.
+  auto make = [](double mu_contact) {
+    EngineOptions o = Quiet(0.25);
+    o.gravity = {0, 0, -9.81};
+    o.allow_wall_overlap = true;
+    auto e =
+        std::make_unique<Engine>(Contact(ContactModel::kLinear, 1.0, mu_contact), BondParams{}, o);
+    const double delta = MassOf(kR) * 9.81 / (kLinearE * M_PI * kR);
+    e->AddBall({0, 0, kR - delta}, kR, kRho);
+    e->AddPlane(PlaneWall{});
+    return e;
+  };
+  const double t = 5e-3, v0 = 0.1;
+  auto decel = [&](Engine& e) {
+    e.mutable_velocities()[0] = {v0, 0, 0};
+    return (v0 - SlidingSpeed(e, t)) / (9.81 * t);
+  };
+  {
+    auto e = make(0.5);
+    e->SetFriction(0.3);  // the wall follows the ball–ball value
+    e->Initialize(1);
+    EXPECT_NEAR(decel(*e), 0.3, 0.3 * 0.02);
+  }
+  {
+    auto e = make(0.5);
+    e->Initialize(1);
+    e->SetWallFriction(0.1);  // after Initialize
+    EXPECT_NEAR(decel(*e), 0.1, 0.1 * 0.02);
+    e->SetWallFriction(-1);  // back to following the ball–ball μ
+    e->SetFriction(0.2);
+    EXPECT_NEAR(decel(*e), 0.2, 0.2 * 0.02);
+  }
+  auto e = make(0.5);
+  EXPECT_THROW(e->SetFriction(-0.1), InvalidArgument);
+  EXPECT_THROW(e->SetFriction(std::nan("")), InvalidArgument);
+  EXPECT_THROW(e->SetWallFriction(std::nan("")), InvalidArgument);
 }
 
 TEST(EngineTest, ServoWallReachesTargetStress) {
