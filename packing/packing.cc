@@ -660,8 +660,10 @@ Agglomerate PackGrain(const GrainInput& grain, const PackingOptions& o, uint64_t
   const double depth = 2 * law.r_max;
   const double probe = law.r_mean;
   const double min_interior = 200 * 4.0 / 3.0 * kPi * std::pow(law.r_mean, 3);
-  auto measure = [&](const Balls& b) {
-    return internal::MeasureEnvelope(b.x, b.r, probe, voxel, depth, *mesh, &query);
+  // Volumes and the interior first; the distances to the surface only for the packing kept.
+  auto measure = [&](const Balls& b, bool distances) {
+    return internal::MeasureEnvelope(b.x, b.r, probe, voxel, depth, *mesh,
+                                     distances ? &query : nullptr);
   };
   if (o.method == Method::kRandom) {
     // Volume available to the balls: the grain less a layer of about half a radius near the
@@ -682,7 +684,7 @@ Agglomerate PackGrain(const GrainInput& grain, const PackingOptions& o, uint64_t
       Balls b = packer.Pack(ball_volume, what, &iterations);
       auto t1 = std::chrono::steady_clock::now();
       stats.iterations += iterations;
-      internal::EnvelopeMetrics e = measure(b);
+      internal::EnvelopeMetrics e = measure(b, false);
       auto t2 = std::chrono::steady_clock::now();
       LogDebug("pack {:.3f} s measure {:.3f} s", std::chrono::duration<double>(t1 - t0).count(),
                std::chrono::duration<double>(t2 - t1).count());
@@ -693,7 +695,7 @@ Agglomerate PackGrain(const GrainInput& grain, const PackingOptions& o, uint64_t
       if (fraction > best_fraction) {
         best_fraction = fraction;
         balls = std::move(b);
-        env = e;
+        env = std::move(e);
       }
       if (!interior_ok || fraction >= o.solid_fraction) break;
       ball_volume *= std::min(1.15, aim / std::max(fraction, 0.3));
@@ -734,7 +736,11 @@ Agglomerate PackGrain(const GrainInput& grain, const PackingOptions& o, uint64_t
   if (balls.x.empty()) {
     throw InvalidArgument(fmt::format("packing: {}: no ball left after removing flaws", what));
   }
-  if (!measured) env = measure(balls);
+  if (measured) {
+    internal::EnvelopeDistances(*mesh, query, env);
+  } else {
+    env = measure(balls, true);
+  }
   const bool interior_ok = env.interior_volume >= min_interior;
   const double fraction =
       interior_ok ? env.interior_solid_fraction

@@ -507,5 +507,60 @@ TEST(Envelope, DistanceTransformMatchesBruteForce) {
   }
 }
 
+// The fast envelope (stamped dilation for the outside set, interior depth on a 2h grid, exact
+// nearest-voxel search for surface → envelope distances) against the first implementation (three
+// full distance transforms), on agglomerates of a sphere and an elongated ellipsoid, random and
+// HCP, at ratio 10 (~500 balls) with the stage's settings (h = r/3, probe r, depth 2 r_max).
+TEST(Envelope, FastMatchesReferenceOnSphereAndEllipsoid) {
+  struct Case {
+    const char* name;
+    TriangleMesh mesh;
+    Method method;
+  };
+  std::vector<Case> cases = {
+      {"sphere random", Icosphere(1e-3, 4), Method::kRandom},
+      {"sphere hcp", Icosphere(1e-3, 4), Method::kHcp},
+      {"ellipsoid random", test::Ellipsoid(2.5e-3, 1e-3, 0.8e-3, 4), Method::kRandom},
+      {"ellipsoid hcp", test::Ellipsoid(2.5e-3, 1e-3, 0.8e-3, 4), Method::kHcp}};
+  for (const Case& c : cases) {
+    PackingOptions o;
+    o.method = c.method;
+    o.ratio = 10;
+    const Agglomerate a = PackGrain(Grain(c.mesh), o, 3);
+    std::vector<Vec> x;
+    for (size_t i = 0; i < a.radii.size(); ++i) x.push_back(P(a, i));
+    const double r_mean = a.equivalent_diameter / (2 * o.ratio);
+    const double r_max = *std::max_element(a.radii.begin(), a.radii.end());
+    internal::MeshQuery q(c.mesh);
+    const auto fast =
+        internal::MeasureEnvelope(x, a.radii, r_mean, r_mean / 3, 2 * r_max, c.mesh, &q);
+    const auto ref =
+        internal::MeasureEnvelopeReference(x, a.radii, r_mean, r_mean / 3, 2 * r_max, c.mesh, &q);
+    const double h = ref.voxel;
+    ASSERT_EQ(fast.voxel, h) << c.name;
+    // Same voxel sets (the stamped dilation is the thresholded transform, the row spans are the
+    // clearance thresholds): equal up to a voxel whose centre lies on a sphere within rounding
+    // (one voxel is 2.5e-6 of these volumes).
+    EXPECT_NEAR(fast.envelope_volume / ref.envelope_volume, 1.0, 1e-5) << c.name;
+    EXPECT_NEAR(fast.union_volume / ref.union_volume, 1.0, 1e-5) << c.name;
+    // The interior's depth is known to ±√3 h ≈ 0.58 r_mean (coarse transform), an error that
+    // falls on both sides of the true depth: measured, the interior volume moves by < 1 % and
+    // its solid fraction by < 0.003 (allowed: 5 % and 0.005, the margin of the stage's check
+    // against --solid-fraction).
+    EXPECT_NEAR(fast.interior_volume / ref.interior_volume, 1.0, 0.05) << c.name;
+    EXPECT_NEAR(fast.interior_solid_fraction, ref.interior_solid_fraction, 0.005) << c.name;
+    // Distances: mesh samples now measured from their own position instead of the nearest voxel
+    // centre (≤ √3/2 h apart), so each distance moves by less than one voxel.
+    EXPECT_NEAR(fast.hausdorff, ref.hausdorff, h) << c.name;
+    EXPECT_NEAR(fast.rms_distance, ref.rms_distance, 0.5 * h) << c.name;
+    fmt::print(
+        "{}: volume {:.6g}/{:.6g} interior {:.4g}/{:.4g} phi {:.4f}/{:.4f} H/h {:.3f}/{:.3f} "
+        "rms/h {:.3f}/{:.3f}\n",
+        c.name, fast.envelope_volume, ref.envelope_volume, fast.interior_volume,
+        ref.interior_volume, fast.interior_solid_fraction, ref.interior_solid_fraction,
+        fast.hausdorff / h, ref.hausdorff / h, fast.rms_distance / h, ref.rms_distance / h);
+  }
+}
+
 }  // namespace
 }  // namespace ct2dem::packing
