@@ -203,6 +203,9 @@ int RunShape(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--mesh-level", o.fit.mesh_level, "Icosphere subdivision level of the meshes")
       ->capture_default_str();
+  app.add_option("--hull-level", o.fit.hull_level,
+                 "Icosphere level of the convex hull behind the convexity (≤ --mesh-level)")
+      ->capture_default_str();
   app.add_option("--smoothing", o.fit.smoothing,
                  "Gaussian σ (voxels) applied to the label mask or the grey values")
       ->capture_default_str();
@@ -220,20 +223,20 @@ int RunShape(int argc, char** argv) {
   app.add_option("--lambda", o.lambda,
                  "Regularisation of the least-squares fit of mesh input (penalty λ l²(l+1)²)")
       ->capture_default_str();
-  bool no_self_check = false;
-  app.add_flag("--no-self-intersection-check", no_self_check,
-               "Skip CGAL's self-intersection test (the radial-graph test still runs)");
+  app.add_flag("--check-self-intersection", o.fit.check_self_intersection,
+               "Also test every mesh with CGAL's self-intersection test (slow; the always-on "
+               "radial-graph test already rules self-intersection out, see shape/mesh.h)");
   AddCommonOptions(app, common, "ct2dem-shape");
   ParseCommandLine(app, argc, argv, common);
   o.input = input;
   o.output = output;
   o.vtp = vtp;
   o.stl = stl;
-  o.fit.check_self_intersection = !no_self_check;
   o.Validate();
   if (!std::filesystem::exists(o.input)) {
     throw InvalidArgument(fmt::format("shape: input {} does not exist", o.input.string()));
   }
+  KeepFreedMemoryForReuse();
   const auto t0 = std::chrono::steady_clock::now();
   TransformCache transforms;
   std::vector<ShapeRecord> records;

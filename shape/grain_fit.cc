@@ -4,7 +4,10 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
-#include <chrono>
+#include <ctime>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 #include <cmath>
 #include <numbers>
 
@@ -32,6 +35,9 @@ void FitOptions::Validate() const {
   if (mesh_level < 0 || mesh_level > 7) {
     throw InvalidArgument(fmt::format("shape: --mesh-level {} is outside 0..7", mesh_level));
   }
+  if (hull_level < 0 || hull_level > 7) {
+    throw InvalidArgument(fmt::format("shape: --hull-level {} is outside 0..7", hull_level));
+  }
   if (!(gray_blur >= 0 && gray_blur <= 5.0)) {
     throw InvalidArgument(fmt::format("shape: --gray-blur {} is outside 0..5 voxels", gray_blur));
   }
@@ -47,6 +53,7 @@ Json FitOptions::ToJson() const {
   j["max_degree"] = max_degree;
   j["rings"] = rings;
   j["mesh_level"] = mesh_level;
+  j["hull_level"] = hull_level;
   j["smoothing"] = smoothing;
   j["gray_blur"] = gray_blur;
   j["check_self_intersection"] = check_self_intersection;
@@ -62,6 +69,13 @@ int FitOptions::RingsFor(int l) const {
 
 int BoxMargin(const FitOptions& options) {
   return static_cast<int>(std::ceil(3.0 * options.smoothing)) + 2;
+}
+
+void KeepFreedMemoryForReuse() {
+#if defined(__GLIBC__)
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+#endif
 }
 
 const ShTransform& TransformCache::Get(int degree, int n_theta, bool second) {
@@ -93,7 +107,8 @@ void PrincipalFrame(const std::vector<std::array<double, 3>>& points,
   for (int k = 0; k < 2; ++k) {
     double third = 0;
     for (const auto& p : points) {
-      third += std::pow((Eigen::Vector3d(p[0], p[1], p[2]) - mean).dot(axes.col(k)), 3);
+      const double d = (Eigen::Vector3d(p[0], p[1], p[2]) - mean).dot(axes.col(k));
+      third += d * d * d;
     }
     third /= static_cast<double>(points.size()) * scale * scale * scale;
     bool flip;
@@ -144,35 +159,53 @@ struct Field {
 };
 
 // Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
-// from the box edge, except at the volume border, where outside is background anyway).
-void BlurAxis(std::vector<float>& v, const std::array<int64_t, 3>& n, int axis,
-              const std::vector<float>& kernel) {
+// from the box edge, except at the volume border, where outside is background anyway). Every
+// axis is done as whole contiguous rows scaled and added (x: along the row; y, z: rows of
+// neighbouring lines or planes), so the inner loops vectorise; `tmp` is scratch of v's size.
+void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<int64_t, 3>& n,
+              int axis, const std::vector<float>& kernel) {
   const int64_t radius = static_cast<int64_t>(kernel.size() / 2);
-  const int64_t stride = axis == 0 ? 1 : axis == 1 ? n[0] : n[0] * n[1];
-  const int64_t len = n[static_cast<size_t>(axis)];
-  std::vector<float> line(static_cast<size_t>(len)), out(static_cast<size_t>(len));
-  const int64_t total = n[0] * n[1] * n[2];
-  for (int64_t start = 0; start < total; ++start) {
-    // Visit each line once, from its first element.
-    const int64_t coord = (start / stride) % len;
-    if (coord != 0) continue;
-    for (int64_t i = 0; i < len; ++i)
-      line[static_cast<size_t>(i)] = v[static_cast<size_t>(start + i * stride)];
-    for (int64_t i = 0; i < len; ++i) {
-      float s = 0;
-      const int64_t lo = std::max<int64_t>(0, i - radius),
-                    hi = std::min<int64_t>(len - 1, i + radius);
-      for (int64_t j = lo; j <= hi; ++j)
-        s += kernel[static_cast<size_t>(j - i + radius)] * line[static_cast<size_t>(j)];
-      out[static_cast<size_t>(i)] = s;
+  const int64_t nx = n[0], ny = n[1], nz = n[2];
+  tmp.assign(v.size(), 0.0f);
+  float* out = tmp.data();
+  const float* in = v.data();
+  if (axis == 0) {
+    for (int64_t row = 0; row < ny * nz; ++row) {
+      const float* a = in + row * nx;
+      float* b = out + row * nx;
+      for (int64_t j = -radius; j <= radius; ++j) {
+        const float k = kernel[static_cast<size_t>(j + radius)];
+        const int64_t lo = std::max<int64_t>(0, -j), hi = std::min<int64_t>(nx, nx - j);
+        for (int64_t i = lo; i < hi; ++i) b[i] += k * a[i + j];
+      }
     }
-    for (int64_t i = 0; i < len; ++i)
-      v[static_cast<size_t>(start + i * stride)] = out[static_cast<size_t>(i)];
+  } else {
+    // Lines of `len` rows of `width` contiguous floats, `outer` times.
+    const int64_t len = axis == 1 ? ny : nz;
+    const int64_t width = axis == 1 ? nx : nx * ny;
+    const int64_t outer = axis == 1 ? nz : 1;
+    for (int64_t o = 0; o < outer; ++o) {
+      for (int64_t i = 0; i < len; ++i) {
+        float* b = out + (o * len + i) * width;
+        const int64_t lo = std::max<int64_t>(-radius, -i),
+                      hi = std::min<int64_t>(radius, len - 1 - i);
+        for (int64_t j = lo; j <= hi; ++j) {
+          const float k = kernel[static_cast<size_t>(j + radius)];
+          const float* a = in + (o * len + i + j) * width;
+          for (int64_t x = 0; x < width; ++x) b[x] += k * a[x];
+        }
+      }
+    }
   }
+  v.swap(tmp);
 }
 
+// CPU time of the calling thread: on a shared, loaded machine wall time mostly measures the
+// other users, and one grain never leaves its thread.
 double Seconds() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
 [[noreturn]] void Bad(uint32_t id, const std::string& what) {
@@ -228,8 +261,8 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
   rec.flatness = rec.principal_lengths[2] / rec.principal_lengths[1];
   if (timing) timing->t_mesh = Seconds() - t0;
   t0 = Seconds();
-  const double hull = ConvexHullVolume(rec.mesh.vertices);
-  rec.convexity = hull > 0 ? std::min(1.0, check.volume / hull) : 0.0;
+  rec.convexity = ShMeshConvexity(rec.mesh, options.mesh_level,
+                                  std::min(options.hull_level, options.mesh_level));
   if (timing) timing->t_hull = Seconds() - t0;
 }
 
@@ -345,7 +378,8 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
     }
     // Zero padding would pull the field towards 0 at the box edge; shift so outside is 0.
     for (float& v : field.v) v -= kOutside;
-    for (int axis = 0; axis < 3; ++axis) BlurAxis(field.v, box.size, axis, kernel);
+    std::vector<float> scratch;
+    for (int axis = 0; axis < 3; ++axis) BlurAxis(field.v, scratch, box.size, axis, kernel);
     for (float& v : field.v) v += kOutside;
   }
 

@@ -45,10 +45,15 @@ struct FitOptions {
   int max_degree = 40;      ///< upper bound of L with --target-error (--max-degree)
   int rings = 0;            ///< θ rings of the ray grid, ≥ L + 1; 0 = auto (--rings)
   int mesh_level = 4;       ///< icosphere subdivision of the output mesh (--mesh-level)
+  int hull_level = 3;       ///< icosphere level of the convexity's hull, ≤ mesh_level (the
+                            ///< coarser one is used if not); see ShMeshConvexity (--hull-level)
   double smoothing = 0.8;   ///< voxels, σ of the Gaussian applied to the mask or grey values
   double gray_blur = 0;     ///< voxels, known blur σ already in /gray (PSF + filters), for the
                             ///< curvature correction (--gray-blur)
-  bool check_self_intersection = true;  ///< run CGAL's does_self_intersect on every mesh
+  /// Also run CGAL's does_self_intersect on every mesh (--check-self-intersection). Off by
+  /// default: the always-on radial-graph test already proves these meshes embedded (see
+  /// shape/mesh.h), and CGAL's test costs ~10 ms per level-4 mesh.
+  bool check_self_intersection = false;
   /// Throws InvalidArgument naming the option and value.
   void Validate() const;
   /// The options as JSON (for provenance).
@@ -79,8 +84,8 @@ struct FitInfo {
   int multi_crossing_rays = 0;  ///< rays with > 1 crossing (0 for a star-shaped grain)
   double volume_vs_voxels = 0;  ///< (V_SH − V_voxels) / V_voxels
   int analysis_degree = 0;      ///< degree of the transform before truncation
-  /// Wall time (s) of the phases: box set-up + moments + field, rays, SH analysis and degree
-  /// choice, descriptors, mesh + checks, convex hull.
+  /// CPU time (s) of the calling thread in the phases: box set-up + moments + field, rays, SH
+  /// analysis and degree choice, descriptors, mesh + checks, convex hull.
   double t_setup = 0, t_rays = 0, t_transform = 0, t_describe = 0, t_mesh = 0, t_hull = 0;
 };
 
@@ -99,6 +104,13 @@ class TransformCache {
   std::mutex mutex_;
   std::map<std::array<int, 3>, std::unique_ptr<ShTransform>> cache_;
 };
+
+/// Keeps freed heap memory in the process (glibc: mmap threshold 256 MiB, trim threshold 1 GiB)
+/// so each grain's buffers (a few 100 kB) are reused rather than returned to the kernel and
+/// faulted in again: on the 2-vCPU VM of bench/shape/RESULTS.md a page fault costs ~10 µs and
+/// fresh buffers took ~75 % of a grain's set-up time. Process-wide; RunShape calls it once
+/// before fitting. A no-op without glibc.
+void KeepFreedMemoryForReuse();
 
 /// Fits one grain. Throws InvalidArgument for a bad grain, NumericalError for an unmeshable
 /// surface; messages start "shape: grain <id>: ".

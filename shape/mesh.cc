@@ -12,6 +12,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <numbers>
 #include <unordered_map>
 
 #include "core/error.h"
@@ -152,13 +153,22 @@ double MeshVolume(const TriangleMesh& mesh) {
 }
 
 bool IsRadialGraph(const TriangleMesh& mesh) {
+  double solid_angle = 0;
   for (const auto& f : mesh.faces) {
-    if (Det(mesh.vertices[static_cast<size_t>(f[0])], mesh.vertices[static_cast<size_t>(f[1])],
-            mesh.vertices[static_cast<size_t>(f[2])]) <= 0) {
-      return false;
-    }
+    const Vec3& a = mesh.vertices[static_cast<size_t>(f[0])];
+    const Vec3& b = mesh.vertices[static_cast<size_t>(f[1])];
+    const Vec3& c = mesh.vertices[static_cast<size_t>(f[2])];
+    const double det = Det(a, b, c);
+    if (!(det > 0)) return false;
+    // Van Oosterom & Strackee (1983): tan(Ω/2) = det / (|a||b||c| + (a·b)|c| + (a·c)|b| +
+    // (b·c)|a|); with det > 0, Ω = 2 atan2(det, ·) ∈ (0, 2π).
+    auto dot = [](const Vec3& p, const Vec3& q) { return p[0] * q[0] + p[1] * q[1] + p[2] * q[2]; };
+    const double la = std::sqrt(dot(a, a)), lb = std::sqrt(dot(b, b)), lc = std::sqrt(dot(c, c));
+    const double denom = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la;
+    solid_angle += 2 * std::atan2(det, denom);
   }
-  return true;
+  // The total is 4π times the covering degree (an integer ≥ 1): test it against 4π ± 2π.
+  return !mesh.faces.empty() && std::abs(solid_angle - 4 * std::numbers::pi) < 2 * std::numbers::pi;
 }
 
 MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection, bool topology) {
@@ -257,6 +267,31 @@ double ConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
     v += Det(tri[0], tri[1], tri[2]);
   }
   return std::abs(v) / 6.0;
+}
+
+double ShMeshConvexity(const TriangleMesh& mesh, int mesh_level, int hull_level) {
+  CheckLevel(mesh_level);
+  CheckLevel(hull_level);
+  if (hull_level > mesh_level) {
+    throw InvalidArgument(
+        fmt::format("shape: --hull-level {} is above --mesh-level {}", hull_level, mesh_level));
+  }
+  const TriangleMesh& coarse = GetMeshBasis(hull_level, 0).sphere;
+  if (mesh.vertices.size() != GetMeshBasis(mesh_level, 0).sphere.vertices.size()) {
+    throw InvalidArgument(fmt::format("shape: a mesh of {} vertices is not of icosphere level {}",
+                                      mesh.vertices.size(), mesh_level));
+  }
+  const size_t nv = coarse.vertices.size();
+  std::vector<Vec3> points(mesh.vertices.begin(),
+                           mesh.vertices.begin() + static_cast<std::ptrdiff_t>(nv));
+  double volume = 0;
+  for (const auto& f : coarse.faces) {
+    volume += Det(points[static_cast<size_t>(f[0])], points[static_cast<size_t>(f[1])],
+                  points[static_cast<size_t>(f[2])]);
+  }
+  volume /= 6.0;
+  const double hull = ConvexHullVolume(points);
+  return hull > 0 ? std::min(1.0, volume / hull) : 0.0;
 }
 
 }  // namespace ct2dem::shape

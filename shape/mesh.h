@@ -39,14 +39,47 @@ struct MeshCheck {
 /// checked mesh, e.g. BuildShMesh's icosphere faces).
 MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection = true, bool topology = true);
 
-/// True if the mesh is a radial graph about the origin: every face, seen from the origin, turns
-/// counter-clockwise (det[v0 v1 v2] > 0). For meshes built on an icosphere this implies that
-/// every ray from the origin crosses the surface once, so the mesh cannot self-intersect; a
-/// cheap sufficient test.
+/// True if the closed mesh is a radial graph about the origin: every face, seen from the origin,
+/// turns counter-clockwise (det[v0 v1 v2] > 0), and the faces' solid angles add up to 4π (the
+/// mesh winds once around the origin). O(F), ~0.1 ms for 5 120 faces.
+///
+/// Why this rules out self-intersection (so CGAL's does_self_intersect is optional). Let M be a
+/// closed, consistently oriented mesh (CheckMesh; for BuildShMesh the icosphere's connectivity,
+/// checked once per level) and f(p) = p/|p| its radial projection onto the unit sphere S².
+///  1. det > 0 on a face means the origin is not in the face's plane and f maps the face
+///     homeomorphically, orientation-preserving, onto a spherical triangle.
+///  2. Across an edge the two faces have opposite edge directions; both being positive, their
+///     images lie on opposite sides of the edge's arc, so f is a local homeomorphism there.
+///     Around a vertex the images of its fan wind w ≥ 1 times about the vertex's image: f is a
+///     branched covering of S², with branch points only at vertices with w > 1.
+///  3. Its degree d (sheets over every point) is the total covered solid angle over 4π, and a
+///     branch point's w is at most d. So d = 1 leaves no branch point: f is a bijection (and M
+///     has genus 0, as Riemann–Hurwitz 2 − 2g = 2d − Σ (w_p − 1) then requires).
+///  4. Two distinct points of M at the same place in space would have the same image under f,
+///     so an M with d = 1 is embedded: no self-intersections, every ray from the origin crosses
+///     it exactly once (star-shaped about the origin).
+/// For BuildShMesh meshes (vertex i = r_i u_i on the icosphere's directions) det[v0 v1 v2] =
+/// r0 r1 r2 det[u0 u1 u2], so the test passes whenever all r_i > 0 and fails where the surface
+/// folds through the origin. The test is sufficient, not necessary: a mesh may fail it (a face
+/// turned away from the origin) yet not intersect itself; such grains are rejected as not
+/// meshable rather than written with a fold. tests/shape/descriptors_test.cc
+/// (Mesh.RadialGraphTestCatchesFoldsAndAgreesWithCgal) checks that CGAL finds no intersection in
+/// a sample of meshes that pass, and that folded meshes fail.
 bool IsRadialGraph(const TriangleMesh& mesh);
 
 /// Signed volume enclosed by a closed mesh (> 0 when outward).
 double MeshVolume(const TriangleMesh& mesh);
+
+/// Convexity V/V_hull of a BuildShMesh mesh of icosphere level `mesh_level`, from its coarser
+/// level `hull_level` (≤ mesh_level): the first 10·4^hull_level + 2 vertices of a level-k
+/// icosphere are those of every coarser level, so the level-`hull_level` mesh is a sub-mesh with
+/// the same vertices. Both V and V_hull are taken on that sub-mesh, so the chord error of the
+/// coarse polyhedron (inscribed in the surface) enters both and mostly cancels. The hull costs
+/// ~4× less per level dropped; the convexity error this introduces against the full-level hull
+/// is measured in bench/shape/RESULTS.md. Returns min(1, V / V_hull), 0 for a degenerate hull.
+/// Throws InvalidArgument for levels outside 0..7, hull_level > mesh_level, or a mesh whose size
+/// is not that of the level.
+double ShMeshConvexity(const TriangleMesh& mesh, int mesh_level, int hull_level);
 
 /// Volume of the convex hull of `points` (CGAL convex_hull_3). 0 for fewer than 4 points or
 /// coplanar points.

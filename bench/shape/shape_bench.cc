@@ -27,6 +27,7 @@
 #include "core/sh_basis.h"
 #include "shape/cli.h"
 #include "shape/grain_fit.h"
+#include "shape/mesh.h"
 #include "shape/sh_transform.h"
 #include "tests/shape/shape_test_util.h"
 
@@ -228,6 +229,106 @@ void ErrorVsDegree(const fs::path& out, int n_grains) {
   plot::WritePng(out / "time_vs_degree.png", time_fig);
 }
 
+// Per-phase CPU time of FitGrain (thread CPU clock) at L = 20 for 30-voxel grains, mask and
+// grey, with the given options; one row per phase (medians over the grains) in profile.csv.
+void Profile(const fs::path& out, int n_grains, const FitOptions& base, const std::string& tag) {
+  std::mt19937_64 rng(2026);
+  const std::array<uint64_t, 3> shape{44, 44, 44};
+  std::vector<std::vector<uint32_t>> labels;
+  std::vector<std::vector<float>> grays;
+  for (int k = 0; k < n_grains; ++k) {
+    testing::SyntheticGrain g;
+    g.coefficients = TruthCoefficients(15.0, rng);
+    std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+    g.centre = {21.5 + jitter(rng), 21.5 + jitter(rng), 21.5 + jitter(rng)};
+    g.rotation = RandomRotation(rng);
+    std::vector<float> gray;
+    labels.push_back(testing::Rasterize(shape, {g}, &gray));
+    grays.push_back(std::move(gray));
+  }
+  const bool exists = fs::exists(out / "profile.csv");
+  std::ofstream csv(out / "profile.csv", std::ios::app);
+  if (!exists) csv << "variant,surface,phase,cpu_ms_median\n";
+  for (int use_gray = 0; use_gray < 2; ++use_gray) {
+    TransformCache cache;
+    FitGrain(MakeBox(shape, labels[0], use_gray ? &grays[0] : nullptr, 1), base, cache);
+    std::array<std::vector<double>, 7> ph;
+    for (int k = 0; k < n_grains; ++k) {
+      const GrainBox box = MakeBox(shape, labels[static_cast<size_t>(k)],
+                                   use_gray ? &grays[static_cast<size_t>(k)] : nullptr, 1);
+      const GrainFit f = FitGrain(box, base, cache);
+      const double p[6] = {f.info.t_setup,    f.info.t_rays, f.info.t_transform,
+                           f.info.t_describe, f.info.t_mesh, f.info.t_hull};
+      double total = 0;
+      for (size_t i = 0; i < 6; ++i) {
+        ph[i].push_back(1e3 * p[i]);
+        total += p[i];
+      }
+      ph[6].push_back(1e3 * total);
+    }
+    const char* names[7] = {"setup+smoothing", "rays", "transform", "descriptors",
+                            "mesh+checks",     "hull", "total"};
+    std::string line;
+    for (size_t i = 0; i < 7; ++i) {
+      csv << fmt::format("{},{},{},{:.3f}\n", tag, use_gray ? "grey" : "mask", names[i],
+                         Median(ph[i]));
+      line += fmt::format(" {} {:.3f}", names[i], Median(ph[i]));
+    }
+    fmt::print(stderr, "{} {}:{} (CPU ms, median of {})\n", tag, use_gray ? "grey" : "mask", line,
+               n_grains);
+  }
+}
+
+double ThreadCpu() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// Convexity from a coarser hull (ShMeshConvexity) against the full-level hull and against a
+// level-6 reference, for sand-like grains (convexity ~0.97) and strongly lobed ones (~0.8).
+void HullError(const fs::path& out, int n_grains) {
+  std::mt19937_64 rng(99);
+  std::ofstream csv(out / "hull_error.csv");
+  csv << "family,mesh_level,hull_level,median_abs_err_vs_level6,max_abs_err_vs_level6,"
+         "max_abs_err_vs_full_level,cpu_ms_median\n";
+  for (int family = 0; family < 2; ++family) {
+    std::vector<std::vector<double>> grains;
+    for (int k = 0; k < n_grains; ++k) {
+      if (family == 0) {
+        grains.push_back(TruthCoefficients(15.0, rng));
+      } else {
+        grains.push_back(testing::RandomGrainCoefficients(8, 15.0, 0.35, rng()));
+      }
+    }
+    std::vector<double> ref;
+    for (const auto& c : grains) ref.push_back(ShMeshConvexity(BuildShMesh(c, 6), 6, 6));
+    const int mesh_level = 4;
+    std::vector<double> full;
+    for (int hull_level = mesh_level; hull_level >= 1; --hull_level) {
+      std::vector<double> err, err_full, ms;
+      for (size_t k = 0; k < grains.size(); ++k) {
+        const TriangleMesh m = BuildShMesh(grains[k], mesh_level);
+        const double t0 = ThreadCpu();
+        const double cv = ShMeshConvexity(m, mesh_level, hull_level);
+        ms.push_back(1e3 * (ThreadCpu() - t0));
+        if (hull_level == mesh_level) full.push_back(cv);
+        err.push_back(std::abs(cv - ref[k]));
+        err_full.push_back(std::abs(cv - full[k]));
+      }
+      const std::string fam = family == 0 ? "sand-like" : "lobed";
+      csv << fmt::format("{},{},{},{:.5f},{:.5f},{:.5f},{:.3f}\n", fam, mesh_level, hull_level,
+                         Median(err), *std::max_element(err.begin(), err.end()),
+                         *std::max_element(err_full.begin(), err_full.end()), Median(ms));
+      fmt::print(stderr,
+                 "{} hull level {}: |err| vs level 6 median {:.5f} max {:.5f}, vs level 4 max "
+                 "{:.5f}, {:.3f} ms (median convexity {:.4f})\n",
+                 fam, hull_level, Median(err), *std::max_element(err.begin(), err.end()),
+                 *std::max_element(err_full.begin(), err_full.end()), Median(ms), Median(ref));
+    }
+  }
+}
+
 // Transform vs least squares on the same Gauss–Legendre samples of a degree-30 truth with
 // 0.1-voxel noise, fitted at degree 20; and least squares on as many random scattered points.
 void TransformVsLeastSquares(const fs::path& out) {
@@ -321,9 +422,10 @@ void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axi
     std::vector<std::string> args;
   };
   const std::vector<Variant> variants = {
-      {"default (L=20, mesh level 4, CGAL self-intersection)", {}},
-      {"no CGAL self-intersection test", {"--no-self-intersection-check"}},
-      {"mesh level 3, no CGAL test", {"--mesh-level", "3", "--no-self-intersection-check"}},
+      {"default (L=20, mesh level 4, hull level 3)", {}},
+      {"old checks (CGAL self-intersection, hull level 4)",
+       {"--check-self-intersection", "--hull-level", "4"}},
+      {"mesh level 3", {"--mesh-level", "3"}},
   };
   for (int threads : {1, 2}) {
     for (const Variant& v : variants) {
@@ -372,7 +474,17 @@ int main(int argc, char** argv) {
   const bool quick = mode == "--quick";
   fs::create_directories(out);
   SetLogLevel(LogLevel::kError);
+  KeepFreedMemoryForReuse();  // as RunShape does
   omp_set_num_threads(1);
+  if (mode == "--profile") {
+    FitOptions opt;
+    Profile(out, 12, opt, "default");
+    return 0;
+  }
+  if (mode == "--hull") {
+    HullError(out, 12);
+    return 0;
+  }
   if (mode == "--throughput") {
     Throughput(out, 4, 4, 2);
     return 0;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <numbers>
 
+#include "core/error.h"
 #include "core/sh_basis.h"
 #include "shape/mesh.h"
 #include "shape/sh_transform.h"
@@ -139,6 +140,56 @@ TEST(Mesh, CheckFindsOpenFlippedAndSelfIntersectingMeshes) {
   EXPECT_FALSE(IsRadialGraph(pierced));
 }
 
+// The radial-graph test (every face counter-clockwise seen from the centre, winding once) is
+// what rules out self-intersection by default (argument in shape/mesh.h). Over a sample of SH
+// meshes from mild to wild perturbations, whenever it passes CGAL's exact test must find no
+// intersection; folded meshes (r through zero, a vertex dragged across its neighbours) must
+// fail it, and CGAL finds those intersecting.
+TEST(Mesh, RadialGraphTestCatchesFoldsAndAgreesWithCgal) {
+  int passed = 0, folded = 0;
+  for (uint64_t seed = 1; seed <= 24; ++seed) {
+    const double amplitude = 0.1 * static_cast<double>(seed);  // 0.1 … 2.4, decaying as l⁻²
+    const auto c = testing::RandomGrainCoefficients(8, 1.0, amplitude, seed);
+    const TriangleMesh m = BuildShMesh(c, 3);
+    const bool radial = IsRadialGraph(m);
+    const MeshCheck cgal = CheckMesh(m, true, false);
+    if (radial) {
+      ++passed;
+      EXPECT_FALSE(cgal.self_intersecting) << "seed " << seed << ": radial yet CGAL intersects";
+    } else {
+      ++folded;
+    }
+  }
+  // The sample must exercise both outcomes.
+  EXPECT_GE(passed, 3);
+  EXPECT_GE(folded, 3);
+
+  // A vertex dragged sideways past its neighbours and out: its faces turn away from the centre
+  // and cut through the faces around vertex 40.
+  TriangleMesh dragged = Icosphere(2);
+  const auto far = dragged.vertices[40];
+  dragged.vertices[0] = {1.3 * far[0], 1.3 * far[1], 1.3 * far[2]};
+  EXPECT_FALSE(IsRadialGraph(dragged));
+  EXPECT_TRUE(CheckMesh(dragged, true).self_intersecting);
+
+  // A deep radial dent is no fold: both tests accept it.
+  TriangleMesh dent = Icosphere(2);
+  for (double& x : dent.vertices[0]) x *= 0.2;
+  EXPECT_TRUE(IsRadialGraph(dent));
+  EXPECT_TRUE(CheckMesh(dent, true).ok());
+
+  // A mesh covering the sphere twice (every face positive, winding number 2) is refused: here
+  // two copies of the icosphere, one slightly larger, which intersect nowhere but are not one
+  // radial graph (and would not be closed as one surface of genus 0).
+  TriangleMesh twice = Icosphere(1);
+  const TriangleMesh inner = Icosphere(1);
+  const auto base = static_cast<int32_t>(twice.vertices.size());
+  for (const auto& v : inner.vertices)
+    twice.vertices.push_back({0.5 * v[0], 0.5 * v[1], 0.5 * v[2]});
+  for (const auto& f : inner.faces) twice.faces.push_back({f[0] + base, f[1] + base, f[2] + base});
+  EXPECT_FALSE(IsRadialGraph(twice));
+}
+
 TEST(Mesh, ShMeshOfSphereAndHull) {
   const double radius = 2.0;
   const std::vector<double> c = {radius * 2 * std::sqrt(kPi)};
@@ -159,6 +210,11 @@ TEST(Mesh, ShMeshOfSphereAndHull) {
                                 {0.5, 0.5, 0.5}}),
               1.0, 1e-12);
   EXPECT_EQ(ConvexHullVolume({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}}), 0.0);
+  // Convexity from a coarser level's hull: a ball is convex at every level.
+  EXPECT_NEAR(ShMeshConvexity(m, 3, 2), 1.0, 1e-10);
+  EXPECT_NEAR(ShMeshConvexity(m, 3, 3), 1.0, 1e-10);
+  EXPECT_THROW(ShMeshConvexity(m, 3, 4), InvalidArgument);
+  EXPECT_THROW(ShMeshConvexity(m, 4, 2), InvalidArgument);  // not a level-4 mesh
 }
 
 }  // namespace
