@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -74,6 +75,9 @@ TriangleMesh ReadStl(const std::filesystem::path& path, const std::string& data)
         for (int k = 0; k < 3; ++k) {
           float xyz[3];
           std::memcpy(xyz, p + 12 * k, 12);
+          if (!std::isfinite(xyz[0]) || !std::isfinite(xyz[1]) || !std::isfinite(xyz[2])) {
+            Malformed(path, fmt::format("binary STL triangle {} has a non-finite vertex", t));
+          }
           corners.push_back({xyz[0], xyz[1], xyz[2]});
         }
       }
@@ -213,6 +217,11 @@ TriangleMesh ReadPly(const std::filesystem::path& path, const std::string& data)
     return static_cast<size_t>(it - vertex_names.begin());
   };
   const size_t ix = find("x"), iy = find("y"), iz = find("z");
+  // Face indices are stored as int32; larger counts cannot be addressed (nor held in memory).
+  if (n_vertex > static_cast<size_t>(INT32_MAX) || n_face > static_cast<size_t>(INT32_MAX)) {
+    Malformed(path, fmt::format("PLY header announces {} vertices and {} faces (at most {})",
+                                n_vertex, n_face, INT32_MAX));
+  }
   auto add_face = [&](const std::vector<int64_t>& idx) {
     for (int64_t i : idx) {
       if (i < 0 || i >= static_cast<int64_t>(n_vertex)) {
@@ -237,8 +246,12 @@ TriangleMesh ReadPly(const std::filesystem::path& path, const std::string& data)
     for (size_t f = 0; f < n_face; ++f) {
       size_t k = 0;
       if (!(in >> k)) Malformed(path, "PLY face list ends early");
+      // Every index takes at least two characters, so a longer list cannot be in the file.
+      if (k > data.size() / 2) Malformed(path, fmt::format("PLY face of {} vertices", k));
       std::vector<int64_t> idx(k);
-      for (int64_t& i : idx) in >> i;
+      for (int64_t& i : idx) {
+        if (!(in >> i)) Malformed(path, "PLY face list ends early");
+      }
       add_face(idx);
     }
   } else if (format == "binary_little_endian") {
@@ -250,17 +263,33 @@ TriangleMesh ReadPly(const std::filesystem::path& path, const std::string& data)
       offs.push_back(stride);
       stride += size_of(t);
     }
-    if (static_cast<size_t>(e - p) < stride * n_vertex) Malformed(path, "PLY file is truncated");
+    // stride >= 3 (x, y, z); divide rather than multiply so a huge count cannot wrap around.
+    if (static_cast<size_t>(e - p) / stride < n_vertex) Malformed(path, "PLY file is truncated");
     for (size_t v = 0; v < n_vertex; ++v, p += stride) {
-      m.vertices.push_back({read_value(vertex_types[ix], p + offs[ix]),
-                            read_value(vertex_types[iy], p + offs[iy]),
-                            read_value(vertex_types[iz], p + offs[iz])});
+      const Vec3 xyz{read_value(vertex_types[ix], p + offs[ix]),
+                     read_value(vertex_types[iy], p + offs[iy]),
+                     read_value(vertex_types[iz], p + offs[iz])};
+      if (!std::isfinite(xyz[0]) || !std::isfinite(xyz[1]) || !std::isfinite(xyz[2])) {
+        Malformed(path, fmt::format("PLY vertex {} is not finite", v));
+      }
+      m.vertices.push_back(xyz);
     }
-    const size_t cs = size_of(count_type.empty() ? "uchar" : count_type);
-    const size_t is = size_of(index_type.empty() ? "int" : index_type);
+    // List counts and indices are integers (a float count would convert with undefined
+    // behaviour); the defaults are the common uchar count and int index.
+    if (count_type.empty()) count_type = "uchar";
+    if (index_type.empty()) index_type = "int";
+    for (const std::string& t : {count_type, index_type}) {
+      if (t == "float" || t == "float32" || t == "double" || t == "float64") {
+        Malformed(path, fmt::format("PLY face list of type '{}': expected an integer type", t));
+      }
+    }
+    const size_t cs = size_of(count_type);
+    const size_t is = size_of(index_type);
     for (size_t f = 0; f < n_face; ++f) {
       if (static_cast<size_t>(e - p) < cs) Malformed(path, "PLY file is truncated");
-      const auto k = static_cast<size_t>(read_value(count_type, p));
+      const double count = read_value(count_type, p);
+      if (count < 0) Malformed(path, fmt::format("PLY face {} has {} vertices", f, count));
+      const auto k = static_cast<size_t>(count);  // integer type: at most 2^32 - 1
       p += cs;
       if (static_cast<size_t>(e - p) < k * is) Malformed(path, "PLY file is truncated");
       std::vector<int64_t> idx(k);
