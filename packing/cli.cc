@@ -188,8 +188,9 @@ int RunPacking(int argc, char** argv) {
   app.add_option("--size-distribution", distribution, "Ball radii (random): uniform or lognormal")
       ->check(CLI::IsMember({"uniform", "lognormal"}))
       ->capture_default_str();
-  app.add_option("--radius-ratio", o.radius_ratio, "r_max / r_min of the random method, 1..3")
-      ->capture_default_str();
+  CLI::Option* radius_ratio =
+      app.add_option("--radius-ratio", o.radius_ratio, "r_max / r_min of the random method, 1..3")
+          ->capture_default_str();
   app.add_option("--solid-fraction", o.solid_fraction,
                  "Minimum interior solid fraction of the random packing")
       ->capture_default_str();
@@ -228,6 +229,15 @@ int RunPacking(int argc, char** argv) {
   o.size_distribution = distribution == "lognormal" ? packing::SizeDistribution::kLognormal
                                                     : packing::SizeDistribution::kUniform;
   o.loose = loose == "bond" ? packing::LoosePolicy::kBond : packing::LoosePolicy::kRemove;
+  // The default radius ratio belongs to the random method; an explicit one with a (mono-sized)
+  // lattice asks for a size distribution the lattice cannot honour (packing.h, Method).
+  if (o.method != packing::Method::kRandom && radius_ratio->count() > 0 && o.radius_ratio != 1) {
+    throw InvalidArgument(
+        fmt::format("packing: --radius-ratio {} with --method {}: a lattice is mono-sized (radii "
+                    "drawn on lattice sites overlap or leave gaps); use --method random for a "
+                    "size distribution, or --radius-ratio 1",
+                    o.radius_ratio, method));
+  }
   o.Validate();
   int64_t shard_i = 0, shard_n = 1;
   if (!shard_text.empty()) {

@@ -194,8 +194,12 @@ class RandomPacker {
         const Vec p(m_.lower.x() + u(rng_) * (m_.upper.x() - m_.lower.x()),
                     m_.lower.y() + u(rng_) * (m_.upper.y() - m_.lower.y()),
                     m_.lower.z() + u(rng_) * (m_.upper.z() - m_.lower.z()));
-        Vec n;
-        const double sd = query_.SignedDistance(p, &n);
+        // Keeps needs the centre inside: the cheaper inside test first rejects the candidates
+        // outside without a closest-point query (the same decisions as SignedDistance).
+        if (!query_.Inside(p)) continue;
+        Vec c;
+        const double sd = query_.Closest(p, &c);
+        const Vec n = sd > 0 ? Vec((p - c) / sd) : Vec::Zero();
         if (Keeps(sd, s0 * b.r[i], o_.protrusion)) {
           b.x[i] = p;
           anchors_[i] = {p, n, sd};
@@ -542,7 +546,14 @@ void PackingOptions::Validate() const {
   }
   if (method != Method::kRandom && r_min > 0 && r_min != r_max) {
     throw InvalidArgument(fmt::format(
-        "packing: --method {} fills a monodisperse lattice; --r-min and --r-max must be equal",
+        "packing: --method {} fills a mono-sized lattice; --r-min and --r-max must be equal (use "
+        "--method random for a size distribution)",
+        MethodName(method)));
+  }
+  if (method != Method::kRandom && size_distribution == SizeDistribution::kLognormal) {
+    throw InvalidArgument(fmt::format(
+        "packing: --size-distribution lognormal with --method {}: a lattice is mono-sized (radii "
+        "drawn on lattice sites overlap or leave gaps); use --method random for a distribution",
         MethodName(method)));
   }
   if (!(radius_ratio >= 1 && radius_ratio <= 3)) {

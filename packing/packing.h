@@ -15,11 +15,15 @@
 ///    positions; the noise of one ball cap, ~3 % of a ball at h = r/3, averages out: < 0.7 % for
 ///    300 balls, tests/packing Envelope.*).
 ///  - interior solid fraction: ball-covered fraction of the envelope voxels deeper than 2 r_max
-///    below the envelope surface; if that region holds less than 200 mean ball volumes (ratio ≲ 9
-///    for a sphere), the union-of-balls volume over the envelope volume instead.
-///  - Hausdorff / RMS distance: between envelope boundary voxel centres and the grain surface
-///    (exact distance to the mesh), and between mesh samples (vertices and face centroids) and the
-///    envelope boundary (voxel distance transform); both directions pooled; resolution ± h.
+///    below the envelope surface (depth from a distance transform on a 2h grid, so to ±√3 h ≈
+///    ±0.6 r_mean; against the full-resolution depth the fraction moves by < 0.003, tests/packing
+///    Envelope.FastMatchesReferenceOnSphereAndEllipsoid); if that region holds less than 200
+///    mean ball volumes (ratio ≲ 9 for a sphere), the union-of-balls volume over the envelope
+///    volume instead.
+///  - Hausdorff / RMS distance: between envelope boundary voxel centres (up to 2500 of them) and
+///    the grain surface (exact distance to the mesh), and between mesh samples (vertices and
+///    face centroids, up to 2500) and the nearest envelope boundary voxel centre (exact search);
+///    both directions pooled; resolution ± h.
 
 #include <cstdint>
 #include <string>
@@ -33,7 +37,13 @@ namespace ct2dem {
 
 namespace packing {
 
-/// How balls are placed.
+/// How balls are placed. The lattices are mono-sized on purpose: HCP and FCC are the regular
+/// reference fabrics (solid fraction π/√18 = 0.7405, coordination 12, known anisotropy). Radii
+/// drawn from a distribution on lattice sites either overlap (r above half the site spacing) or
+/// leave gaps, and relaxing the overlaps destroys the lattice, which is then a random packing
+/// started from a lattice (what kRandom does better). So a size distribution given with a
+/// lattice (lognormal radii, r_min ≠ r_max, or on the command line an explicit
+/// --radius-ratio ≠ 1) is refused with InvalidArgument, never silently ignored.
 enum class Method { kRandom, kHcp, kFcc };
 /// Distribution of ball radii for the random method.
 enum class SizeDistribution { kUniform, kLognormal };
@@ -50,7 +60,8 @@ struct PackingOptions {
   double r_min = 0;        ///< [--r-min] m, explicit smallest radius (with r_max); 0 = derived
   double r_max = 0;        ///< [--r-max] m, explicit largest radius
   SizeDistribution size_distribution = SizeDistribution::kUniform;  ///< [--size-distribution]
-  /// [--radius-ratio] r_max / r_min of the random method, in [1, 3]; lattices are monodisperse.
+  /// [--radius-ratio] r_max / r_min of the random method, in [1, 3]; not used by the
+  /// mono-sized lattices (see Method).
   double radius_ratio = 1.5;
   /// [--solid-fraction] minimum interior solid fraction of the random method (≤ 0.66, random
   /// close packing); a grain whose packing stays below it is an error.

@@ -211,6 +211,16 @@ TEST(RunPacking, BadInputExitsWithCodeAndLeavesNoOutput) {
       {"empty selection", {"--shard", "5/9"}, "shapes.h5", 2, "holds no grain"},
       {"unknown grain", {"--grains", "3,99"}, "shapes.h5", 2, "grain 99"},
       {"bad grain list", {"--grains", "3,,4"}, "shapes.h5", 2, "--grains"},
+      {"radius ratio with a lattice",
+       {"--method", "hcp", "--radius-ratio", "1.5"},
+       "shapes.h5",
+       2,
+       "mono-sized"},
+      {"lognormal with a lattice",
+       {"--method", "fcc", "--size-distribution", "lognormal"},
+       "shapes.h5",
+       2,
+       "mono-sized"},
       {"wrong schema", {}, "agg.h5", 3, "schema"},
       // Missing input: usage error (exit 2, core's RequireInputFile), for both input kinds, and
       // a directory is refused the same way.

@@ -423,6 +423,31 @@ TEST(PackingOptions, ValidateNamesTheOption) {
   o.r_min = 1e-5;
   o.r_max = 4e-5;
   EXPECT_NE(message(o).find("ratio 3"), std::string::npos);
+  // Lattices are mono-sized (packing.h, Method): a distribution with a lattice is refused.
+  for (Method m : {Method::kHcp, Method::kFcc}) {
+    o = {};
+    o.method = m;
+    EXPECT_EQ(message(o), "");  // the default radius ratio belongs to the random method
+    o.size_distribution = SizeDistribution::kLognormal;
+    EXPECT_NE(message(o).find("mono-sized"), std::string::npos);
+    o = {};
+    o.method = m;
+    o.r_min = 1e-5;
+    o.r_max = 1.5e-5;
+    EXPECT_NE(message(o).find("mono-sized"), std::string::npos);
+  }
+}
+
+// A lattice's balls all have the mean radius, whatever radius ratio the random method would use.
+TEST(PackGrain, LatticeIsMonoSized) {
+  PackingOptions o;
+  o.method = Method::kHcp;
+  o.ratio = 6;
+  o.radius_ratio = 2.5;  // ignored by the lattice (the command line refuses it explicitly)
+  const Agglomerate a = PackGrain(Grain(Icosphere(1e-3, 3)), o, 1);
+  ASSERT_GT(a.radii.size(), 10u);
+  EXPECT_EQ(a.r_min, a.r_max);
+  EXPECT_NEAR(a.r_min, a.equivalent_diameter / 12, 1e-12 * a.r_min);
 }
 
 // The envelope of one ball is the ball itself (a closing keeps a convex set): its voxel volume
