@@ -148,7 +148,7 @@ class Loader {
   explicit Loader(Pipeline& p) : p_(p) {}
 
   [[noreturn]] void Fail(int line, const std::string& message) const {
-    throw InvalidArgument(fmt::format("pipeline: {}: {}", p_.Where(line), message));
+    throw InvalidArgument(fmt::format("ct2dem: {}: {}", p_.Where(line), message));
   }
 
   fs::path Resolve(const std::string& text) const {
@@ -460,7 +460,7 @@ Pipeline LoadPipeline(const fs::path& file) {
   Pipeline p;
   std::error_code ec;
   if (!fs::is_regular_file(file, ec)) {
-    throw InvalidArgument(fmt::format("pipeline: {}: no such file", file.string()));
+    throw InvalidArgument(fmt::format("ct2dem: {}: no such file", file.string()));
   }
   p.file = fs::absolute(file).lexically_normal();
   p.dir = p.file.parent_path();

@@ -197,11 +197,11 @@ class PipelineLock {
     fs::create_directories(state_dir);
     fs::path path = state_dir / "lock";
     fd_ = open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-    if (fd_ < 0) throw IoError(fmt::format("pipeline: cannot open {}", path.string()));
+    if (fd_ < 0) throw IoError(fmt::format("ct2dem: cannot open {}", path.string()));
     if (flock(fd_, LOCK_EX | LOCK_NB) != 0) {
       close(fd_);
       throw IoError(
-          fmt::format("pipeline: another ct2dem is running on this pipeline ({} is "
+          fmt::format("ct2dem: another ct2dem is running on this pipeline ({} is "
                       "locked)",
                       path.string()));
     }
@@ -394,7 +394,7 @@ class Runner {
         for (const Job& j : p_.jobs)
           names += fmt::format("{}{}", names.empty() ? "" : ", ", j.name);
         throw InvalidArgument(
-            fmt::format("pipeline: {}: no job named '{}' (jobs: {})", p_.file.string(), t, names));
+            fmt::format("ct2dem: {}: no job named '{}' (jobs: {})", p_.file.string(), t, names));
       }
       stack.push_back(static_cast<size_t>(k));
     }
@@ -410,7 +410,7 @@ class Runner {
                                                   [&](const Job& j) { return j.stage == f; });
       if (!known) {
         throw InvalidArgument(
-            fmt::format("pipeline: --force {}: no job or stage of that name in "
+            fmt::format("ct2dem: --force {}: no job or stage of that name in "
                         "{}",
                         f, p_.file.string()));
       }
@@ -427,7 +427,7 @@ class Runner {
       fs::path exe = Executable(job);
       if (access(exe.c_str(), X_OK) != 0) {
         throw InvalidArgument(fmt::format(
-            "pipeline: {}: job '{}': stage executable {} not found (or not executable); build "
+            "ct2dem: {}: job '{}': stage executable {} not found (or not executable); build "
             "it, or pass --bin-dir",
             p_.Where(job.stage_line ? job.stage_line : job.line), job.name, exe.string()));
       }
@@ -436,7 +436,7 @@ class Runner {
         std::error_code ec;
         if (!fs::exists(in.path, ec)) {
           throw InvalidArgument(
-              fmt::format("pipeline: {}: job '{}': input '{}' does not exist "
+              fmt::format("ct2dem: {}: job '{}': input '{}' does not exist "
                           "({}) and no job makes it",
                           p_.Where(in.line), job.name, in.text, in.path.string()));
         }
@@ -445,7 +445,7 @@ class Runner {
             h5::File f = h5::File::Open(in.path);
           } catch (const Error& e) {
             throw SchemaError(fmt::format(
-                "pipeline: {}: job '{}': input '{}' is not a readable HDF5 file, and no job of "
+                "ct2dem: {}: job '{}': input '{}' is not a readable HDF5 file, and no job of "
                 "this pipeline makes it, so it cannot be rebuilt: {}",
                 p_.Where(in.line), job.name, in.text, e.what()));
           }
@@ -473,8 +473,8 @@ class Runner {
       std::error_code ec;
       if (!fs::exists(path, ec)) {
         if (in.job.empty() || upstream_stale.empty()) {
-          throw IoError(fmt::format("pipeline: {}: job '{}': input {} is missing",
-                                    p_.Where(in.line), job.name, path.string()));
+          throw IoError(fmt::format("ct2dem: {}: job '{}': input {} is missing", p_.Where(in.line),
+                                    job.name, path.string()));
         }
         p.inputs.emplace_back(label, "(not made yet)");
         missing_input = true;
@@ -514,7 +514,7 @@ class Runner {
         }
         if (kept.empty()) {
           throw InvalidArgument(fmt::format(
-              "pipeline: {}: job '{}': none of the selected grains {} is in {}", p_.Where(job.line),
+              "ct2dem: {}: job '{}': none of the selected grains {} is in {}", p_.Where(job.line),
               job.name, FormatGrainRanges(*p.selection), first.string()));
         }
         p.selection = kept;
@@ -732,15 +732,15 @@ class Runner {
       fs::remove_all(job.output, ec);
       fs::rename(r.partial_dir, job.output, ec);
       if (ec) {
-        throw IoError(fmt::format("pipeline: cannot rename {} to {}: {}", r.partial_dir.string(),
+        throw IoError(fmt::format("ct2dem: cannot rename {} to {}: {}", r.partial_dir.string(),
                                   job.output.string(), ec.message()));
       }
     }
     out.action = "ran";
     OutputCheck check = CheckOutput(ProvenanceFile(job), ExpectedSchema(job));
     if (!check.readable) {
-      throw IoError(fmt::format("pipeline: job '{}': {} succeeded but {}", job.name, job.stage,
-                                check.problem));
+      throw IoError(
+          fmt::format("ct2dem: job '{}': {} succeeded but {}", job.name, job.stage, check.problem));
     }
     if (check.fingerprint != prep.fingerprint) {
       LogWarning("{}: {} did not store --fingerprint in {}; it will look stale next time", job.name,
@@ -796,7 +796,7 @@ std::vector<fs::path> CleanPipeline(const Pipeline& pipeline, const DriverOption
   for (const std::string& t : targets) {
     if (pipeline.Find(t) < 0) {
       throw InvalidArgument(
-          fmt::format("pipeline: {}: no job named '{}'", pipeline.file.string(), t));
+          fmt::format("ct2dem: {}: no job named '{}'", pipeline.file.string(), t));
     }
   }
   std::error_code ec;

@@ -31,7 +31,7 @@ std::string HashFileCached(State& state, const fs::path& path) {
   uint64_t size = 0;
   int64_t mtime = 0;
   if (!Stat(path, &size, &mtime)) {
-    throw IoError(fmt::format("pipeline: {}: no such file", path.string()));
+    throw IoError(fmt::format("ct2dem: {}: no such file", path.string()));
   }
   auto it = state.files.find(path.string());
   if (it != state.files.end() && it->second.size == size && it->second.mtime_ns == mtime) {
@@ -56,7 +56,7 @@ std::string HashPath(State& state, const fs::path& path) {
     }
     if (it->is_regular_file()) files.push_back(fs::relative(it->path(), path));
   }
-  if (ec) throw IoError(fmt::format("pipeline: cannot list {}: {}", path.string(), ec.message()));
+  if (ec) throw IoError(fmt::format("ct2dem: cannot list {}: {}", path.string(), ec.message()));
   std::sort(files.begin(), files.end());
   Hasher h;
   h.Update("ct2dem-directory-v1\n");
@@ -73,7 +73,7 @@ std::string ToolVersion(State& state, const fs::path& executable) {
   uint64_t size = 0;
   int64_t mtime = 0;
   if (!Stat(executable, &size, &mtime)) {
-    throw IoError(fmt::format("pipeline: {}: no such executable", executable.string()));
+    throw IoError(fmt::format("ct2dem: {}: no such executable", executable.string()));
   }
   auto it = state.tools.find(executable.string());
   if (it != state.tools.end() && it->second.size == size && it->second.mtime_ns == mtime) {
@@ -84,7 +84,7 @@ std::string ToolVersion(State& state, const fs::path& executable) {
   while (!out.empty() && std::isspace(static_cast<unsigned char>(out.back()))) out.pop_back();
   if (code != 0 || out.empty()) {
     throw IoError(
-        fmt::format("pipeline: '{} --version' failed (exit {})", executable.string(), code));
+        fmt::format("ct2dem: '{} --version' failed (exit {})", executable.string(), code));
   }
   state.tools[executable.string()] = FileStamp{size, mtime, out};
   return out;

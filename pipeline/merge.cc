@@ -28,7 +28,7 @@ std::vector<Record> Collect(const std::vector<fs::path>& shards, const GrainSet&
     h5::File file = h5::File::Open(path);
     ProvenanceInfo info = ReadProvenance(file);
     if (info.schema != schema) {
-      throw SchemaError(fmt::format("pipeline: merge: {} has schema '{}', expected '{}'",
+      throw SchemaError(fmt::format("ct2dem: merge: {} has schema '{}', expected '{}'",
                                     path.string(), info.schema, schema));
     }
     std::vector<uint32_t> have = file.Read<uint32_t>("grains/id");
@@ -46,7 +46,7 @@ std::vector<Record> Collect(const std::vector<fs::path>& shards, const GrainSet&
       part = ReadAgglomerates(file, take, true, &shard_lambda);
       if (!first && shard_lambda != *lambda) {
         throw SchemaError(
-            fmt::format("pipeline: merge: {} has bond radius multiplier {}, "
+            fmt::format("ct2dem: merge: {} has bond radius multiplier {}, "
                         "earlier shards {}",
                         path.string(), shard_lambda, *lambda));
       }
@@ -70,7 +70,7 @@ std::vector<Record> Collect(const std::vector<fs::path>& shards, const GrainSet&
 
 size_t MergeShards(const std::vector<fs::path>& shards, const GrainSet& ids, const fs::path& output,
                    Provenance provenance) {
-  if (shards.empty()) throw InvalidArgument("pipeline: merge: no shard files");
+  if (shards.empty()) throw InvalidArgument("ct2dem: merge: no shard files");
   std::string schema;
   {
     h5::File first = h5::File::Open(shards.front());
@@ -93,7 +93,7 @@ size_t MergeShards(const std::vector<fs::path>& shards, const GrainSet& ids, con
     count = records.size();
   } else {
     throw SchemaError(
-        fmt::format("pipeline: merge: {} has schema '{}'; only '{}' and '{}' "
+        fmt::format("ct2dem: merge: {} has schema '{}'; only '{}' and '{}' "
                     "shards can be merged",
                     shards.front().string(), schema, kShapesSchema, kAgglomeratesSchema));
   }

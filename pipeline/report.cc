@@ -230,7 +230,7 @@ void WriteRunReport(const Pipeline& pipeline, const RunReport& report) {
       std::ofstream out(file.temp_path());
       out << text;
       out.flush();
-      if (!out) throw IoError(fmt::format("pipeline: cannot write {}", path.string()));
+      if (!out) throw IoError(fmt::format("ct2dem: cannot write {}", path.string()));
     }
     file.Commit();
   };

@@ -138,7 +138,7 @@ void State::Save() const {
     std::ofstream out(file.temp_path());
     out << root.Pretty() << '\n';
     out.flush();
-    if (!out) throw IoError(fmt::format("pipeline: cannot write {}", file.temp_path().string()));
+    if (!out) throw IoError(fmt::format("ct2dem: cannot write {}", file.temp_path().string()));
   }
   file.Commit();
 }

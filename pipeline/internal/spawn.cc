@@ -38,7 +38,7 @@ pid_t Spawn(const std::vector<std::string>& argv, const std::filesystem::path& l
   // 1 and 2 clears the flag in the child.
   int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) {
-    throw IoError(fmt::format("pipeline: cannot open log {}: {}", log.string(), strerror(errno)));
+    throw IoError(fmt::format("ct2dem: cannot open log {}: {}", log.string(), strerror(errno)));
   }
   FileActions fa;
   posix_spawn_file_actions_addopen(&fa.actions, 0, "/dev/null", O_RDONLY, 0);
@@ -49,7 +49,7 @@ pid_t Spawn(const std::vector<std::string>& argv, const std::filesystem::path& l
   int rc = posix_spawn(&pid, argv[0].c_str(), &fa.actions, nullptr, args.data(), environ);
   close(fd);
   if (rc != 0) {
-    throw IoError(fmt::format("pipeline: cannot start {}: {}", argv[0], strerror(rc)));
+    throw IoError(fmt::format("ct2dem: cannot start {}: {}", argv[0], strerror(rc)));
   }
   return pid;
 }
@@ -57,7 +57,7 @@ pid_t Spawn(const std::vector<std::string>& argv, const std::filesystem::path& l
 std::string Capture(const std::vector<std::string>& argv, int* exit_code) {
   int fds[2];
   if (pipe2(fds, O_CLOEXEC) != 0) {
-    throw IoError(fmt::format("pipeline: pipe: {}", strerror(errno)));
+    throw IoError(fmt::format("ct2dem: pipe: {}", strerror(errno)));
   }
   FileActions fa;
   posix_spawn_file_actions_addopen(&fa.actions, 0, "/dev/null", O_RDONLY, 0);
@@ -69,7 +69,7 @@ std::string Capture(const std::vector<std::string>& argv, int* exit_code) {
   close(fds[1]);
   if (rc != 0) {
     close(fds[0]);
-    throw IoError(fmt::format("pipeline: cannot start {}: {}", argv[0], strerror(rc)));
+    throw IoError(fmt::format("ct2dem: cannot start {}: {}", argv[0], strerror(rc)));
   }
   std::string out;
   char buf[4096];
@@ -93,7 +93,7 @@ ExitStatus WaitAny() {
   pid_t pid;
   while ((pid = waitpid(-1, &status, 0)) < 0 && errno == EINTR) {
   }
-  if (pid < 0) throw IoError(fmt::format("pipeline: waitpid: {}", strerror(errno)));
+  if (pid < 0) throw IoError(fmt::format("ct2dem: waitpid: {}", strerror(errno)));
   s.pid = pid;
   if (WIFEXITED(status)) {
     s.code = WEXITSTATUS(status);

@@ -11,3 +11,4 @@ ct2dem_add_test(NAME pipeline_tests
 add_dependencies(pipeline_tests ct2dem_fake_stage)
 target_compile_definitions(pipeline_tests PRIVATE
                            CT2DEM_FAKE_STAGE="$<TARGET_FILE:ct2dem_fake_stage>")
+add_dependencies(pipeline_tests ct2dem)  # the command-line error test runs the executable

@@ -373,6 +373,37 @@ TEST_F(DriverTest, BadPipelineFilesNameTheLine) {
   EXPECT_EQ(Run(), 2);
 }
 
+// What a user sees on stderr: one "ct2dem: " prefix, then FILE:LINE (no "ct2dem: pipeline:" or
+// "ct2dem: ct2dem:"), exit 2, for an unknown key, a cycle and a missing executable.
+TEST_F(DriverTest, ErrorsOnTheCommandLineHaveOnePrefixAndTheLine) {
+  fs::path exe = testing::BinDir() / "ct2dem";
+  ASSERT_TRUE(fs::exists(exe)) << exe;
+  auto first_line = [&](const std::string& args) {
+    testing::CommandResult r = testing::RunCommand(fmt::format("'{}' {} -q", exe.string(), args));
+    EXPECT_EQ(r.exit_code, 2) << r.output;
+    return r.output.substr(0, r.output.find('\n'));
+  };
+  auto check = [&](const std::string& line, const std::string& where) {
+    EXPECT_EQ(line.rfind("ct2dem: ", 0), 0u) << line;
+    EXPECT_EQ(line.find("ct2dem: ct2dem:"), std::string::npos) << line;
+    EXPECT_EQ(line.find("pipeline: "), std::string::npos) << line;
+    EXPECT_NE(line.find(where), std::string::npos) << line;
+  };
+  WriteTextFile(dir_ / "unknown.toml",
+                "[jobs.a]\nstage = \"phantom\"\noutput = \"x\"\ncolour = 3\n");
+  check(first_line(fmt::format("status '{}'", (dir_ / "unknown.toml").string())),
+        "unknown.toml:4: unknown key");
+  WriteTextFile(dir_ / "cycle.toml",
+                "[jobs.a]\nstage = \"shape\"\ninput = \"b\"\noutput = \"a.h5\"\n\n"
+                "[jobs.b]\nstage = \"packing\"\ninput = \"a\"\noutput = \"b.h5\"\n");
+  check(first_line(fmt::format("run '{}'", (dir_ / "cycle.toml").string())), "cycle.toml:");
+  WritePipeline({});
+  fs::remove(bin_ / "ct2dem-dem");
+  check(first_line(fmt::format("run '{}' --bin-dir '{}'", toml_.string(), bin_.string())),
+        "pipeline.toml:28: job 'crush': stage executable");
+  check(first_line(fmt::format("status '{}'", (dir_ / "absent.toml").string())), "absent.toml");
+}
+
 TEST_F(DriverTest, OptionsArePassedGenerically) {
   WritePipeline({});
   ASSERT_EQ(Run(), 0);
