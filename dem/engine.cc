@@ -315,7 +315,6 @@ void Engine::Initialize(uint64_t seed) {
     c.sigma_c = draw(bond_.tensile);
     c.tau_c = draw(bond_.shear);
   }
-  BuildBondGather();
 
   linear_beta_ = LinearDampingRatio(contact_.restitution);
   hertz_alpha_ =
@@ -405,18 +404,38 @@ void Engine::Initialize(uint64_t seed) {
 }
 
 void Engine::BuildBondGather() {
+  // Each bond goes to its pair in the Verlet list (pairs are sorted by (i, j), bonds have
+  // i < j), or, when its balls are too far apart to be listed, to the orphan list that the
+  // bond pass and the bond gather cover.
   const size_t n = x_.size();
-  bgather_off_.assign(n + 1, 0);
+  const size_t np = pi_.size();
+  pbond_.assign(bi_.empty() ? 0 : np, kNoBond);
+  orphan_.clear();
   for (size_t b = 0; b < bi_.size(); ++b) {
+    const uint32_t i = bi_[b], j = bj_[b];
+    const auto first = std::lower_bound(pi_.begin(), pi_.end(), i);
+    const size_t lo = static_cast<size_t>(first - pi_.begin());
+    const auto last = std::upper_bound(first, pi_.end(), i);
+    const size_t hi = static_cast<size_t>(last - pi_.begin());
+    const auto it = std::lower_bound(pj_.begin() + lo, pj_.begin() + hi, j);
+    const size_t p = static_cast<size_t>(it - pj_.begin());
+    if (p < hi && pj_[p] == j && pbond_[p] == kNoBond) {
+      pbond_[p] = static_cast<uint32_t>(b);
+    } else {
+      orphan_.push_back(static_cast<uint32_t>(b));
+    }
+  }
+  bgather_off_.assign(n + 1, 0);
+  for (uint32_t b : orphan_) {
     ++bgather_off_[bi_[b] + 1];
     ++bgather_off_[bj_[b] + 1];
   }
   for (size_t i = 0; i < n; ++i) bgather_off_[i + 1] += bgather_off_[i];
   bgather_idx_.resize(bgather_off_[n]);
   std::vector<uint32_t> cursor(bgather_off_.begin(), bgather_off_.end() - 1);
-  for (size_t b = 0; b < bi_.size(); ++b) {
-    bgather_idx_[cursor[bi_[b]]++] = static_cast<uint32_t>(b << 1);
-    bgather_idx_[cursor[bj_[b]]++] = static_cast<uint32_t>((b << 1) | 1);
+  for (uint32_t b : orphan_) {
+    bgather_idx_[cursor[bi_[b]]++] = b << 1;
+    bgather_idx_[cursor[bj_[b]]++] = (b << 1) | 1;
   }
 }
 
@@ -588,6 +607,7 @@ void Engine::BuildNeighbors() {
       return c.radius - Norm(rel - Dot(rel, c.axis) * c.axis);
     });
   }
+  if (bc_.size() == bi_.size()) BuildBondGather();
   x_build_ = x_;
   plane_build_.resize(planes_.size());
   for (size_t k = 0; k < planes_.size(); ++k) plane_build_[k] = planes_[k].point;
@@ -808,6 +828,30 @@ void Engine::WallPass() {
   }
 }
 
+// Parallel-bond update of one step (P&C 2004 eqs. 4–11; see dem/contact.h), on the geometry
+// the caller computed: unit normal n (i → j), relative velocity at the contact point split into
+// vn and vs, relative rotation dth = (ω_j − ω_i) dt. Returns 0 (intact; st holds the new
+// forces), 1 (broken in tension) or 2 (broken in shear). Shared by the fused pair pass and the
+// pass over bonds whose balls are not in the Verlet list, so both give identical numbers.
+inline int Engine::UpdateBond(const BondConst& c, BondForce& st, const Vec3& n, double vn,
+                              const Vec3& vs, const Vec3& dth, double dt, bool breakable) {
+  const double fn = st.fn + c.kn_a * vn * dt;
+  const Vec3 fs = ToPlane(st.fs, n) - c.ks_a * dt * vs;
+  const double dtt = Dot(dth, n);
+  const Vec3 dtb = dth - dtt * n;
+  const double mt = st.mt - c.ks_j * dtt;
+  const Vec3 mb = ToPlane(st.mb, n) - c.kn_i * dtb;
+  st = {fn, mt, fs, mb};
+  if (breakable) {
+    // σ ≥ σ̄c ⇔ |M̄b| R̄/Ī ≥ σ̄c − F̄n/Ā, compared squared (no sqrt).
+    const double rs = c.sigma_c - fn * c.inv_area;
+    if (rs <= 0 || Norm2(mb) * (c.r_over_i * c.r_over_i) >= rs * rs) return 1;
+    const double rt = c.tau_c - std::abs(mt) * c.r_over_j;
+    if (rt <= 0 || Norm2(fs) * (c.inv_area * c.inv_area) >= rt * rt) return 2;
+  }
+  return 0;
+}
+
 template <ContactModel kModel, bool kEnergy>
 void Engine::PairPass() {
   const size_t np = pi_.size();
@@ -821,19 +865,27 @@ void Engine::PairPass() {
   const size_t nbk = NumBlocks(np);
   if constexpr (kEnergy) block_sums_.assign(2 * nbk, 0);
   const bool direct = direct_;
-#pragma omp parallel for schedule(static) if (nbk > 1 && !direct)
+  // Bonds whose balls are in the Verlet list are updated here, on the pair's geometry (one
+  // sqrt, one normal, one relative velocity for both laws, and one output per pair).
+  const bool bonds = !pbond_.empty();
+  const bool breakable = !bond_.unbreakable;
+  int64_t newly_broken = 0;
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (nbk > 1 && !direct)
   for (size_t blk = 0; blk < nbk; ++blk) {
     double e_fric = 0, e_visc = 0;
     const size_t end = std::min(np, (blk + 1) * kBlock);
     for (size_t p = blk * kBlock; p < end; ++p) {
       const uint32_t i = pi_[p], j = pj_[p];
+      const uint32_t b = bonds ? pbond_[p] : kNoBond;
+      const bool bonded = b != kNoBond && bstate_[b] == 0;
       const Vec3 d = x_[j] - x_[i];
       const double rs = r_[i] + r_[j];
       const double dist2 = Norm2(d);
-      if (dist2 >= rs * rs) {
+      const bool touching = dist2 < rs * rs;
+      if (!touching) {
         pfn_[p] = 0;
         pshear_[p] = {};
-        continue;
+        if (!bonded) continue;
       }
       const double dist = std::sqrt(dist2);
       const Vec3 n = d * (1.0 / dist);
@@ -842,53 +894,77 @@ void Engine::PairPass() {
       const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (v_[i] + Cross(w_[i], li * n));
       const double vn = Dot(vrel, n);
       const Vec3 vs = vrel - vn * n;
-      const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
-      double fne, ks, cn = 0, cs = 0;
-      if constexpr (kModel == ContactModel::kLinear) {
-        const double rmin = std::min(r_[i], r_[j]);
-        const double kn = lin_mod * rmin * rmin / rs;
-        ks = kn * inv_kappa;
-        fne = kn * delta;
-        if (beta > 0) {
-          cn = 2 * beta * std::sqrt(mstar * kn);
-          cs = 2 * beta * std::sqrt(mstar * ks);
+      Vec3 force, ti, tj;
+      bool any = false;
+      if (touching) {
+        const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
+        double fne, ks, cn = 0, cs = 0;
+        if constexpr (kModel == ContactModel::kLinear) {
+          const double rmin = std::min(r_[i], r_[j]);
+          const double kn = lin_mod * rmin * rmin / rs;
+          ks = kn * inv_kappa;
+          fne = kn * delta;
+          if (beta > 0) {
+            cn = 2 * beta * std::sqrt(mstar * kn);
+            cs = 2 * beta * std::sqrt(mstar * ks);
+          }
+        } else {
+          const double rstar = r_[i] * r_[j] / rs;
+          const double srd = std::sqrt(rstar * delta);
+          fne = 4.0 / 3.0 * e_star * srd * delta;
+          ks = 8 * g_star * srd;
+          if (alpha > 0) {
+            const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
+            cn = alpha * std::sqrt(mstar * kh) * std::sqrt(std::sqrt(delta));
+            cs = alpha * std::sqrt(2.0 / 3.0 * mstar * ks);
+          }
         }
-      } else {
-        const double rstar = r_[i] * r_[j] / rs;
-        const double srd = std::sqrt(rstar * delta);
-        fne = 4.0 / 3.0 * e_star * srd * delta;
-        ks = 8 * g_star * srd;
-        if (alpha > 0) {
-          const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
-          cn = alpha * std::sqrt(mstar * kh) * std::sqrt(std::sqrt(delta));
-          cs = alpha * std::sqrt(2.0 / 3.0 * mstar * ks);
+        Vec3 fs = ToPlane(pshear_[p], n) - ks * dt * vs;
+        const double lim = mu * fne;
+        const double fs2 = Norm2(fs);
+        bool sliding = false;
+        if (fs2 > lim * lim) {
+          const double fs_mag = std::sqrt(fs2);
+          if constexpr (kEnergy) e_fric += (fs_mag - lim) / ks * lim;
+          fs *= lim / fs_mag;
+          sliding = true;
+        }
+        pshear_[p] = fs;
+        pfn_[p] = fne;
+        const Vec3 fs_total = sliding ? fs : fs - cs * vs;
+        const double fn_total = fne - cn * vn;
+        if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
+        const Vec3 nxf = Cross(n, fs_total);
+        force = fn_total * n + fs_total;
+        ti = -li * nxf;
+        tj = -lj * nxf;
+        any = true;
+      }
+      if (bonded) {
+        BondForce& st = bs_[b];
+        const int broke = UpdateBond(bc_[b], st, n, vn, vs, (w_[j] - w_[i]) * dt, dt, breakable);
+        if (broke != 0) {
+          bstate_[b] = static_cast<uint8_t>(broke);
+          bbreak_[b] = step_;
+          ++newly_broken;
+        } else {
+          const Vec3 moment = st.mt * n + st.mb;
+          const Vec3 nxf = Cross(n, st.fs);
+          force += -st.fn * n + st.fs;
+          ti += -li * nxf - moment;
+          tj += -lj * nxf + moment;
+          any = true;
         }
       }
-      Vec3 fs = ToPlane(pshear_[p], n) - ks * dt * vs;
-      const double lim = mu * fne;
-      const double fs2 = Norm2(fs);
-      bool sliding = false;
-      if (fs2 > lim * lim) {
-        const double fs_mag = std::sqrt(fs2);
-        if constexpr (kEnergy) e_fric += (fs_mag - lim) / ks * lim;
-        fs *= lim / fs_mag;
-        sliding = true;
-      }
-      pshear_[p] = fs;
-      pfn_[p] = fne;
-      const Vec3 fs_total = sliding ? fs : fs - cs * vs;
-      const double fn_total = fne - cn * vn;
-      if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
-      const Vec3 nxf = Cross(n, fs_total);
-      const Vec3 force = fn_total * n + fs_total;
+      if (!any) continue;
       if (direct) {
         // One thread: add in pass order, which is the gather's order per ball (bit-identical).
         acc_f_[i] -= force;
-        acc_t_[i] -= li * nxf;
+        acc_t_[i] += ti;
         acc_f_[j] += force;
-        acc_t_[j] -= lj * nxf;
+        acc_t_[j] += tj;
       } else {
-        pout_[p] = {force, -li * nxf, -lj * nxf};
+        pout_[p] = {force, ti, tj};
       }
     }
     if constexpr (kEnergy) {
@@ -902,20 +978,37 @@ void Engine::PairPass() {
       acc_energy_.viscous += block_sums_[2 * b + 1];
     }
   }
+  if (newly_broken > 0) FinishBreaks();
+}
+
+void Engine::FinishBreaks() {
+  for (size_t b = 0; b < bi_.size(); ++b) {
+    if (bbreak_[b] != step_ || bstate_[b] == 0) continue;
+    if (bstate_[b] == 1) {
+      ++broken_tension_;
+    } else {
+      ++broken_shear_;
+    }
+    if (first_break_step_ < 0) first_break_step_ = step_;
+    acc_energy_.bond_released += BondEnergy(b);
+    bs_[b] = {};
+  }
 }
 
 template <bool kEnergy>
 void Engine::BondPass() {
-  const size_t nb = bi_.size();
+  // Only the bonds whose balls are not in the Verlet list (far apart: stretched bonds, or a
+  // bond gap above the skin); the others are updated in the pair pass.
+  const size_t no = orphan_.size();
   const double dt = dt_;
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
   const bool direct = direct_;
-#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (nb > kBlock && !direct)
-  for (size_t b = 0; b < nb; ++b) {
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (no > kBlock && !direct)
+  for (size_t k = 0; k < no; ++k) {
+    const uint32_t b = orphan_[k];
     if (bstate_[b] != 0) continue;
     const uint32_t i = bi_[b], j = bj_[b];
-    const BondConst& c = bc_[b];
     BondForce& st = bs_[b];
     const Vec3 d = x_[j] - x_[i];
     const double dist = Norm(d);
@@ -925,34 +1018,16 @@ void Engine::BondPass() {
     const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (v_[i] + Cross(w_[i], li * n));
     const double vn = Dot(vrel, n);
     const Vec3 vs = vrel - vn * n;
-    // P&C 2004 eqs. 4–9, incremental, tension positive.
-    const double fn = st.fn + c.kn_a * vn * dt;
-    const Vec3 fs = ToPlane(st.fs, n) - c.ks_a * dt * vs;
-    const Vec3 dth = (w_[j] - w_[i]) * dt;
-    const double dtt = Dot(dth, n);
-    const Vec3 dtb = dth - dtt * n;
-    const double mt = st.mt - c.ks_j * dtt;
-    const Vec3 mb = ToPlane(st.mb, n) - c.kn_i * dtb;
-    st = {fn, mt, fs, mb};
-    if (breakable) {
-      // P&C 2004 eqs. 10–11, σ ≥ σ̄c ⇔ |M̄b| R̄/Ī ≥ σ̄c − F̄n/Ā, compared squared (no sqrt).
-      const double rs = c.sigma_c - fn * c.inv_area;
-      const bool tension = rs <= 0 || Norm2(mb) * (c.r_over_i * c.r_over_i) >= rs * rs;
-      bool shear = false;
-      if (!tension) {
-        const double rt = c.tau_c - std::abs(mt) * c.r_over_j;
-        shear = rt <= 0 || Norm2(fs) * (c.inv_area * c.inv_area) >= rt * rt;
-      }
-      if (tension || shear) {
-        bstate_[b] = tension ? 1 : 2;
-        bbreak_[b] = step_;
-        ++newly_broken;
-        continue;
-      }
+    const int broke = UpdateBond(bc_[b], st, n, vn, vs, (w_[j] - w_[i]) * dt, dt, breakable);
+    if (broke != 0) {
+      bstate_[b] = static_cast<uint8_t>(broke);
+      bbreak_[b] = step_;
+      ++newly_broken;
+      continue;
     }
-    const Vec3 moment = mt * n + mb;
-    const Vec3 nxf = Cross(n, fs);
-    const Vec3 force = -fn * n + fs;
+    const Vec3 moment = st.mt * n + st.mb;
+    const Vec3 nxf = Cross(n, st.fs);
+    const Vec3 force = -st.fn * n + st.fs;
     if (direct) {
       acc_f_[i] -= force;
       acc_t_[i] += -li * nxf - moment;
@@ -962,19 +1037,7 @@ void Engine::BondPass() {
       bout_[b] = {force, -li * nxf - moment, -lj * nxf + moment};
     }
   }
-  if (newly_broken > 0) {
-    for (size_t b = 0; b < nb; ++b) {
-      if (bbreak_[b] != step_ || bstate_[b] == 0) continue;
-      if (bstate_[b] == 1) {
-        ++broken_tension_;
-      } else {
-        ++broken_shear_;
-      }
-      if (first_break_step_ < 0) first_break_step_ = step_;
-      acc_energy_.bond_released += BondEnergy(b);
-      bs_[b] = {};
-    }
-  }
+  if (newly_broken > 0) FinishBreaks();
 }
 
 double Engine::BondEnergy(size_t b) const {
@@ -1006,7 +1069,7 @@ void Engine::GatherIntegrate() {
       for (uint32_t k = direct ? 0 : gather_off_[i]; k < (direct ? 0 : gather_off_[i + 1]); ++k) {
         const uint32_t e = gather_idx_[k];
         const uint32_t p = e >> 1;
-        if (pfn_[p] == 0) continue;
+        if (pfn_[p] == 0 && !(bonds && pbond_[p] != kNoBond && bstate_[pbond_[p]] == 0)) continue;
         const Out& o = pout_[p];
         if (e & 1) {
           f += o.f;

@@ -257,6 +257,7 @@ class Engine {
   void PairPass();
   template <bool kEnergy>
   void BondPass();
+  void FinishBreaks();
   template <bool kEnergy>
   void GatherIntegrate();
   void Check();
@@ -309,7 +310,12 @@ class Engine {
   std::vector<Out> bout_;
   std::vector<uint8_t> bstate_;
   std::vector<int64_t> bbreak_;
-  std::vector<uint32_t> bgather_off_, bgather_idx_;
+  std::vector<uint32_t> bgather_off_, bgather_idx_;  // over orphan_ only
+  static constexpr uint32_t kNoBond = 0xffffffffu;
+  std::vector<uint32_t> pbond_;   // per pair: its bond (updated in the pair pass) or kNoBond
+  std::vector<uint32_t> orphan_;  // bonds whose balls are not in the pair list
+  static int UpdateBond(const BondConst& c, BondForce& st, const Vec3& n, double vn, const Vec3& vs,
+                        const Vec3& dth, double dt, bool breakable);
   int64_t broken_tension_ = 0, broken_shear_ = 0, first_break_step_ = -1;
 
   // Walls.
