@@ -4,6 +4,7 @@
 #include <toml++/toml.h>
 
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 
@@ -29,6 +30,14 @@ class TableReader {
     if (!n) return def;
     if (n->is_integer()) return n->as_integer()->get();
     Bad(key, *n, "an integer");
+  }
+  /// An integer held in an `int`; a larger value is an error, not silently truncated.
+  int Int(std::string_view key, int def) {
+    const int64_t v = Integer(key, def);
+    if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max()) {
+      Bad(key, *Get(key), "an integer of at most 2147483647");
+    }
+    return static_cast<int>(v);
   }
   bool Bool(std::string_view key, bool def) {
     const toml::node* n = Get(key);
@@ -223,7 +232,7 @@ CrushScene ParseCrushScene(std::string_view text, std::string_view source) {
     e.local_damping = r.Number("local_damping", e.local_damping);
     e.density_scale = r.Number("density_scale", e.density_scale);
     e.skin = r.Number("skin", e.skin);
-    e.check_interval = static_cast<int>(r.Integer("check_interval", e.check_interval));
+    e.check_interval = r.Int("check_interval", e.check_interval);
     e.blowup_factor = r.Number("blowup_factor", e.blowup_factor);
     e.hertz_reference_overlap = r.Number("hertz_reference_overlap", e.hertz_reference_overlap);
     r.Finish();
