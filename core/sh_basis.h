@@ -28,23 +28,49 @@ constexpr int LegendreIndex(int l, int m) { return l * (l + 1) / 2 + m; }
 /// Size of a triangular Legendre table of degree L.
 constexpr int LegendreCount(int degree) { return (degree + 1) * (degree + 2) / 2; }
 
+/// A direction given by its trigonometric values, so that repeated evaluations along fixed
+/// directions (mesh vertices, ray grids) pay no trigonometric functions.
+struct Direction {
+  double cos_theta = 1, sin_theta = 0, cos_phi = 1, sin_phi = 0;
+  /// From angles (rad).
+  static Direction FromAngles(double theta, double phi);
+  /// From a non-zero vector (need not be unit); φ = 0 on the z axis.
+  static Direction FromVector(double x, double y, double z);
+};
+
 /// ŷ_lm(θ) for 0 ≤ m ≤ l ≤ L into `out` (size LegendreCount(L)), and if `dtheta` is not empty,
 /// dŷ_lm/dθ too. Needs sin θ > 0 for the derivative (Gauss–Legendre nodes never hit a pole).
 void NormalizedLegendre(int degree, double theta, std::span<double> out,
                         std::span<double> dtheta = {});
 
-/// All (L+1)² real SH at (θ, φ) into `out`.
+/// All (L+1)² real SH at (θ, φ) into `out`. Allocation-free.
 void EvaluateBasis(int degree, double theta, double phi, std::span<double> out);
 
 /// r(θ, φ) = Σ c Y; `coefficients` has at least (L+1)² entries.
+///
+/// Evaluation (this and the overloads below) is allocation-free and O(L²) per point with
+/// ~5 flops per coefficient: the recurrence factors of ŷ_lm are tabulated once (immutable,
+/// degree ≤ kTabulatedDegree; computed on the fly above), the Legendre values are consumed as
+/// the recurrence runs up in l for each m (no table of ŷ), and cos mφ, sin mφ come from the
+/// angle-addition recurrence. Against the previous evaluator (a ŷ table on the heap and two
+/// square roots per (l, m)) it is ~4× faster at L = 20 (bench/shape/RESULTS.md, `shape_bench
+/// --evaluator`).
 double Evaluate(int degree, std::span<const double> coefficients, double theta, double phi);
+/// r at a direction given by its trigonometric values.
+double Evaluate(int degree, std::span<const double> coefficients, const Direction& direction);
 
-/// r and its partial derivatives ∂r/∂θ, ∂r/∂φ at (θ, φ).
+/// r and its partial derivatives ∂r/∂θ, ∂r/∂φ at (θ, φ). At the poles (sin θ = 0) the
+/// derivatives are reported as 0.
 struct RadialSample {
   double r = 0, dr_dtheta = 0, dr_dphi = 0;
 };
 RadialSample EvaluateWithGradient(int degree, std::span<const double> coefficients, double theta,
                                   double phi);
+RadialSample EvaluateWithGradient(int degree, std::span<const double> coefficients,
+                                  const Direction& direction);
+
+/// Degree up to which the Legendre recurrence factors are tabulated.
+inline constexpr int kTabulatedDegree = 160;
 
 /// Gauss–Legendre nodes x_i (ascending, in (-1, 1)) and weights w_i on [-1, 1], n ≥ 1.
 /// Newton iteration on P_n, accurate to ~1e-15.

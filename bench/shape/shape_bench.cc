@@ -329,6 +329,135 @@ void HullError(const fs::path& out, int n_grains) {
   }
 }
 
+// The evaluator core/sh_basis had before (a heap table of ŷ and two square roots per (l, m),
+// std::cos/sin per m), kept here as the baseline of `--evaluator`.
+sh::RadialSample OldEvaluateWithGradient(int degree, std::span<const double> c, double theta,
+                                         double phi) {
+  const size_t n = static_cast<size_t>(sh::LegendreCount(degree));
+  std::vector<double> p(n), dp(n);
+  const double x = std::cos(theta), st = std::sin(theta);
+  double diag = 1.0 / std::sqrt(4.0 * std::numbers::pi);
+  for (int m = 0; m <= degree; ++m) {
+    if (m > 0) diag *= std::sqrt((2.0 * m + 1.0) / (2.0 * m)) * st;
+    p[static_cast<size_t>(sh::LegendreIndex(m, m))] = diag;
+    if (m + 1 <= degree) {
+      p[static_cast<size_t>(sh::LegendreIndex(m + 1, m))] = std::sqrt(2.0 * m + 3.0) * x * diag;
+    }
+    for (int l = m + 2; l <= degree; ++l) {
+      const double a = std::sqrt((4.0 * l * l - 1.0) / (static_cast<double>(l) * l - m * m));
+      const double b =
+          std::sqrt(((l - 1.0) * (l - 1.0) - m * m) / (4.0 * (l - 1.0) * (l - 1.0) - 1.0));
+      p[static_cast<size_t>(sh::LegendreIndex(l, m))] =
+          a * (x * p[static_cast<size_t>(sh::LegendreIndex(l - 1, m))] -
+               b * p[static_cast<size_t>(sh::LegendreIndex(l - 2, m))]);
+    }
+  }
+  for (int m = 0; m <= degree; ++m) {
+    for (int l = m; l <= degree; ++l) {
+      double v = l * x * p[static_cast<size_t>(sh::LegendreIndex(l, m))];
+      if (l > m) {
+        v -= std::sqrt((2.0 * l + 1.0) / (2.0 * l - 1.0) * (l - m) * (l + m)) *
+             p[static_cast<size_t>(sh::LegendreIndex(l - 1, m))];
+      }
+      dp[static_cast<size_t>(sh::LegendreIndex(l, m))] = v / st;
+    }
+  }
+  sh::RadialSample out;
+  for (int m = 0; m <= degree; ++m) {
+    const double cm = std::cos(m * phi), sm = std::sin(m * phi);
+    for (int l = m; l <= degree; ++l) {
+      const double y = p[static_cast<size_t>(sh::LegendreIndex(l, m))];
+      const double dy = dp[static_cast<size_t>(sh::LegendreIndex(l, m))];
+      if (m == 0) {
+        out.r += c[static_cast<size_t>(sh::Index(l, 0))] * y;
+        out.dr_dtheta += c[static_cast<size_t>(sh::Index(l, 0))] * dy;
+      } else {
+        const double a = std::numbers::sqrt2 * c[static_cast<size_t>(sh::Index(l, m))];
+        const double b = std::numbers::sqrt2 * c[static_cast<size_t>(sh::Index(l, -m))];
+        out.r += y * (a * cm + b * sm);
+        out.dr_dtheta += dy * (a * cm + b * sm);
+        out.dr_dphi += y * m * (-a * sm + b * cm);
+      }
+    }
+  }
+  return out;
+}
+
+// Point evaluation of r (and its gradient) at the 2 562 vertices of a level-4 icosphere: the
+// old evaluator, the new one from angles and from cached directions, and the tabulated basis
+// times coefficients (what BuildShMesh does). CPU µs per point, and the largest difference.
+void EvaluatorBench(const fs::path& out) {
+  std::ofstream csv(out / "evaluator.csv");
+  csv << "degree,method,us_per_point,max_abs_diff_vs_old\n";
+  const TriangleMesh sphere = Icosphere(4);
+  std::vector<double> th, ph;
+  std::vector<sh::Direction> dirs;
+  for (const auto& u : sphere.vertices) {
+    th.push_back(std::acos(std::clamp(u[2], -1.0, 1.0)));
+    ph.push_back(std::atan2(u[1], u[0]));
+    dirs.push_back(sh::Direction::FromVector(u[0], u[1], u[2]));
+  }
+  const size_t np = th.size();
+  for (int degree : {10, 20, 40, 100}) {
+    const auto c = testing::RandomGrainCoefficients(degree, 1.0, 0.1, 5);
+    auto time_it = [&](auto&& f, std::vector<double>& res) {
+      std::vector<double> us;
+      for (int rep = 0; rep < 5; ++rep) {
+        const double t0 = ThreadCpu();
+        for (size_t i = 0; i < np; ++i) res[i] = f(i);
+        us.push_back(1e6 * (ThreadCpu() - t0) / static_cast<double>(np));
+      }
+      return Median(us);
+    };
+    std::vector<double> old_r(np), old_g(np), new_r(np), new_g(np), dir_r(np), gemv_r(np);
+    const double t_old_g = time_it(
+        [&](size_t i) { return OldEvaluateWithGradient(degree, c, th[i], ph[i]).dr_dtheta; },
+        old_g);
+    const double t_new_g = time_it(
+        [&](size_t i) { return sh::EvaluateWithGradient(degree, c, th[i], ph[i]).dr_dtheta; },
+        new_g);
+    const double t_old = time_it(
+        [&](size_t i) { return OldEvaluateWithGradient(degree, c, th[i], ph[i]).r; }, old_r);
+    const double t_new =
+        time_it([&](size_t i) { return sh::Evaluate(degree, c, th[i], ph[i]); }, new_r);
+    const double t_dir = time_it([&](size_t i) { return sh::Evaluate(degree, c, dirs[i]); }, dir_r);
+    // Tabulated basis (the table itself is built once per (level, degree) and not timed).
+    const int nc = sh::CoefficientCount(degree);
+    std::vector<double> basis(np * static_cast<size_t>(nc));
+    for (size_t i = 0; i < np; ++i) {
+      sh::EvaluateBasis(
+          degree, th[i], ph[i],
+          std::span<double>(basis.data() + i * static_cast<size_t>(nc), static_cast<size_t>(nc)));
+    }
+    const double t_gemv = time_it(
+        [&](size_t i) {
+          double r = 0;
+          const double* b = basis.data() + i * static_cast<size_t>(nc);
+          for (int k = 0; k < nc; ++k) r += b[k] * c[static_cast<size_t>(k)];
+          return r;
+        },
+        gemv_r);
+    auto diff = [&](const std::vector<double>& a, const std::vector<double>& b) {
+      double d = 0;
+      for (size_t i = 0; i < np; ++i) d = std::max(d, std::abs(a[i] - b[i]));
+      return d;
+    };
+    const std::pair<std::string, std::pair<double, double>> rows[] = {
+        {"old r", {t_old, 0.0}},
+        {"new r (angles)", {t_new, diff(new_r, old_r)}},
+        {"new r (cached direction)", {t_dir, diff(dir_r, old_r)}},
+        {"tabulated basis dot c", {t_gemv, diff(gemv_r, old_r)}},
+        {"old r + gradient", {t_old_g, 0.0}},
+        {"new r + gradient", {t_new_g, diff(new_g, old_g)}},
+    };
+    for (const auto& [name, v] : rows) {
+      csv << fmt::format("{},{},{:.4f},{:.3g}\n", degree, name, v.first, v.second);
+      fmt::print(stderr, "L={} {}: {:.4f} us/point, max diff {:.3g}\n", degree, name, v.first,
+                 v.second);
+    }
+  }
+}
+
 // Transform vs least squares on the same Gauss–Legendre samples of a degree-30 truth with
 // 0.1-voxel noise, fitted at degree 20; and least squares on as many random scattered points.
 void TransformVsLeastSquares(const fs::path& out) {
@@ -479,6 +608,10 @@ int main(int argc, char** argv) {
   if (mode == "--profile") {
     FitOptions opt;
     Profile(out, 12, opt, "default");
+    return 0;
+  }
+  if (mode == "--evaluator") {
+    EvaluatorBench(out);
     return 0;
   }
   if (mode == "--hull") {
