@@ -16,6 +16,10 @@ stack="${3:-/work/shared/data/carbonate-sand-kong-fonseca/small_zyx_uint8.tif}"
 grains="${4:-5}"
 mkdir -p "$out"
 "$bin/ct2dem-imaging" "$stack" -o "$out/labels.h5" --voxel-size 1e-5 --progress none
-"$bin/ct2dem-shape" "$out/labels.h5" -o "$out/shapes.h5" --skip-bad --progress none
+# Interior grains only: 9 in this crop, 8 of them not star-shaped (shelly fragments), so the
+# grains cut by the crop border are kept too (closed meshes of a real, partly flat-cut shape), at
+# degree 12 as in bench/shape/RESULTS.md section 4.
+"$bin/ct2dem-shape" "$out/labels.h5" -o "$out/shapes.h5" --skip-bad --keep-border --degree 12 \
+  --progress none
 "$bin/packing_bench" --out "$out" --shapes "$out/shapes.h5" --only-real --real "$grains" \
   --skip-throughput --repeats 1
