@@ -457,12 +457,19 @@ int RunShape(int argc, char** argv) {
     h5::Group g = out.OpenGroup("grains");
     std::vector<int64_t> voxels;
     std::vector<double> vol_err;
-    std::vector<int32_t> multi;
-    for (const FitInfo& f : infos) {
+    std::vector<int32_t> multi, moved;
+    std::vector<std::array<double, 3>> voxel_centroid;
+    for (size_t i = 0; i < infos.size(); ++i) {
+      const FitInfo& f = infos[i];
       voxels.push_back(f.voxel_count);
       vol_err.push_back(f.volume_vs_voxels);
       multi.push_back(f.multi_crossing_rays);
+      moved.push_back(f.origin_moved ? 1 : 0);
+      // Mesh input has no voxels: its frame origin is the solid's centroid.
+      voxel_centroid.push_back(f.voxel_count > 0 ? f.voxel_centroid : records[i].centroid);
     }
+    table::Write(g, "voxel_centroid", voxel_centroid);
+    table::Write(g, "origin_moved", moved);
     table::Write(g, "voxel_count", voxels);
     table::Write(g, "volume_vs_voxels", vol_err);
     table::Write(g, "multi_crossing_rays", multi);

@@ -200,6 +200,56 @@ void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<i
   v.swap(tmp);
 }
 
+// The voxel of grain `id` farthest from the grain's boundary (chamfer distance with the true
+// neighbour distances of the voxel size, 26-neighbourhood, two passes), in box voxel indices;
+// ties go to the first voxel in z-y-x order. Only run for grains whose centroid is not inside.
+std::array<int64_t, 3> MostInteriorVoxel(const GrainBox& box) {
+  const int64_t nx = box.size[0], ny = box.size[1], nz = box.size[2];
+  const auto& s = box.voxel_size;
+  std::vector<float> d(box.labels.size());
+  for (size_t k = 0; k < d.size(); ++k) d[k] = box.labels[k] == box.id ? 1e30f : 0.0f;
+  struct Step {
+    int64_t dx, dy, dz;
+    float w;
+  };
+  std::vector<Step> back;  // neighbours visited before a voxel in z-y-x order
+  for (int64_t dz = -1; dz <= 0; ++dz) {
+    for (int64_t dy = -1; dy <= 1; ++dy) {
+      for (int64_t dx = -1; dx <= 1; ++dx) {
+        if (dz == 0 && (dy > 0 || (dy == 0 && dx >= 0))) continue;
+        back.push_back({dx, dy, dz,
+                        static_cast<float>(std::sqrt(dx * dx * s[0] * s[0] + dy * dy * s[1] * s[1] +
+                                                     dz * dz * s[2] * s[2]))});
+      }
+    }
+  }
+  auto pass = [&](int sign) {
+    for (int64_t zi = 0; zi < nz; ++zi) {
+      const int64_t z = sign > 0 ? zi : nz - 1 - zi;
+      for (int64_t yi = 0; yi < ny; ++yi) {
+        const int64_t y = sign > 0 ? yi : ny - 1 - yi;
+        for (int64_t xi = 0; xi < nx; ++xi) {
+          const int64_t x = sign > 0 ? xi : nx - 1 - xi;
+          float& v = d[static_cast<size_t>((z * ny + y) * nx + x)];
+          if (v == 0.0f) continue;
+          for (const Step& st : back) {
+            const int64_t qx = x + sign * st.dx, qy = y + sign * st.dy, qz = z + sign * st.dz;
+            // Beyond the box counts as outside the grain.
+            const float dq = (qx < 0 || qy < 0 || qz < 0 || qx >= nx || qy >= ny || qz >= nz)
+                                 ? 0.0f
+                                 : d[static_cast<size_t>((qz * ny + qy) * nx + qx)];
+            v = std::min(v, dq + st.w);
+          }
+        }
+      }
+    }
+  };
+  pass(1);
+  pass(-1);
+  const auto best = std::max_element(d.begin(), d.end()) - d.begin();
+  return {best % nx, (best / nx) % ny, best / (nx * ny)};
+}
+
 // CPU time of the calling thread: on a shared, loaded machine wall time mostly measures the
 // other users, and one grain never leaves its thread.
 double Seconds() {
@@ -390,7 +440,19 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   const ShTransform& grid =
       transforms.Get(analysis_degree, options.RingsFor(analysis_degree), true);
   std::vector<double> samples(grid.size());
-  const double q0[3] = {c_rel[0] / s[0], c_rel[1] / s[1], c_rel[2] / s[2]};
+  double q0[3] = {c_rel[0] / s[0], c_rel[1] / s[1], c_rel[2] / s[2]};
+  fit.info.voxel_centroid = rec.centroid;
+  if (field.Sample(q0[0], q0[1], q0[2]) <= 0) {
+    // The centroid is outside the grain (a shell fragment, a crescent): rays from it would
+    // miss the solid. Cast them from the most interior voxel instead, which becomes the origin
+    // of the grain frame (the stored centroid); the voxel centroid is kept in FitInfo.
+    const auto v = MostInteriorVoxel(box);
+    for (size_t a = 0; a < 3; ++a) {
+      q0[a] = static_cast<double>(v[a]);
+      rec.centroid[a] = box.origin[a] + static_cast<double>(box.offset[a] + v[a]) * s[a];
+    }
+    fit.info.origin_moved = true;
+  }
   const auto& R = rec.rotation;
   int multi = 0;
   const bool centre_outside = field.Sample(q0[0], q0[1], q0[2]) <= 0;

@@ -13,8 +13,16 @@
 /// Each ray marches from the centroid in steps of ≤ 0.5 voxel to the edge of the grain's box;
 /// every inside→outside change is a crossing; the last one is refined by bisection.
 ///
-/// Star-shape test and fallback. A ray with more than one crossing (or a centroid outside the
-/// grain) makes the grain non-star-shaped: star_shaped = 0, the number of such rays is kept,
+/// Ray origin. Rays start at the voxel centroid, unless it lies outside the grain (shell
+/// fragments, crescents, bent grains): then they start at the grain's most interior voxel, the
+/// maximum of its (chamfer, metric) distance map, found by MostInteriorVoxel. The ray origin is
+/// the origin of the grain frame and is stored as ShapeRecord::centroid (the schema's "origin of
+/// the grain frame"); the voxel centroid goes to FitInfo::voxel_centroid and the additive
+/// shapes.h5 column /grains/voxel_centroid, and FitInfo::origin_moved (/grains/origin_moved)
+/// flags such grains. The principal axes stay those of the voxel moments.
+///
+/// Star-shape test and fallback. A ray with more than one crossing makes the grain
+/// non-star-shaped: star_shaped = 0, the number of such rays is kept,
 /// and the outermost crossing is used (so the SH surface fills re-entrant pockets). The extra
 /// error this causes is measured as the relative difference between the SH volume and the voxel
 /// volume (`volume_vs_voxels`), which is stored for every grain and logged for non-star ones.
@@ -81,6 +89,13 @@ int BoxMargin(const FitOptions& options);
 /// Diagnostics of one fit beyond the ShapeRecord.
 struct FitInfo {
   int64_t voxel_count = 0;
+  /// Centroid of the grain's voxels (m, world). The origin of the grain frame (ShapeRecord::
+  /// centroid, where the rays start and r(θ,φ) is measured from) is this point, except when it
+  /// lies outside the grain (origin_moved).
+  std::array<double, 3> voxel_centroid{};
+  /// The centroid was outside the grain, so the frame origin is the voxel farthest from the
+  /// grain's boundary (maximum of its distance map) instead.
+  bool origin_moved = false;
   int multi_crossing_rays = 0;  ///< rays with > 1 crossing (0 for a star-shaped grain)
   double volume_vs_voxels = 0;  ///< (V_SH − V_voxels) / V_voxels
   int analysis_degree = 0;      ///< degree of the transform before truncation

@@ -150,6 +150,50 @@ TEST(FitGrain, DetectsNonStarShape) {
   EXPECT_GT(f.info.volume_vs_voxels, 0.005);
 }
 
+// A C-shaped grain (240° of a torus, major radius 13, tube radius 6 voxels): its centroid,
+// 13 sin(120°)/(2π/3) ≈ 5.4 voxels from the axis, lies in the gap, outside the tube (7..19).
+// Rays from it would miss the solid; they start at the most interior voxel instead, which
+// becomes the frame origin, and the grain is fitted as non-star-shaped.
+TEST(FitGrain, CentroidOutsideGrainUsesMostInteriorOrigin) {
+  const std::array<uint64_t, 3> shape{24, 50, 50};
+  std::vector<uint32_t> labels(shape[0] * shape[1] * shape[2], 0);
+  const double cx = 24.5, cy = 24.5, cz = 11.5;
+  for (uint64_t z = 0; z < shape[0]; ++z)
+    for (uint64_t y = 0; y < shape[1]; ++y)
+      for (uint64_t x = 0; x < shape[2]; ++x) {
+        const double dx = x - cx, dy = y - cy, dz = z - cz;
+        const double rho = std::hypot(dx, dy);
+        const double angle = std::atan2(dy, dx);  // the arc is |angle| ≤ 120°
+        const bool tube = (rho - 13) * (rho - 13) + dz * dz <= 36;
+        if (tube && std::abs(angle) <= 2 * std::numbers::pi / 3)
+          labels[(z * shape[1] + y) * shape[2] + x] = 4;
+      }
+  TransformCache cache;
+  FitOptions opt;
+  opt.degree = 8;
+  const GrainBox box = BoxOf(shape, labels, 4);
+  const GrainFit f = FitGrain(box, opt, cache);
+  EXPECT_TRUE(f.info.origin_moved);
+  EXPECT_FALSE(f.record.star_shaped);
+  // The voxel centroid is in the gap, on the +x side of the axis (the arc's middle is at +x).
+  EXPECT_GT(f.info.voxel_centroid[0] / kVoxel, cx + 3);
+  EXPECT_LT(f.info.voxel_centroid[0] / kVoxel, cx + 7);
+  // The frame origin is in the tube, on its centre line (distance map maximum), and a voxel
+  // of the grain.
+  const double ox = f.record.centroid[0] / kVoxel, oy = f.record.centroid[1] / kVoxel,
+               oz = f.record.centroid[2] / kVoxel;
+  EXPECT_NEAR(std::hypot(ox - cx, oy - cy), 13.0, 1.5);
+  EXPECT_NEAR(oz, cz, 1.0);
+  const auto vi = [](double v) { return static_cast<uint64_t>(std::lround(v)); };
+  EXPECT_EQ(labels[(vi(oz) * shape[1] + vi(oy)) * shape[2] + vi(ox)], 4u);
+  // Seen from the middle of the arc almost all of the C is star-shaped (a few rays graze the
+  // tube's inner side twice), so the fit is close to the voxels: 5 % bounds the outermost-
+  // crossing fallback's extra volume on those rays (measured −0.1 %).
+  EXPECT_LT(std::abs(f.info.volume_vs_voxels), 0.05);
+  EXPECT_TRUE(std::isfinite(f.record.sphericity));
+  EXPECT_GT(f.record.sphericity, 0.0);
+}
+
 TEST(FitGrain, RejectsBadGrains) {
   TransformCache cache;
   FitOptions opt;
