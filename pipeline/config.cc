@@ -18,7 +18,11 @@ namespace fs = std::filesystem;
 bool IsPerGrainStage(const std::string& stage) { return stage == "shape" || stage == "packing"; }
 
 GrainSet ParseGrainSet(const std::string& text, const std::string& what) {
-  std::set<uint32_t> ids;
+  // At most this many ids in one selection, counted before anything is stored, so that a few
+  // wide ranges cannot exhaust memory.
+  constexpr uint64_t kMaxIds = 10'000'000;
+  GrainSet ids;
+  uint64_t total = 0;
   auto bad = [&](const std::string& part) {
     return InvalidArgument(
         fmt::format("{}: '{}' in grain selection '{}' is not an id or a range "
@@ -31,6 +35,13 @@ GrainSet ParseGrainSet(const std::string& text, const std::string& what) {
     if (s.empty() || r.ec != std::errc() || r.ptr != s.data() + s.size()) throw bad(part);
     return v;
   };
+  auto count = [&](uint64_t n) {
+    total += n;
+    if (total > kMaxIds) {
+      throw InvalidArgument(fmt::format("{}: grain selection '{}' has more than {} ids", what,
+                                        text.substr(0, 80), kMaxIds));
+    }
+  };
   std::stringstream in(text);
   std::string part;
   while (std::getline(in, part, ',')) {
@@ -38,16 +49,21 @@ GrainSet ParseGrainSet(const std::string& text, const std::string& what) {
     if (part.empty()) continue;
     size_t dash = part.find('-');
     if (dash == std::string::npos) {
-      ids.insert(number(part, part));
+      count(1);
+      ids.push_back(number(part, part));
     } else {
       uint32_t a = number(std::string_view(part).substr(0, dash), part);
       uint32_t b = number(std::string_view(part).substr(dash + 1), part);
-      if (b < a || b - a > 10'000'000) throw bad(part);
-      for (uint32_t i = a; i <= b; ++i) ids.insert(i);
+      if (b < a) throw bad(part);
+      count(uint64_t{b} - a + 1);
+      // A 64-bit counter: a range ending at 4294967295 must not wrap around to 0.
+      for (uint64_t i = a; i <= b; ++i) ids.push_back(static_cast<uint32_t>(i));
     }
   }
   if (ids.empty()) throw InvalidArgument(fmt::format("{}: empty grain selection", what));
-  return GrainSet(ids.begin(), ids.end());
+  std::sort(ids.begin(), ids.end());
+  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+  return ids;
 }
 
 std::string FormatGrainSet(const GrainSet& grains) {
