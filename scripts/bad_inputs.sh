@@ -101,6 +101,7 @@ row 2 "packing: r_min > r_max" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 -
 row 2 "packing: grain smaller than one ball" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --ball-radius 1e-2 $P
 row 2 "packing: empty selection (unknown grain)" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --grains 99999 $P
 row 2 "packing: solid fraction that cannot be reached" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --solid-fraction 0.95 $P
+row 2 "packing: size distribution with a (mono-sized) lattice" o.h5 "$bin/ct2dem-packing" fx/shapes.h5 -o o.h5 --method hcp --radius-ratio 2 $P
 row 2 "dem: agglomerates file missing" o.h5 "$bin/ct2dem-dem" crush fx/none.h5 --scene "$scene" -o o.h5 --grain 1 $P
 row - "dem: wrong schema (shapes.h5 given)" o.h5 "$bin/ct2dem-dem" crush fx/shapes.h5 --scene "$scene" -o o.h5 --grain 1 $P
 row 2 "dem: unknown grain" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene "$scene" -o o.h5 --grain 99999 $P
