@@ -98,6 +98,83 @@ TEST(FitGrain, VoxelisedShGrainsMatchTruth) {
   }
 }
 
+// Exact area of an ellipsoid by Gauss–Legendre × trapezoid quadrature of its parametric form
+// (smooth periodic integrand, converged to ~1e-13 with 120 × 240 points).
+double EllipsoidArea(double a, double b, double c) {
+  std::vector<double> x, w;
+  sh::GaussLegendre(120, x, w);
+  double area = 0;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const double ct = x[i], st = std::sqrt(1 - ct * ct);
+    for (int j = 0; j < 240; ++j) {
+      const double p = 2 * std::numbers::pi * j / 240;
+      const double nx = b * c * st * std::cos(p), ny = a * c * st * std::sin(p), nz = a * b * ct;
+      area += w[i] * std::sqrt(nx * nx + ny * ny + nz * nz) * 2 * std::numbers::pi / 240;
+    }
+  }
+  return area;
+}
+
+// Anisotropic voxels (1, 1.5, 2) × 10 µm: a sphere and a rotated ellipsoid sampled by the
+// voxel-centre rule in metres must come out right in metres. The coarsest axis has 2e-5 m
+// voxels, so the voxelisation noise in r is ~0.1 of those (~2 µm) on radii of 150-300 µm,
+// ≲ 1 % of volume and area; the blur's curvature shift is corrected with an isotropic σ
+// (σ_vox times the geometric-mean voxel), which leaves a bias of order (σ_z² − σ²)/R ≈ 0.3 %.
+// Measured: volume −0.36 % / −0.33 %, area −0.18 % / −0.18 %, sphericity −0.0006 / −0.0004
+// (sphere / ellipsoid). Bounds: volume 1 %, area 1 %, sphericity 0.005 (the phantom
+// bounds are 1 % and 0.02).
+TEST(FitGrain, AnisotropicVoxelsGiveMetricDescriptors) {
+  const std::array<double, 3> voxel{1e-5, 1.5e-5, 2e-5};
+  struct Case {
+    std::array<double, 3> semi;  // m, along the ellipsoid's own axes
+    std::array<double, 9> rotation;
+  };
+  const Case cases[] = {{{2.4e-4, 2.4e-4, 2.4e-4}, {1, 0, 0, 0, 1, 0, 0, 0, 1}},
+                        {{3.0e-4, 2.2e-4, 1.6e-4}, Rotation({1.0, -0.4, 0.7}, 0.9)}};
+  for (const Case& cs : cases) {
+    const auto [a, b, c] = cs.semi;
+    const double ext = 1.25 * a;
+    std::array<int64_t, 3> n{};
+    for (size_t k = 0; k < 3; ++k) n[k] = static_cast<int64_t>(std::ceil(2 * ext / voxel[k])) + 1;
+    GrainBox box;
+    box.id = 3;
+    box.size = n;
+    box.voxel_size = voxel;
+    box.labels.assign(static_cast<size_t>(n[0] * n[1] * n[2]), 0);
+    const std::array<double, 3> centre{ext + 0.3 * voxel[0], ext - 0.2 * voxel[1],
+                                       ext + 0.1 * voxel[2]};
+    const auto& R = cs.rotation;  // world_from_ellipsoid, row-major
+    for (int64_t z = 0; z < n[2]; ++z)
+      for (int64_t y = 0; y < n[1]; ++y)
+        for (int64_t x = 0; x < n[0]; ++x) {
+          const double w[3] = {x * voxel[0] - centre[0], y * voxel[1] - centre[1],
+                               z * voxel[2] - centre[2]};
+          double q[3];
+          for (int k = 0; k < 3; ++k) q[k] = R[k] * w[0] + R[3 + k] * w[1] + R[6 + k] * w[2];
+          if (q[0] * q[0] / (a * a) + q[1] * q[1] / (b * b) + q[2] * q[2] / (c * c) <= 1)
+            box.labels[static_cast<size_t>((z * n[1] + y) * n[0] + x)] = 3;
+        }
+    TransformCache cache;
+    FitOptions opt;
+    opt.degree = 12;
+    const GrainFit f = FitGrain(box, opt, cache);
+    const double v = 4.0 / 3 * std::numbers::pi * a * b * c, area = EllipsoidArea(a, b, c);
+    const double sph = std::cbrt(36 * std::numbers::pi * v * v) / area;
+    SCOPED_TRACE(::testing::Message()
+                 << "semi-axes " << a << " " << b << " " << c << ": volume "
+                 << f.record.volume / v - 1 << ", area " << f.record.area / area - 1
+                 << ", sphericity " << f.record.sphericity - sph);
+    EXPECT_TRUE(f.record.star_shaped);
+    EXPECT_NEAR(f.record.volume / v, 1.0, 0.01);
+    EXPECT_NEAR(f.record.area / area, 1.0, 0.01);
+    EXPECT_NEAR(f.record.sphericity, sph, 0.005);
+    // Principal lengths in metres, longest first: 2a, 2b, 2c within two coarse voxels.
+    EXPECT_NEAR(f.record.principal_lengths[0], 2 * a, 2 * voxel[2]);
+    EXPECT_NEAR(f.record.principal_lengths[2], 2 * c, 2 * voxel[2]);
+    for (size_t k = 0; k < 3; ++k) EXPECT_NEAR(f.record.centroid[k], centre[k], 0.5 * voxel[k]);
+  }
+}
+
 // The rotation is right-handed, orthonormal, longest axis first; for a prolate ellipsoid along
 // world y the first axis is ±y.
 TEST(FitGrain, PrincipalFrameOfEllipsoid) {
