@@ -1,18 +1,27 @@
 #!/bin/sh
 # Oedometer benchmark: "a scene pays only for what it uses". Runs the same sample with the full
-# scene and with one feature removed at a time (bonds unbreakable, no gravity, reduced outputs),
-# and prints wall time and ball-steps per second for each. Not run by ctest.
+# scene and with one feature removed at a time, and prints for each the compression phase's CPU
+# seconds (all threads, from the run's own clock: the machine is shared, so wall time means
+# little), compression ball-steps per CPU second, and the ratio to the full scene. Settling is
+# the same in every variant (same deposition keys) and is reported apart. Not run by ctest.
 #
-#   bench/dem/oedometer_bench.sh BUILD/bin/ct2dem-dem out/oedometer/agglomerates.h5 [SCENE] [THREADS]
+#   bench/dem/oedometer_bench.sh BUILD/bin/ct2dem-dem agglomerates.h5 [SCENE] [THREADS] [GRAINS]
 #
-# SCENE defaults to samples/oedometer_scene.toml; every variant is made from it by replacing one
-# line (each key sits on its own line there). Results go to a temporary directory.
+# Variants (each from SCENE by replacing one line; every key sits on its own line there):
+#   full             the scene as given
+#   unbreakable      bond.unbreakable = true (no failure test in the bond pass)
+#   no_gravity       compression.gravity = 0 (no gravity term after deposition)
+#   box              sample.container = "box" (four planes instead of the cylinder wall)
+#   reduced_outputs  output rows every 0.05 strain, no stress rows, no gradings, plots or VTK
+# SCENE defaults to samples/oedometer_scene.toml; GRAINS (comma-separated ids) selects the
+# agglomerates (default: all). Results go to a temporary directory.
 set -eu
 bin=$1
 agg=$2
 here=$(cd "$(dirname "$0")/../.." && pwd)
 scene=${3:-$here/samples/oedometer_scene.toml}
 threads=${4:-2}
+grains=${5:-}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
@@ -22,25 +31,42 @@ variant() {  # name sed-expression
 variant full 's/^plots = .*/plots = true/'
 variant unbreakable 's/^unbreakable = .*/unbreakable = true/'
 variant no_gravity 's/^gravity = 9.81 .*/gravity = 0.0/'
-variant reduced_outputs 's/^strain_step = .*/strain_step = 0.05/; s/^plots = .*/plots = false/; s/^vtk = .*/vtk = false/; s/^grading_at = .*/grading_at = []/'
+variant box 's/^container = .*/container = "box"/'
+variant reduced_outputs 's/^strain_step = .*/strain_step = 0.05/; s/^stress_step = .*/stress_step = 0.0/; s/^plots = .*/plots = false/; s/^vtk = .*/vtk = false/; s/^grading_at = .*/grading_at = []/'
 
-printf '%-16s %10s %12s %8s %s\n' variant seconds ball_steps/s exit summary
-for v in full unbreakable no_gravity reduced_outputs; do
-  start=$(date +%s.%N)
+echo "uptime: $(uptime)"
+echo "threads: $threads"
+printf '| variant | exit | settle CPU s | compression CPU s | compression steps | ball-steps per CPU s | CPU per ball-step vs full |\n'
+printf '| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n'
+full_rate=
+for v in full unbreakable no_gravity box reduced_outputs; do
   set +e
-  "$bin" oedometer "$agg" --scene "$work/$v.toml" -o "$work/$v.h5" --threads "$threads" \
-    --progress none -q --json > "$work/$v.json" 2> "$work/$v.err"
+  if [ -n "$grains" ]; then
+    "$bin" oedometer "$agg" --scene "$work/$v.toml" -o "$work/$v.h5" --threads "$threads" \
+      --grains "$grains" --progress none -q --json > "$work/$v.json" 2> "$work/$v.err"
+  else
+    "$bin" oedometer "$agg" --scene "$work/$v.toml" -o "$work/$v.h5" --threads "$threads" \
+      --progress none -q --json > "$work/$v.json" 2> "$work/$v.err"
+  fi
   rc=$?
   set -e
-  end=$(date +%s.%N)
-  secs=$(echo "$end - $start" | bc)
-  rate=$(python3 -c "
-import json
+  line=$(python3 - "$work/$v.json" "$v" "$rc" "${full_rate:-0}" <<'EOF'
+import json, sys
+path, name, rc, full = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
 try:
-    s = json.load(open('$work/$v.json'))
-    print(f\"{s['ball_steps'] / $secs:.3g}\")
+    s = json.load(open(path))
 except Exception:
-    print('n/a')
-")
-  printf '%-16s %10.1f %12s %8s %s\n' "$v" "$secs" "$rate" "$rc" "$(head -c 200 "$work/$v.json")"
+    print(f"| {name} | {rc} | n/a | n/a | n/a | n/a | n/a | 0")
+    sys.exit()
+comp = s["run_cpu_s"] - s["settle_cpu_s"]
+steps = s["compression_steps"]
+rate = s["balls"] * steps / comp if comp > 0 else float("nan")
+ratio = f"{full / rate:.3f}" if full > 0 else "1"
+print(f"| {name} | {rc} | {s['settle_cpu_s']:.1f} | {comp:.1f} | {steps} | {rate:.3g} | {ratio} |"
+      f" {rate}")
+EOF
+)
+  rate=${line##* }
+  [ "$v" = full ] && full_rate=$rate
+  echo "${line% *}"
 done

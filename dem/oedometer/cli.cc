@@ -3,6 +3,8 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <set>
+#include <sstream>
 
 #include "core/error.h"
 #include "core/log.h"
@@ -70,6 +72,48 @@ SeriesTable MakeSeries(const std::vector<OutputRow>& rows) {
 }
 
 }  // namespace
+
+std::vector<Agglomerate> SelectGrains(const std::vector<Agglomerate>& library,
+                                      const std::string& list, const std::string& input) {
+  std::set<uint32_t> ids;
+  std::stringstream ss(list);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    size_t used = 0;
+    unsigned long v = 0;
+    try {
+      v = std::stoul(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (item.empty() || used != item.size() || v > UINT32_MAX) {
+      throw InvalidArgument(
+          fmt::format("oedometer: --grains {}: '{}' is not a grain id", list, item));
+    }
+    ids.insert(static_cast<uint32_t>(v));
+  }
+  if (ids.empty()) throw InvalidArgument(fmt::format("oedometer: --grains '{}': no ids", list));
+  std::vector<Agglomerate> out;
+  std::set<uint32_t> found;
+  for (const Agglomerate& a : library) {
+    const uint32_t grain = a.control_of != 0 ? a.control_of : a.id;
+    if (ids.count(grain)) {
+      out.push_back(a);
+      if (a.control_of == 0) found.insert(a.id);
+    }
+  }
+  // The pipeline driver passes the ids it asked the upstream stages for; the shape stage may have
+  // dropped some of them (bad or border grains), so a missing id is reported, not an error.
+  if (found.empty()) {
+    throw InvalidArgument(
+        fmt::format("oedometer: --grains {}: none of these grains is in {}", list, input));
+  }
+  if (found.size() < ids.size()) {
+    LogInfo("oedometer: --grains: {} of the {} ids are in {}; using those", found.size(),
+            ids.size(), input);
+  }
+  return out;
+}
 
 void WriteResults(const fs::path& path, const OedometerResult& r, const SceneOptions& options,
                   const CommonOptions& common, const fs::path& input) {
@@ -229,12 +273,15 @@ int RunOedometer(int argc, char** argv) {
   CLI::App app{"ct2dem-dem oedometer: one-dimensional compression of crushable agglomerates"};
   CommonOptions common;
   AddCommonOptions(app, common, "ct2dem-dem");
-  std::string input, scene_path, output;
+  std::string input, scene_path, output, grains;
   bool allow_supercritical = false;
   app.add_option("input", input, "agglomerates.h5")->required();
   app.add_option("--scene", scene_path,
                  "Scene file (TOML), see samples/oedometer_scene.toml; defaults when omitted");
   app.add_option("-o,--output", output, "Output results.h5")->required();
+  app.add_option("--grains", grains,
+                 "Comma-separated grain ids: use only these agglomerates of the input (and their "
+                 "controls); the scene's sample.pick then chooses among them");
   app.add_flag("--allow-supercritical", allow_supercritical,
                "Accept a time.step above the critical step");
   ParseCommandLine(app, argc, argv, common);
@@ -242,7 +289,8 @@ int RunOedometer(int argc, char** argv) {
   SceneOptions options = scene_path.empty() ? SceneOptions{} : ReadScene(scene_path);
   if (allow_supercritical) options.engine.allow_supercritical = true;
   options.Validate();
-  const std::vector<Agglomerate> library = ReadLibrary(input);
+  std::vector<Agglomerate> library = ReadLibrary(input);
+  if (!grains.empty()) library = SelectGrains(library, grains, input);
 
   Progress progress(common.progress_mode());
   progress.Start("oedometer", 0);

@@ -2,7 +2,7 @@
 /// @file The `oedometer` command of ct2dem-dem:
 ///
 ///   ct2dem-dem oedometer agglomerates.h5 --scene scene.toml -o results.h5 [--allow-supercritical]
-///                        [common flags]
+///                        [--grains 3,5,8] [common flags]
 ///
 /// Writes results.h5 (schema ct2dem/results: /series, /gradings, /sample, /snapshots, /fragments,
 /// /summary; see dem/oedometer/scene.h for the definitions) and, unless output.plots = false,
@@ -14,6 +14,8 @@
 /// input (including a time step forced above the critical one), 1 for a numerical failure.
 
 #include <filesystem>
+#include <string>
+#include <vector>
 
 #include "core/cli.h"
 #include "dem/oedometer/scene.h"
@@ -23,6 +25,13 @@ namespace ct2dem::oedometer {
 /// Runs the command; argv[0] is the subcommand name ("oedometer"). Returns the exit code; throws
 /// ct2dem errors (RunMain maps them).
 int RunOedometer(int argc, char** argv);
+
+/// The agglomerates of `library` whose grain id (or, for a control, `control_of`) is in the
+/// comma-separated `list` (what the pipeline driver passes as --grains). Throws InvalidArgument
+/// naming --grains for a malformed list or when no listed grain is in `input` (ids missing from
+/// it are logged: the shape stage may have dropped them).
+std::vector<Agglomerate> SelectGrains(const std::vector<Agglomerate>& library,
+                                      const std::string& list, const std::string& input);
 
 /// Writes a finished (or failed) run to `path` (atomically) with provenance.
 void WriteResults(const std::filesystem::path& path, const OedometerResult& result,

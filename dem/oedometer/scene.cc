@@ -3,7 +3,9 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <ctime>
 #include <memory>
 #include <numbers>
 #include <numeric>
@@ -28,6 +30,8 @@ struct RunFailure {
 
 struct Walls {
   size_t bottom = 0, top = 0, cylinder = 0;
+  bool box = false;              // four plane side walls instead of the cylinder
+  std::array<size_t, 4> side{};  // the side planes of the box (x+, x-, y+, y-)
 };
 
 std::unique_ptr<dem::Engine> BuildEngine(const SceneOptions& o, const Sample& s,
@@ -55,10 +59,24 @@ std::unique_ptr<dem::Engine> BuildEngine(const SceneOptions& o, const Sample& s,
   top.normal = {0, 0, -1};
   top.friction = wall_friction;
   walls.top = e->AddPlane(top);
+  const double radius = cylinder_radius > 0 ? cylinder_radius : s.cylinder_radius;
+  walls.box = o.box;
+  if (o.box) {
+    // The square box circumscribing the cylinder: every placed grain is inside it.
+    const Vec3 normals[4] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}};
+    for (int k = 0; k < 4; ++k) {
+      dem::PlaneWall side;
+      side.normal = normals[k];
+      side.point = -radius * normals[k];
+      side.friction = wall_friction;
+      walls.side[k] = e->AddPlane(side);
+    }
+    return e;
+  }
   dem::CylinderWall cyl;
   cyl.point = {0, 0, 0};
   cyl.axis = {0, 0, 1};
-  cyl.radius = cylinder_radius > 0 ? cylinder_radius : s.cylinder_radius;
+  cyl.radius = radius;
   cyl.friction = wall_friction;
   walls.cylinder = e->AddCylinder(cyl);
   return e;
@@ -129,7 +147,8 @@ class Scene {
     o_.Validate();
     res_.sample = AssembleSample(library, o_.sample, seed);
     const Sample& s = res_.sample;
-    area_ = kPi * s.cylinder_radius * s.cylinder_radius;
+    area_ = o_.box ? 4 * s.cylinder_radius * s.cylinder_radius
+                   : kPi * s.cylinder_radius * s.cylinder_radius;
     solid_surface_ = s.SurfaceVolume();
     solid_balls_ = s.BallVolume();
     phi_.resize(s.grains.size());
@@ -146,8 +165,12 @@ class Scene {
   }
 
   OedometerResult Run() {
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::clock_t c0 = std::clock();
     try {
       Settle();
+      settle_wall_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      settle_cpu_ = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
       Compress();
     } catch (const RunFailure& f) {
       res_.failed = true;
@@ -155,8 +178,16 @@ class Scene {
       res_.failure_exit = f.exit_code;
       LogError("{}", f.message);
     }
+    // Wall and CPU (all threads) seconds of settling and of compression, for the benchmarks.
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
     if (engine_) Finish();
     res_.summary = AnalyseCurve(res_.rows);
+    res_.summary["settle_wall_s"] = settle_wall_;
+    res_.summary["settle_cpu_s"] = settle_cpu_;
+    res_.summary["run_wall_s"] = wall;
+    res_.summary["run_cpu_s"] = cpu;
     res_.summary["settle_steps"] = res_.settle_steps;
     res_.summary["settle_unbalanced_ratio"] = settle_ratio_;
     res_.summary["balls"] = static_cast<int64_t>(res_.sample.radii.size());
@@ -164,6 +195,7 @@ class Scene {
     res_.summary["grains"] = static_cast<int64_t>(res_.sample.grains.size());
     res_.summary["time_step"] = res_.time_step;
     res_.summary["critical_time_step"] = res_.critical_time_step;
+    res_.summary["max_platen_speed"] = max_speed_;
     res_.summary["hardin_cutoff"] = res_.hardin_cutoff;
     res_.summary["failed"] = res_.failed;
     if (res_.failed) res_.summary["failure"] = res_.failure;
@@ -352,6 +384,8 @@ class Scene {
         Advance(o_.check_every);
         res_.settle_steps = engine_->step();
         const double ratio = UnbalancedRatio();
+        LogDebug("settling: step {}, unbalanced force ratio {:.3g}, top of the balls {:.4g} m",
+                 engine_->step(), ratio, TopOfBalls());
         if (ratio <= o_.equilibrium_ratio && KineticSettled()) {
           settle_ratio_ = ratio;
           break;
@@ -382,7 +416,9 @@ class Scene {
     double bottom_z = 0, radius = s.cylinder_radius;
     for (size_t i = 0; i < settled.size(); ++i) {
       bottom_z = std::min(bottom_z, settled[i].z - s.radii[i]);
-      radius = std::max(radius, std::hypot(settled[i].x, settled[i].y) + s.radii[i]);
+      radius = std::max(radius, (o_.box ? std::max(std::abs(settled[i].x), std::abs(settled[i].y))
+                                        : std::hypot(settled[i].x, settled[i].y)) +
+                                    s.radii[i]);
     }
     bottom_z -= 1e-12 + 1e-9 * s.cylinder_radius * (bottom_z < 0);
     radius *= radius > s.cylinder_radius ? 1 + 1e-9 : 1;
@@ -413,14 +449,13 @@ class Scene {
     Record(0);
     Keep(res_.rows.back().stress_top, res_.initial_grading);
 
-    double rate = o_.strain_rate;
-    if (rate <= 0) {
-      const double sigma_ref = std::max(o_.target_stress / 100, 1e3);
-      rate =
-          o_.inertial_number * std::sqrt(sigma_ref / (o_.density * o_.engine.density_scale)) / d50;
-    }
-    speed_ = rate * gap0_;
-    LogInfo("compressing at {:.4g} m/s (strain rate {:.4g} 1/s) to {:.4g} Pa", speed_, rate,
+    d50_ = d50;
+    speed_ = SpeedFor(0);
+    LogInfo("compressing at {:.4g} m/s (strain rate {:.4g} 1/s{}) to {:.4g} Pa", speed_,
+            speed_ / gap0_,
+            o_.strain_rate > 0 || !o_.rate_follows_stress
+                ? ""
+                : ", rising with the stress to keep the inertial number",
             o_.target_stress);
     if (o_.control == SceneOptions::Control::kStrain) {
       StrainControl();
@@ -454,54 +489,72 @@ class Scene {
     }
   }
 
+  // Platen speed (m/s) while the sample carries the vertical stress `stress`: the given strain
+  // rate, or (compression.strain_rate = 0) the rate that keeps the inertial number
+  // I = rate x D50 x sqrt(rho_scaled / sigma) at compression.inertial_number, with sigma the
+  // stress carried now (compression.rate_follows_stress) or fixed at sigma_ref = target/100. The
+  // stress used is at least sigma_ref, so the loose start is never driven faster than before.
+  double SpeedFor(double stress) const {
+    if (o_.strain_rate > 0) return o_.strain_rate * gap0_;
+    const double sigma_ref = std::max(o_.target_stress / 100, 1e3);
+    const double sigma = o_.rate_follows_stress ? std::max(stress, sigma_ref) : sigma_ref;
+    return o_.inertial_number * std::sqrt(sigma / (o_.density * o_.engine.density_scale)) / d50_ *
+           gap0_;
+  }
+
   void StrainControl() {
-    dem::PlaneWall& top = engine_->plane(walls_.top);
     bool approach = o_.approach_factor > 1;
-    top.velocity = {0, 0, -speed_ * (approach ? o_.approach_factor : 1.0)};
     const double dt = engine_->time_step();
-    const int64_t per_output =
-        std::max<int64_t>(1, static_cast<int64_t>(o_.output_strain * gap0_ / (speed_ * dt)));
-    const int64_t chunk = std::max<int64_t>(1, per_output / 10);
     int phase = 1;
-    int64_t since = 0;
+    double strain_at_row = 0, stress_at_row = 0;
     size_t next_grading = 0;
     std::vector<double> grading_at = o_.grading_at;
     std::sort(grading_at.begin(), grading_at.end());
+    double stress = 0, top_stress = 0;
+    auto record = [&](int ph) {
+      Record(ph);
+      strain_at_row = res_.rows.back().strain;
+      stress_at_row = std::min(res_.rows.back().stress_top, res_.rows.back().stress_bottom);
+    };
     for (;;) {
+      // The speed follows the stress (when asked); a chunk is a tenth of an output strain step at
+      // the current speed, so the stride in strain stays the same as the platen speeds up.
+      const double sv = std::max(0.0, 0.5 * (top_stress + BottomStress()));
+      const double speed = SpeedFor(sv) * (approach ? o_.approach_factor : 1.0);
+      engine_->plane(walls_.top).velocity = {0, 0, phase == 2 ? speed : -speed};
+      max_speed_ = std::max(max_speed_, speed);
+      const int64_t chunk =
+          std::max<int64_t>(1, static_cast<int64_t>(0.1 * o_.output_strain * gap0_ / (speed * dt)));
       Advance(chunk);
-      since += chunk;
       // The target counts when both platens carry it: a platen striking a lone grain reads a
       // high stress for an instant, the bottom platen only once the load crosses the sample.
-      const double top_stress = TopStress();
-      const double stress = std::min(top_stress, BottomStress());
-      if (approach && top_stress >= o_.approach_fraction * o_.target_stress) {
-        approach = false;
-        engine_->plane(walls_.top).velocity = {0, 0, -speed_};
-      }
+      top_stress = TopStress();
+      stress = std::min(top_stress, BottomStress());
+      if (approach && top_stress >= o_.approach_fraction * o_.target_stress) approach = false;
       if (phase == 1) {
         while (next_grading < grading_at.size() && stress >= grading_at[next_grading]) {
-          Record(1);
-          since = 0;
+          record(1);
           Keep(stress, LastGrading());
           ++next_grading;
         }
         if (stress >= o_.target_stress) {
-          Record(1);
-          since = 0;
+          record(1);
           if (!(o_.unload_to > 0)) break;
           phase = 2;
-          engine_->plane(walls_.top).velocity = {0, 0, speed_};
           continue;
         }
         CheckReachable(stress);
       } else if (top_stress <= o_.unload_to) {
-        Record(2);
+        record(2);
         break;
       }
-      if (since >= per_output) {
-        Record(phase);
-        since = 0;
-      }
+      const double strain = 1 - Gap() / gap0_;
+      const bool by_strain = std::abs(strain - strain_at_row) >= o_.output_strain;
+      // Rows also every output.stress_step decades of stress, so that the elastic part of the
+      // curve (little strain, two decades of stress) has enough points for the yield analysis.
+      const bool by_stress = o_.output_stress_step > 0 && stress > 0 && stress_at_row > 0 &&
+                             std::abs(std::log10(stress / stress_at_row)) >= o_.output_stress_step;
+      if (by_strain || by_stress) record(phase);
     }
   }
 
@@ -607,8 +660,15 @@ class Scene {
         area_;
     const double sv = 0.5 * (row.stress_top + row.stress_bottom);
     const double r_cyl = res_.sample.cylinder_radius;
-    row.stress_lateral =
-        engine_->cylinder_normal_force_sum(walls_.cylinder) / (2 * kPi * r_cyl * row.gap);
+    if (walls_.box) {
+      double sum = 0;
+      for (size_t k : walls_.side)
+        sum += std::abs(dem::Dot(engine_->plane_force(k), engine_->plane(k).normal));
+      row.stress_lateral = sum / (8 * r_cyl * row.gap);
+    } else {
+      row.stress_lateral =
+          engine_->cylinder_normal_force_sum(walls_.cylinder) / (2 * kPi * r_cyl * row.gap);
+    }
     row.k0 = sv > 0 ? row.stress_lateral / sv : 0;
     const double volume = area_ * row.gap;
     row.void_ratio_surface = volume > solid_surface_ ? VoidRatio(volume, solid_surface_) : 0;
@@ -728,12 +788,13 @@ class Scene {
   Walls walls_;
   double area_ = 0, solid_surface_ = 0, solid_balls_ = 0, d_min_ = 0;
   std::vector<double> phi_;
-  double gap0_ = 0, speed_ = 0, stored0_ = 0, settle_ratio_ = 0;
+  double gap0_ = 0, speed_ = 0, max_speed_ = 0, d50_ = 0, stored0_ = 0, settle_ratio_ = 0;
   std::vector<double> z_start_;
   std::vector<Vec3> last_x_;  // positions at the last output, kept in case the engine's go bad
   bool engine_state_bad_ = false;
   bool compressing_ = false;
   bool warned_surface_ = false;
+  double settle_wall_ = 0, settle_cpu_ = 0;
 };
 
 }  // namespace

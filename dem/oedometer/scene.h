@@ -59,6 +59,9 @@ struct SceneOptions {
   dem::EngineOptions engine;   ///< [time] and damping; gravity is set by `gravity` below
   double density = 2650;       ///< kg/m³ of the ball material [2650]
   AssemblyOptions sample;      ///< [sample]
+  /// sample.container = "box": four plane side walls (the square circumscribing the cylinder)
+  /// instead of the cylinder; stresses then use the square's area 4R² and perimeter 8R [false].
+  bool box = false;
 
   // [deposition]
   /// m/s², along −z, while settling [9.81]. A larger value settles faster (the grains are
@@ -73,9 +76,13 @@ struct SceneOptions {
   // [compression]
   enum class Control { kStrain, kServo };
   Control control = Control::kStrain;
-  double target_stress = 20e6;        ///< Pa, vertical stress to reach [20 MPa]
-  double strain_rate = 0;             ///< 1/s; 0 = from `inertial_number` [0]
-  double inertial_number = 1e-3;      ///< I = ε̇ D50 √(ρ/σ_ref), σ_ref = target/100 [1e-3]
+  double target_stress = 20e6;    ///< Pa, vertical stress to reach [20 MPa]
+  double strain_rate = 0;         ///< 1/s; 0 = from `inertial_number` [0]
+  double inertial_number = 1e-3;  ///< I = ε̇ D50 √(ρ/σ_ref), σ_ref = target/100 [1e-3]
+  /// With strain_rate = 0: the rate keeps I = `inertial_number` at the vertical stress the sample
+  /// carries now (at least σ_ref), so the platen speeds up as √σ; false: at σ_ref throughout.
+  /// Quasi-statics is judged at the stress that resists the platen [false].
+  bool rate_follows_stress = false;
   double unload_to = 0;               ///< Pa; > 0 unloads to this stress after the target [0]
   std::vector<double> stress_levels;  ///< Pa, servo mode: levels held in turn (last = target)
   double servo_tolerance = 0.01;      ///< relative stress error for a servo level to count [0.01]
@@ -88,7 +95,9 @@ struct SceneOptions {
   double max_strain = 0.95;  ///< strain at which the target counts as unreachable
 
   // [output]
-  double output_strain = 0.005;    ///< strain between output steps (strain control)
+  double output_strain = 0.005;  ///< strain between output steps (strain control)
+  /// Decades of stress between output steps as well (strain control); 0 = by strain only [0].
+  double output_stress_step = 0;
   std::vector<double> grading_at;  ///< Pa, stresses at which gradings are kept
   bool solid_from_surface = true;  ///< void_ratio from SH surfaces (else from balls)
   double hardin_cutoff = 0;        ///< m; 0 = HardinScaledCutoff(D50, 0.5 mm, ball size)

@@ -164,6 +164,8 @@ void SceneOptions::Validate() const {
   }
   check(output_strain > 0 && output_strain < 0.5, "output.strain_step", output_strain,
         "must be in (0, 0.5)");
+  check(output_stress_step >= 0 && output_stress_step < 2, "output.stress_step", output_stress_step,
+        "must be in [0, 2) (decades)");
   check(hardin_cutoff >= 0, "output.hardin_cutoff", hardin_cutoff, "must be >= 0 (m)");
   check(fractal_dimension < 3, "output.fractal_dimension", fractal_dimension, "must be < 3");
 }
@@ -175,6 +177,7 @@ Json SceneOptions::ToJson() const {
   j["engine"] = engine.ToJson();
   j["density"] = density;
   j["sample"] = sample.ToJson();
+  j["sample"]["container"] = box ? "box" : "cylinder";
   Json d = Json::MakeObject();
   d["gravity"] = gravity;
   d["friction"] = deposition_friction;
@@ -188,6 +191,7 @@ Json SceneOptions::ToJson() const {
   c["target_stress"] = target_stress;
   c["strain_rate"] = strain_rate;
   c["inertial_number"] = inertial_number;
+  c["rate_follows_stress"] = rate_follows_stress;
   c["unload_to"] = unload_to;
   c["stress_levels"] = Json(stress_levels);
   c["servo_tolerance"] = servo_tolerance;
@@ -199,6 +203,7 @@ Json SceneOptions::ToJson() const {
   j["compression"] = c;
   Json out = Json::MakeObject();
   out["strain_step"] = output_strain;
+  out["stress_step"] = output_stress_step;
   out["grading_at"] = Json(grading_at);
   out["void_ratio_solid"] = solid_from_surface ? "surface" : "balls";
   out["hardin_cutoff"] = hardin_cutoff;
@@ -298,6 +303,14 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Int("max_attempts", o.sample.max_attempts);
     r.Double("growth", o.sample.growth);
     r.Double("clearance", o.sample.clearance);
+    std::string container;
+    if (r.String("container", container)) {
+      if (container != "cylinder" && container != "box") {
+        Bad(fmt::format("{}: sample.container = \"{}\": expected cylinder or box", origin,
+                        container));
+      }
+      o.box = container == "box";
+    }
     r.Done();
   }
   {
@@ -326,6 +339,7 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Double("target_stress", o.target_stress);
     r.Double("strain_rate", o.strain_rate);
     r.Double("inertial_number", o.inertial_number);
+    r.Bool("rate_follows_stress", o.rate_follows_stress);
     r.Double("unload_to", o.unload_to);
     r.Doubles("stress_levels", o.stress_levels);
     r.Double("servo_tolerance", o.servo_tolerance);
@@ -339,6 +353,7 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
   {
     TableReader r(table("output"), "output.", origin);
     r.Double("strain_step", o.output_strain);
+    r.Double("stress_step", o.output_stress_step);
     r.Doubles("grading_at", o.grading_at);
     std::string solid;
     if (r.String("void_ratio_solid", solid)) {
