@@ -15,6 +15,7 @@
 #include "imaging/output.h"
 #include "imaging/reader.h"
 #include "imaging/segment.h"
+#include "imaging/slab.h"
 
 namespace ct2dem {
 namespace fs = std::filesystem;
@@ -104,7 +105,11 @@ int RunImaging(int argc, char** argv) {
   app.add_option("--dtype", read.dtype, "Raw input: uint8, uint16 or float32")
       ->capture_default_str();
   app.add_option("--endian", read.endian, "Raw input: little or big")->capture_default_str();
-  app.add_option("--denoise", seg.denoise, "gaussian, median (3x3x3) or none")
+  app.add_option("--denoise", seg.denoise,
+                 "gaussian, median (3x3x3), nlmeans (non-local means per slice) or none")
+      ->capture_default_str();
+  app.add_option("--nlm-h", seg.nlm_h,
+                 "nlmeans strength h in grey levels of the input (0 = the estimated noise sigma)")
       ->capture_default_str();
   app.add_option("--sigma", seg.sigma, "Gaussian sigma (voxels)")->capture_default_str();
   app.add_option("--threshold", threshold, "Grey threshold (default: Otsu on the 3-D histogram)");
@@ -130,8 +135,18 @@ int RunImaging(int argc, char** argv) {
   app.add_option("--min-voxels", seg.min_voxels, "Drop grains under this many voxels")
       ->capture_default_str();
   app.add_flag("--keep-gray", keep_gray, "Also write the filtered grey volume as /gray");
+  uint64_t halo = 48, slab_slices = 0;
   app.add_option("--memory-limit", memory_text,
-                 "Refuse to run when the estimated working memory exceeds this (e.g. 8G)");
+                 "Working memory (e.g. 8G); a volume needing more (input + 8 bytes per voxel) is "
+                 "processed in overlapping z-slabs");
+  app.add_option("--halo", halo,
+                 "Slab processing: slices read on each side of a slab's core; must exceed the "
+                 "longest grain (checked)")
+      ->capture_default_str();
+  app.add_option("--slab-slices", slab_slices,
+                 "Process in slabs of this many core slices whatever the memory (0 = from "
+                 "--memory-limit)")
+      ->capture_default_str();
   ParseCommandLine(app, argc, argv, common);
 
   if (!voxel_size.empty()) {
@@ -156,43 +171,59 @@ int RunImaging(int argc, char** argv) {
                                       out_path.parent_path().string()));
   }
 
-  imaging::InputVolume input;
-  {
-    Progress read_progress(common.progress_mode());
-    input = imaging::ReadVolume(read, &read_progress);
-  }
-  LogInfo("read {} x {} x {} voxels (z, y, x) of {} from {}", input.shape[0], input.shape[1],
-          input.shape[2], imaging::DtypeName(input.dtype), read.input);
-  if (memory_limit > 0) {
-    // Input + labels (4 B) + distance map or grey volume (4 B) per voxel.
-    const uint64_t need = input.bytes() + 8 * input.size();
+  // Slab processing when the in-memory pipeline would exceed --memory-limit (or when asked).
+  imaging::SlabOptions slab_options;
+  slab_options.memory_limit = memory_limit;
+  slab_options.halo = halo;
+  slab_options.core_slices = slab_slices;
+  bool use_slabs = slab_slices > 0;
+  if (memory_limit > 0 && !use_slabs) {
+    imaging::ReadOptions probe_options = read;
+    probe_options.probe = true;
+    const imaging::InputVolume probe = imaging::ReadVolume(probe_options);
+    const uint64_t elem = probe.dtype == imaging::Dtype::kUInt8    ? 1
+                          : probe.dtype == imaging::Dtype::kUInt16 ? 2
+                                                                   : 4;
+    const uint64_t need = imaging::InMemoryBytes(probe.shape, elem);
     if (need > memory_limit) {
-      throw InvalidArgument(fmt::format(
-          "imaging: the volume needs about {:.2f} GB of working memory, above --memory-limit {} "
-          "(slab processing is not implemented yet; crop with --roi)",
-          static_cast<double>(need) / (1 << 30), memory_text));
+      LogInfo("the volume needs about {:.2f} GB in memory, above --memory-limit {}: slabs",
+              static_cast<double>(need) / (1 << 30), memory_text);
+      use_slabs = true;
     }
   }
-  std::vector<InputRef> inputs;
-  for (const fs::path& f : input.files) inputs.push_back(DescribeInput(f));
 
   h5::File file = h5::File::Create(out_path);
-  imaging::GrayCallback gray_callback;
-  VolumeGeometry gray_geometry;
-  gray_geometry.shape = input.shape;
-  gray_geometry.voxel_size = seg.voxel_size;
-  for (int a = 0; a < 3; ++a) {
-    gray_geometry.origin[a] = static_cast<double>(input.offset[a]) * seg.voxel_size[a];
+  std::vector<InputRef> inputs;
+  imaging::SegmentResult result;
+  if (use_slabs) {
+    std::vector<fs::path> files;
+    result = imaging::SegmentInSlabs(read, seg, slab_options, file, keep_gray,
+                                     common.progress_mode(), &files);
+    for (const fs::path& f : files) inputs.push_back(DescribeInput(f));
+  } else {
+    imaging::InputVolume input;
+    {
+      Progress read_progress(common.progress_mode());
+      input = imaging::ReadVolume(read, &read_progress);
+    }
+    LogInfo("read {} x {} x {} voxels (z, y, x) of {} from {}", input.shape[0], input.shape[1],
+            input.shape[2], imaging::DtypeName(input.dtype), read.input);
+    for (const fs::path& f : input.files) inputs.push_back(DescribeInput(f));
+    imaging::GrayCallback gray_callback;
+    VolumeGeometry gray_geometry;
+    gray_geometry.shape = input.shape;
+    gray_geometry.voxel_size = seg.voxel_size;
+    for (int a = 0; a < 3; ++a) {
+      gray_geometry.origin[a] = static_cast<double>(input.offset[a]) * seg.voxel_size[a];
+    }
+    if (keep_gray) {
+      gray_callback = [&](const std::vector<float>& gray, float thr, bool bright) {
+        imaging::WriteGray(file, gray_geometry, gray, thr, bright);
+      };
+    }
+    result = imaging::Segment(std::move(input), seg, common.progress_mode(), gray_callback);
+    imaging::WriteLabels(file, result);
   }
-  if (keep_gray) {
-    gray_callback = [&](const std::vector<float>& gray, float thr, bool bright) {
-      imaging::WriteGray(file, gray_geometry, gray, thr, bright);
-    };
-  }
-  imaging::SegmentResult result =
-      imaging::Segment(std::move(input), seg, common.progress_mode(), gray_callback);
-
-  imaging::WriteLabels(file, result);
   Provenance provenance;
   provenance.schema = std::string(kLabelsSchema);
   provenance.version = kLabelsVersion;
@@ -201,6 +232,9 @@ int RunImaging(int argc, char** argv) {
   options["common"] = common.ToJson();
   options["roi"] = roi_text;
   options["keep_gray"] = keep_gray;
+  options["memory_limit"] = memory_text;
+  options["halo"] = halo;
+  options["slab_slices"] = slab_slices;
   provenance.options = options;
   provenance.inputs = inputs;
   provenance.fingerprint = common.fingerprint;
@@ -217,6 +251,9 @@ int RunImaging(int argc, char** argv) {
       "{}, solid fraction {:.3f}\n",
       result.grains.size(), result.dropped, seg.min_voxels, result.on_border, result.markers,
       result.threshold, result.binary_input ? " (binary input)" : "", result.solid_fraction);
+  if (result.slabs > 0) {
+    text += fmt::format("  in {} slabs with a halo of {} slices\n", result.slabs, result.halo);
+  }
   double total = 0;
   for (const imaging::PassTime& p : result.timings) {
     text += fmt::format("  {:<14} {:8.3f} s\n", p.name, p.seconds);

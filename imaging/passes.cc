@@ -255,8 +255,30 @@ int OtsuBin(std::span<const uint64_t> histogram) {
   return best_bin + (last_bin - best_bin) / 2;
 }
 
+double OtsuSeparability(std::span<const uint64_t> histogram, int t) {
+  double total = 0, sum = 0, sum2 = 0;
+  for (size_t i = 0; i < histogram.size(); ++i) {
+    const double h = static_cast<double>(histogram[i]), x = static_cast<double>(i);
+    total += h;
+    sum += x * h;
+    sum2 += x * x * h;
+  }
+  if (total <= 0 || t < 0) return 0;
+  const double mean = sum / total, var = sum2 / total - mean * mean;
+  if (!(var > 0)) return 0;
+  double w0 = 0, s0 = 0;
+  for (int i = 0; i <= t && i < static_cast<int>(histogram.size()); ++i) {
+    w0 += static_cast<double>(histogram[i]);
+    s0 += static_cast<double>(i) * static_cast<double>(histogram[i]);
+  }
+  const double w1 = total - w0;
+  if (w0 <= 0 || w1 <= 0) return 0;
+  const double m0 = s0 / w0, m1 = (sum - s0) / w1;
+  return (w0 / total) * (w1 / total) * (m0 - m1) * (m0 - m1) / var;
+}
+
 float OtsuThreshold(std::span<const float> values, const Grid& g,
-                    std::span<const uint8_t> valid_column, int bins) {
+                    std::span<const uint8_t> valid_column, int bins, double* separability) {
   const int64_t n = static_cast<int64_t>(values.size());
   const bool all = valid_column.empty();
   const uint64_t plane = g.nx() * g.ny();
@@ -289,6 +311,7 @@ float OtsuThreshold(std::span<const float> values, const Grid& g,
     for (int b = 0; b < bins; ++b) hist[b] += local[b];
   }
   const int t = OtsuBin(hist);
+  if (separability) *separability = OtsuSeparability(hist, t);
   return static_cast<float>(lo + (t + 1) * width);
 }
 

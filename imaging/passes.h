@@ -59,6 +59,23 @@ template <typename T>
 std::vector<float> MedianFilter3(std::span<const T> in, const Grid& grid,
                                  Progress* progress = nullptr);
 
+/// Non-local means per z-slice (OpenCV's cv::fastNlMeansDenoising, 7×7 patches, 21×21 search
+/// window; Buades, Coll & Morel, "A non-local algorithm for image denoising", CVPR 2005), into
+/// float. `h` is the filter strength in grey levels of the input; h <= 0 takes the noise level
+/// estimated by EstimateNoiseSigma(). 8-bit input is filtered as is (patch distance L2);
+/// 16-bit input as 16-bit with the L1 patch distance (OpenCV filters 16-bit only with L1);
+/// float input is scaled linearly from its [min, max] onto 0..65535, filtered as 16-bit and
+/// scaled back (so it is quantised to (max − min)/65535). Slices are independent, so the
+/// result does not depend on the thread count.
+template <typename T>
+std::vector<float> NonLocalMeans(std::span<const T> in, const Grid& grid, double h,
+                                 Progress* progress = nullptr);
+
+/// Robust noise standard deviation of a volume: 1.4826 · median |v(x+1) − v(x)| / √2 over
+/// x-neighbour pairs (pairs inside flat regions dominate the median, so edges barely bias it).
+template <typename T>
+double EstimateNoiseSigma(std::span<const T> in, const Grid& grid);
+
 /// Converts to float without filtering.
 template <typename T>
 std::vector<float> ToFloat(std::span<const T> in);
@@ -68,8 +85,22 @@ std::vector<float> ToFloat(std::span<const T> in);
 /// `bins` equal bins over [min, max]. Returns the grey value separating the classes (the upper
 /// edge of the last bin of the dark class). Throws InvalidArgument ("imaging: ...") when all
 /// valid voxels have the same value.
+/// When `separability` is given it receives OtsuSeparability() of the histogram.
 float OtsuThreshold(std::span<const float> values, const Grid& grid,
-                    std::span<const uint8_t> column_valid, int bins = 1024);
+                    std::span<const uint8_t> column_valid, int bins = 1024,
+                    double* separability = nullptr);
+
+/// Otsu's separability η = σ²_between / σ²_total of the split after bin `t` (0..1). A unimodal
+/// Gaussian histogram gives 2/π ≈ 0.64, a uniform one 0.75; two equal classes of contrast c
+/// under Gaussian noise σ give s²/(s² + 4) with s = c/σ (0.9 at s = 6).
+double OtsuSeparability(std::span<const uint64_t> histogram, int t);
+
+/// Below this separability the histogram is taken as not bimodal (no solid/pore boundary): it
+/// separates no better than a single Gaussian does (2/π ≈ 0.637); for two equal classes that
+/// is an effective SNR under ~ 2.7 after denoising (≥ 9 % of the voxels on the wrong side).
+/// Unequal classes lower η at the same contrast (the IDOX scan, 18 % binder, gives 0.67), so
+/// the bound sits just above the unimodal value rather than at a contrast target.
+inline constexpr double kMinSeparability = 0.65;
 
 /// Otsu's threshold index on a histogram: the last bin of the dark class, maximising the
 /// between-class variance; when empty bins follow the best split (equal variance), the middle

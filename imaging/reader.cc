@@ -159,7 +159,7 @@ void StoreSlice(InputVolume& v, const cv::Mat& m, const Box& box, uint64_t z_out
 }
 
 InputVolume ReadSlices(const std::vector<fs::path>& files, const Roi& roi, const std::string& kind,
-                       Progress* progress) {
+                       bool probe, Progress* progress) {
   InputVolume v;
   v.kind = kind;
   cv::Mat first = cv::imread(files.front().string(), cv::IMREAD_UNCHANGED);
@@ -174,6 +174,11 @@ InputVolume ReadSlices(const std::vector<fs::path>& files, const Roi& roi, const
   v.dtype = DtypeOfMat(first, files.front());
   v.shape = {box.extent[2], box.extent[1], box.extent[0]};
   v.offset = box.offset;
+  if (probe) {
+    v.files.assign(files.begin() + static_cast<std::ptrdiff_t>(box.offset[2]),
+                   files.begin() + static_cast<std::ptrdiff_t>(box.offset[2] + box.extent[2]));
+    return v;
+  }
   Allocate(v);
   if (progress) progress->Start("read slices", box.extent[2]);
   for (uint64_t z = 0; z < box.extent[2]; ++z) {
@@ -204,7 +209,8 @@ InputVolume ReadSlices(const std::vector<fs::path>& files, const Roi& roi, const
   return v;
 }
 
-InputVolume ReadSliceDirectory(const fs::path& dir, const Roi& roi, Progress* progress) {
+InputVolume ReadSliceDirectory(const fs::path& dir, const Roi& roi, bool probe,
+                               Progress* progress) {
   std::vector<fs::path> files;
   for (const auto& entry : fs::directory_iterator(dir)) {
     if (entry.is_regular_file() && IsImageExtension(entry.path())) files.push_back(entry.path());
@@ -233,10 +239,10 @@ InputVolume ReadSliceDirectory(const fs::path& dir, const Roi& roi, Progress* pr
     }
     previous = k;
   }
-  return ReadSlices(files, roi, "slices", progress);
+  return ReadSlices(files, roi, "slices", probe, progress);
 }
 
-InputVolume ReadMultipage(const fs::path& file, const Roi& roi, Progress* progress) {
+InputVolume ReadMultipage(const fs::path& file, const Roi& roi, bool probe, Progress* progress) {
   std::vector<cv::Mat> pages;
   bool ok = false;
   try {
@@ -256,6 +262,10 @@ InputVolume ReadMultipage(const fs::path& file, const Roi& roi, Progress* progre
   v.dtype = DtypeOfMat(pages[0], file);
   v.shape = {box.extent[2], box.extent[1], box.extent[0]};
   v.offset = box.offset;
+  if (probe) {
+    v.files = {file};
+    return v;
+  }
   Allocate(v);
   for (size_t k = 0; k < pages.size(); ++k) {
     if (pages[k].rows != pages[0].rows || pages[k].cols != pages[0].cols ||
@@ -307,6 +317,10 @@ InputVolume ReadRaw(const ReadOptions& o, Progress* progress) {
   const Box box = RoiBox(o.roi, o.shape);
   v.shape = {box.extent[2], box.extent[1], box.extent[0]};
   v.offset = box.offset;
+  if (o.probe) {
+    v.files = {file};
+    return v;
+  }
   Allocate(v);
   std::ifstream in(file, std::ios::binary);
   if (!in) throw IoError(fmt::format("imaging: {}: cannot open", file.string()));
@@ -336,7 +350,7 @@ InputVolume ReadRaw(const ReadOptions& o, Progress* progress) {
   return v;
 }
 
-InputVolume ReadHdf5(const fs::path& file, const std::string& dataset, const Roi& roi) {
+InputVolume ReadHdf5(const fs::path& file, const std::string& dataset, const Roi& roi, bool probe) {
   h5::File f = h5::File::Open(file);
   h5::Dataset ds = f.OpenDataset(dataset);
   const h5::Dims d = ds.dims();
@@ -365,6 +379,10 @@ InputVolume ReadHdf5(const fs::path& file, const std::string& dataset, const Roi
   const Box box = RoiBox(roi, {d[0], d[1], d[2]});
   v.shape = {box.extent[2], box.extent[1], box.extent[0]};
   v.offset = box.offset;
+  if (probe) {
+    v.files = {file};
+    return v;
+  }
   Allocate(v);
   const h5::Dims offset{box.offset[2], box.offset[1], box.offset[0]};
   const h5::Dims count{v.shape[0], v.shape[1], v.shape[2]};
@@ -458,7 +476,7 @@ InputVolume ReadVolume(const ReadOptions& o, Progress* progress) {
     if (!fs::is_regular_file(file)) {
       throw InvalidArgument(fmt::format("imaging: input {}: no such file", file.string()));
     }
-    return ReadHdf5(file, dataset, o.roi);
+    return ReadHdf5(file, dataset, o.roi, o.probe);
   }
   const fs::path path = o.input;
   if (!fs::exists(path)) {
@@ -474,7 +492,7 @@ InputVolume ReadVolume(const ReadOptions& o, Progress* progress) {
     }
     return ReadRaw(o, progress);
   }
-  if (fs::is_directory(path)) return ReadSliceDirectory(path, o.roi, progress);
+  if (fs::is_directory(path)) return ReadSliceDirectory(path, o.roi, o.probe, progress);
   const std::string ext = Lower(path.extension().string());
   if (ext == ".h5" || ext == ".hdf5") {
     throw InvalidArgument(fmt::format(
@@ -484,8 +502,8 @@ InputVolume ReadVolume(const ReadOptions& o, Progress* progress) {
     throw InvalidArgument(
         fmt::format("imaging: raw input {} needs --shape z,y,x and --dtype", o.input));
   }
-  if (ext == ".tif" || ext == ".tiff") return ReadMultipage(path, o.roi, progress);
-  if (ext == ".png") return ReadSlices({path}, o.roi, "image", progress);
+  if (ext == ".tif" || ext == ".tiff") return ReadMultipage(path, o.roi, o.probe, progress);
+  if (ext == ".png") return ReadSlices({path}, o.roi, "image", o.probe, progress);
   throw InvalidArgument(fmt::format(
       "imaging: input {}: unknown format (expected a slice directory, .tif/.tiff/.png, .h5:/path, "
       "or raw with --shape)",

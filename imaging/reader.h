@@ -40,6 +40,7 @@ struct ReadOptions {
   std::string dtype = "uint8";      ///< raw only: uint8|uint16|float32
   std::string endian = "little";    ///< raw only: little|big
   Roi roi;                          ///< crop applied while reading
+  bool probe = false;  ///< only shape, offset, dtype, kind and files; no voxel data (slab plans)
 };
 
 /// A volume as read, in its own type; exactly one of u8/u16/f32 is filled (z, y, x).

@@ -10,38 +10,13 @@
 
 #include "core/error.h"
 #include "core/log.h"
+#include "imaging/internal/steps.h"
 
 namespace ct2dem::imaging {
 namespace {
 
-class PassTimer {
- public:
-  PassTimer(std::vector<PassTime>& out, std::string name)
-      : out_(out), name_(std::move(name)), start_(std::chrono::steady_clock::now()) {}
-  ~PassTimer() {
-    const double s =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    out_.push_back({name_, s});
-  }
-
- private:
-  std::vector<PassTime>& out_;
-  std::string name_;
-  std::chrono::steady_clock::time_point start_;
-};
-
-template <typename F>
-decltype(auto) Visit(const InputVolume& v, F&& f) {
-  switch (v.dtype) {
-    case Dtype::kUInt8:
-      return f(std::span<const uint8_t>(v.u8));
-    case Dtype::kUInt16:
-      return f(std::span<const uint16_t>(v.u16));
-    case Dtype::kFloat32:
-      break;
-  }
-  return f(std::span<const float>(v.f32));
-}
+using internal::PassTimer;
+using internal::Visit;
 
 std::vector<double> ParseDoubles(const std::string& text, const std::string& option) {
   std::vector<double> out;
@@ -60,18 +35,6 @@ std::vector<double> ParseDoubles(const std::string& text, const std::string& opt
   return out;
 }
 
-// 2-D column mask [ny][nx] of the field of view (empty when there is none).
-std::vector<uint8_t> ColumnMask(const Grid& g, const FieldOfView& fov) {
-  if (!fov.active()) return {};
-  std::vector<uint8_t> m(g.nx() * g.ny());
-  for (uint64_t y = 0; y < g.ny(); ++y) {
-    for (uint64_t x = 0; x < g.nx(); ++x) {
-      m[y * g.nx() + x] = fov.Inside(static_cast<double>(x), static_cast<double>(y)) ? 1 : 0;
-    }
-  }
-  return m;
-}
-
 }  // namespace
 
 void SegmentOptions::Validate() const {
@@ -81,11 +44,13 @@ void SegmentOptions::Validate() const {
           fmt::format("imaging: --voxel-size {}: must be finite and > 0 (metres)", v));
     }
   }
-  if (denoise != "gaussian" && denoise != "median" && denoise != "none") {
+  if (denoise != "gaussian" && denoise != "median" && denoise != "nlmeans" && denoise != "none") {
     throw InvalidArgument(fmt::format(
-        "imaging: --denoise '{}': expected gaussian, median or none (nlmeans needs OpenCV's photo "
-        "module, which this build does not use)",
-        denoise));
+        "imaging: --denoise '{}': expected gaussian, median, nlmeans or none", denoise));
+  }
+  if (!(std::isfinite(nlm_h) && nlm_h >= 0)) {
+    throw InvalidArgument(
+        fmt::format("imaging: --nlm-h {}: must be >= 0 (grey levels; 0 = from the noise)", nlm_h));
   }
   if (!(std::isfinite(sigma) && sigma >= 0 && sigma <= 20)) {
     throw InvalidArgument(fmt::format("imaging: --sigma {}: must be in [0, 20] voxels", sigma));
@@ -125,6 +90,7 @@ Json SegmentOptions::ToJson() const {
   j["voxel_size"] = std::vector<double>(voxel_size.begin(), voxel_size.end());
   j["denoise"] = denoise;
   j["sigma"] = sigma;
+  j["nlm_h"] = nlm_h;
   j["threshold"] = threshold ? Json(*threshold) : Json("otsu");
   j["solid"] = solid;
   j["fill_holes"] = fill_holes;
@@ -144,6 +110,7 @@ Json SegmentResult::Summary() const {
   j["binary_input"] = binary_input;
   j["threshold"] = static_cast<double>(threshold);
   j["solid_is_bright"] = solid_is_bright;
+  j["otsu_separability"] = separability;
   j["solid_fraction"] = solid_fraction;
   if (fov.active()) {
     j["fov"] = std::vector<double>{fov.cx, fov.cy, fov.r};
@@ -158,6 +125,8 @@ Json SegmentResult::Summary() const {
   j["dropped_small"] = dropped;
   j["grains"] = static_cast<uint64_t>(grains.size());
   j["on_border"] = on_border;
+  j["slabs"] = slabs;
+  j["halo"] = halo;
   Json t = Json::MakeObject();
   double total = 0;
   for (const PassTime& p : timings) {
@@ -197,6 +166,14 @@ FieldOfView DetectFieldOfView(const InputVolume& input) {
       }
     }
   });
+  return internal::FitFieldOfView(hi, lo, nx, ny);
+}
+
+namespace internal {
+
+FieldOfView FitFieldOfView(const std::vector<float>& hi, const std::vector<float>& lo, uint64_t nx,
+                           uint64_t ny) {
+  if (nx < 16 || ny < 16) return {};
   std::vector<float> sorted = hi;
   std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
   const float median = sorted[sorted.size() / 2];
@@ -298,6 +275,96 @@ FieldOfView DetectFieldOfView(const InputVolume& input) {
   return fov;
 }
 
+std::vector<uint8_t> ColumnMask(const Grid& g, const FieldOfView& fov) {
+  if (!fov.active()) return {};
+  std::vector<uint8_t> m(g.nx() * g.ny());
+  for (uint64_t y = 0; y < g.ny(); ++y) {
+    for (uint64_t x = 0; x < g.nx(); ++x) {
+      m[y * g.nx() + x] = fov.Inside(static_cast<double>(x), static_cast<double>(y)) ? 1 : 0;
+    }
+  }
+  return m;
+}
+
+FieldOfView ParseFieldOfView(const std::string& fov, const std::array<uint64_t, 3>& offset) {
+  if (fov == "auto" || fov == "none") return {};
+  const std::vector<double> v = ParseDoubles(fov, "--fov");
+  return {v[0] - static_cast<double>(offset[0]), v[1] - static_cast<double>(offset[1]), v[2]};
+}
+
+void CheckSeparability(double separability, float threshold) {
+  if (separability < kMinSeparability) {
+    throw NumericalError(fmt::format(
+        "imaging: the grey histogram is not bimodal (Otsu separability {:.3f} < {}; threshold "
+        "{}): no clear solid/pore contrast after denoising (signal-to-noise too low, or no "
+        "grains): denoise more (--sigma, --denoise nlmeans) or give --threshold",
+        separability, kMinSeparability, threshold));
+  }
+}
+
+uint64_t DenoiseReachZ(const SegmentOptions& o) {
+  if (o.denoise == "median") return 1;
+  if (o.denoise == "gaussian" && o.sigma > 0) {
+    // GaussianFilter's radius on z: ceil(3 sigma_z), at least 1.
+    const double min_spacing = std::min({o.voxel_size[0], o.voxel_size[1], o.voxel_size[2]});
+    const double sigma_z = o.sigma * min_spacing / o.voxel_size[2];
+    return static_cast<uint64_t>(std::max(1.0, std::ceil(3.0 * sigma_z)));
+  }
+  return 0;  // none, and nlmeans (per slice)
+}
+
+std::vector<float> Denoise(const InputVolume& input, const Grid& grid, const SegmentOptions& o,
+                           Progress* progress) {
+  return Visit(input, [&](auto data) {
+    if (o.denoise == "gaussian") return GaussianFilter(data, grid, o.sigma, progress);
+    if (o.denoise == "median") return MedianFilter3(data, grid, progress);
+    if (o.denoise == "nlmeans") return NonLocalMeans(data, grid, o.nlm_h, progress);
+    return ToFloat(data);
+  });
+}
+
+void SegmentSolid(std::vector<uint32_t>& labels, const Grid& grid, const SegmentOptions& o,
+                  SegmentResult& result, Progress* progress) {
+  const double min_spacing = std::min({o.voxel_size[0], o.voxel_size[1], o.voxel_size[2]});
+  if (o.fill_holes) {
+    PassTimer t(result.timings, "fill_holes");
+    const uint64_t filled = FillHoles(labels, grid, o.connectivity, progress);
+    result.holes_filled += filled;
+    LogDebug("filled {} voxels of enclosed pores", filled);
+  }
+  if (o.min_speck > 1) {
+    PassTimer t(result.timings, "remove_specks");
+    const uint64_t removed = RemoveSpecks(labels, grid, o.min_speck, o.connectivity, progress);
+    result.specks_removed += removed;
+    LogDebug("removed {} specks under {} voxels", removed, o.min_speck);
+  }
+  {
+    std::vector<float> distance;
+    {
+      PassTimer t(result.timings, "distance_map");
+      Grid scaled = grid;
+      for (double& s : scaled.spacing) s /= min_spacing;  // distances in voxels
+      distance = DistanceTransform(labels, scaled, progress);
+    }
+    PassTimer t(result.timings, "watershed");
+    const WatershedStats ws =
+        o.watershed == "flood"
+            ? Watershed(labels, distance, grid, o.h, o.connectivity, progress)
+            : WatershedAscent(labels, distance, grid, o.h, o.connectivity, progress);
+    result.maxima += ws.maxima;
+    result.markers += ws.markers;
+    LogDebug("{} distance maxima, {} h-maxima markers (h = {} voxels)", ws.maxima, ws.markers, o.h);
+  }
+  if (o.merge_ratio > 0) {
+    PassTimer t(result.timings, "merge");
+    const uint64_t merged = MergeOverSegmented(labels, grid, o.merge_ratio);
+    result.merged += merged;
+    LogDebug("merged {} over-segmented pairs", merged);
+  }
+}
+
+}  // namespace internal
+
 SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode mode,
                       const GrayCallback& gray_callback) {
   o.Validate();
@@ -306,7 +373,6 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
   Grid grid;
   grid.shape = input.shape;
   grid.spacing = o.voxel_size;
-  const double min_spacing = std::min({o.voxel_size[0], o.voxel_size[1], o.voxel_size[2]});
   VolumeGeometry& geometry = result.geometry;
   geometry.shape = input.shape;
   geometry.voxel_size = o.voxel_size;
@@ -322,12 +388,10 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
       LogInfo("field of view: circle centre ({:.1f}, {:.1f}) px, radius {:.1f} px", result.fov.cx,
               result.fov.cy, result.fov.r);
     }
-  } else if (o.fov != "none") {
-    const std::vector<double> v = ParseDoubles(o.fov, "--fov");
-    result.fov = {v[0] - static_cast<double>(input.offset[0]),
-                  v[1] - static_cast<double>(input.offset[1]), v[2]};
+  } else {
+    result.fov = internal::ParseFieldOfView(o.fov, input.offset);
   }
-  const std::vector<uint8_t> column_mask = ColumnMask(grid, result.fov);
+  const std::vector<uint8_t> column_mask = internal::ColumnMask(grid, result.fov);
   auto inside = [&](uint64_t i) {
     return column_mask.empty() || column_mask[i % (grid.nx() * grid.ny())] != 0;
   };
@@ -357,17 +421,15 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
     std::vector<float> grey;
     {
       PassTimer t(result.timings, "denoise");
-      grey = Visit(input, [&](auto data) {
-        if (o.denoise == "gaussian") return GaussianFilter(data, grid, o.sigma, &progress);
-        if (o.denoise == "median") return MedianFilter3(data, grid, &progress);
-        return ToFloat(data);
-      });
+      grey = internal::Denoise(input, grid, o, &progress);
       input = InputVolume();
     }
     {
       PassTimer t(result.timings, "threshold");
-      result.threshold =
-          o.threshold ? static_cast<float>(*o.threshold) : OtsuThreshold(grey, grid, column_mask);
+      result.threshold = o.threshold
+                             ? static_cast<float>(*o.threshold)
+                             : OtsuThreshold(grey, grid, column_mask, 1024, &result.separability);
+      if (!o.threshold) internal::CheckSeparability(result.separability, result.threshold);
       LogInfo("threshold {} ({})", result.threshold, o.threshold ? "given" : "Otsu");
       if (gray_callback) gray_callback(grey, result.threshold, result.solid_is_bright);
       const float thr = result.threshold;
@@ -403,38 +465,12 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
   }
   LogInfo("solid fraction {:.3f}", result.solid_fraction);
 
-  if (o.fill_holes) {
-    PassTimer t(result.timings, "fill_holes");
-    result.holes_filled = FillHoles(labels, grid, o.connectivity, &progress);
-    LogInfo("filled {} voxels of enclosed pores", result.holes_filled);
-  }
-  if (o.min_speck > 1) {
-    PassTimer t(result.timings, "remove_specks");
-    result.specks_removed = RemoveSpecks(labels, grid, o.min_speck, o.connectivity, &progress);
-    LogInfo("removed {} specks under {} voxels", result.specks_removed, o.min_speck);
-  }
-  {
-    std::vector<float> distance;
-    {
-      PassTimer t(result.timings, "distance_map");
-      Grid scaled = grid;
-      for (double& s : scaled.spacing) s /= min_spacing;  // distances in voxels
-      distance = DistanceTransform(labels, scaled, &progress);
-    }
-    PassTimer t(result.timings, "watershed");
-    const WatershedStats ws =
-        o.watershed == "flood"
-            ? Watershed(labels, distance, grid, o.h, o.connectivity, &progress)
-            : WatershedAscent(labels, distance, grid, o.h, o.connectivity, &progress);
-    result.maxima = ws.maxima;
-    result.markers = ws.markers;
-    LogInfo("{} distance maxima, {} h-maxima markers (h = {} voxels)", ws.maxima, ws.markers, o.h);
-  }
-  if (o.merge_ratio > 0) {
-    PassTimer t(result.timings, "merge");
-    result.merged = MergeOverSegmented(labels, grid, o.merge_ratio);
-    LogInfo("merged {} over-segmented pairs", result.merged);
-  }
+  internal::SegmentSolid(labels, grid, o, result, &progress);
+  LogInfo("filled {} voxels of enclosed pores, removed {} specks under {} voxels",
+          result.holes_filled, result.specks_removed, o.min_speck);
+  LogInfo("{} distance maxima, {} h-maxima markers (h = {} voxels)", result.maxima, result.markers,
+          o.h);
+  if (o.merge_ratio > 0) LogInfo("merged {} over-segmented pairs", result.merged);
   uint32_t count = 0;
   {
     PassTimer t(result.timings, "relabel");

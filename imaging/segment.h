@@ -22,8 +22,9 @@ namespace ct2dem::imaging {
 /// Options of the segmentation passes; defaults work on real sand scans.
 struct SegmentOptions {
   std::array<double, 3> voxel_size{1.0, 1.0, 1.0};  ///< metres (x, y, z), > 0
-  std::string denoise = "gaussian";                 ///< gaussian | median (3×3×3) | none
+  std::string denoise = "gaussian";  ///< gaussian | median (3×3×3) | nlmeans (per slice) | none
   double sigma = 1.0;                ///< Gaussian sigma, in voxels (of the smallest voxel size)
+  double nlm_h = 0;  ///< nlmeans filter strength h, grey levels of the input; 0 = from the noise
   std::optional<double> threshold;   ///< grey value of the solid/pore boundary; unset = Otsu
   std::string solid = "bright";      ///< bright | dark: which side of the threshold is solid
   bool fill_holes = true;            ///< fill pores enclosed in the solid (3-D)
@@ -54,17 +55,22 @@ struct SegmentResult {
   std::vector<GrainRecord> grains;  ///< one per label, id = label
   bool binary_input = false;        ///< input was {0,1} or {0,255}: threshold skipped
   float threshold = 0;              ///< grey threshold used
+  double separability = 0;          ///< Otsu's η of the grey histogram (0 when not Otsu)
   bool solid_is_bright = true;
   FieldOfView fov;              ///< in voxels of the cropped volume (r = 0: none)
   double solid_fraction = 0;    ///< after threshold, of the voxels inside the FOV
   uint64_t holes_filled = 0;    ///< voxels
   uint64_t specks_removed = 0;  ///< components
-  uint64_t maxima = 0;          ///< regional maxima of the distance map
-  uint64_t markers = 0;         ///< h-maxima markers = grains found by the watershed
-  uint64_t merged = 0;          ///< merges of over-segmented pairs
-  uint64_t dropped = 0;         ///< grains under --min-voxels
-  uint64_t on_border = 0;       ///< grains touching the volume or FOV border
-  std::vector<PassTime> timings;
+  /// Counts of the passes; in slab processing summed over slabs (halos counted in each slab
+  /// that reads them), except `markers` = grains after stitching, before --min-voxels.
+  uint64_t maxima = 0;            ///< regional maxima of the distance map
+  uint64_t markers = 0;           ///< h-maxima markers = grains found by the watershed
+  uint64_t merged = 0;            ///< merges of over-segmented pairs
+  uint64_t dropped = 0;           ///< grains under --min-voxels
+  uint64_t on_border = 0;         ///< grains touching the volume or FOV border
+  uint64_t slabs = 0;             ///< slab processing: number of slabs (0 = in memory)
+  uint64_t halo = 0;              ///< slab processing: halo slices
+  std::vector<PassTime> timings;  ///< slab processing: summed over slabs
 
   /// The summary (counts, threshold, timings) as JSON.
   Json Summary() const;

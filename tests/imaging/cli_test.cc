@@ -274,9 +274,11 @@ TEST_F(BadInput, VoxelSizeRoiAndOptions) {
   Expect({good, "--roi", "30,0,0,10,5,5"}, "--roi 30,0,0,10,5,5");
   Expect({good, "--roi", "1,2,3"}, "--roi");
   Expect({good, "--connectivity", "8"}, "--connectivity 8");
-  Expect({good, "--denoise", "nlmeans"}, "--denoise 'nlmeans'");
+  Expect({good, "--denoise", "bilateral"}, "--denoise 'bilateral'");
+  Expect({good, "--denoise", "nlmeans", "--nlm-h", "-1"}, "--nlm-h -1");
   Expect({good, "--fov", "1,2"}, "--fov");
-  Expect({good, "--memory-limit", "100K"}, "--memory-limit 100K");
+  // 100K is below the in-memory need (155 kB): slabs, which do not fit either.
+  Expect({good, "--memory-limit", "100K"}, "--memory-limit of 102400 bytes");
   Expect({good, "--memory-limit", "lots"}, "--memory-limit 'lots'");
 }
 
