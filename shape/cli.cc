@@ -401,6 +401,8 @@ int RunShape(int argc, char** argv) {
     }
   }
 
+  // Never a NaN in an output (each grain was checked when fitted; this guards the writer).
+  for (const ShapeRecord& r : records) RequireFinite(r);
   // Side files first: if one fails, shapes.h5 is not committed.
   if (!o.vtp.empty()) {
     std::vector<std::array<double, 3>> vertices;

@@ -264,6 +264,42 @@ double Seconds() {
 
 }  // namespace
 
+void RequireFinite(const ShapeRecord& r) {
+  auto check = [&](double v, std::string_view field) {
+    if (!std::isfinite(v)) {
+      throw NumericalError(
+          fmt::format("shape: grain {}: {} is {}; refusing to write a non-finite value into "
+                      "shapes.h5 (degree {})",
+                      r.id, field, v, r.degree));
+    }
+  };
+  for (size_t a = 0; a < 3; ++a) check(r.centroid[a], fmt::format("centroid[{}]", a));
+  for (size_t a = 0; a < 9; ++a) check(r.rotation[a], fmt::format("rotation[{}]", a));
+  check(r.fit_rms, "fit_rms");
+  check(r.volume, "volume");
+  check(r.area, "area");
+  check(r.equivalent_diameter, "equivalent_diameter");
+  for (size_t a = 0; a < 3; ++a) {
+    check(r.principal_lengths[a], fmt::format("principal_lengths[{}]", a));
+  }
+  check(r.sphericity, "sphericity");
+  check(r.elongation, "elongation");
+  check(r.flatness, "flatness");
+  check(r.convexity, "convexity");
+  check(r.roundness, "roundness");
+  for (size_t k = 0; k < r.coefficients.size(); ++k) {
+    if (!std::isfinite(r.coefficients[k]))
+      check(r.coefficients[k], fmt::format("coefficient {}", k));
+  }
+  for (size_t k = 0; k < r.mesh.vertices.size(); ++k) {
+    for (size_t a = 0; a < 3; ++a) {
+      if (!std::isfinite(r.mesh.vertices[k][a])) {
+        check(r.mesh.vertices[k][a], fmt::format("mesh vertex {}[{}]", k, a));
+      }
+    }
+  }
+}
+
 void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& transforms,
                   FitInfo* timing) {
   double t0 = Seconds();
@@ -314,6 +350,7 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
   rec.convexity = ShMeshConvexity(rec.mesh, options.mesh_level,
                                   std::min(options.hull_level, options.mesh_level));
   if (timing) timing->t_hull = Seconds() - t0;
+  RequireFinite(rec);
 }
 
 GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache& transforms) {

@@ -127,6 +127,13 @@ class TransformCache {
 /// before fitting. A no-op without glibc.
 void KeepFreedMemoryForReuse();
 
+/// Throws NumericalError "shape: grain <id>: <field> is <value> …" when any number of the
+/// record (centroid, rotation, fit_rms, volume, area, equivalent_diameter, principal_lengths,
+/// the descriptors, a coefficient, a mesh vertex) is NaN or infinite: no NaN ever reaches
+/// shapes.h5. FinishRecord ends with it (so --skip-bad can skip such a grain) and RunShape runs
+/// it again on every record before it creates the output.
+void RequireFinite(const ShapeRecord& record);
+
 /// Fits one grain. Throws InvalidArgument for a bad grain, NumericalError for an unmeshable
 /// surface; messages start "shape: grain <id>: ".
 GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache& transforms);

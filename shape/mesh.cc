@@ -74,17 +74,27 @@ TriangleMesh BuildIcosphere(int level) {
   return m;
 }
 
-// Basis at the icosphere vertices, [vertex][coefficient], tabulated once per (level, degree).
+// The basis at the icosphere vertices, [vertex][coefficient], is tabulated once per (level,
+// degree) while the table stays under kMaxBasisValues doubles (32 MB; e.g. level 4 up to
+// degree 40): a tabulated product is ~2× faster than evaluating (bench/shape, --evaluator).
+// Above that (level 5 at degree 100 would need 835 MB) each vertex is evaluated with core's
+// allocation-free evaluator from its cached direction.
+constexpr size_t kMaxBasisValues = size_t{4} << 20;
+
 struct MeshBasis {
   TriangleMesh sphere;
-  Eigen::MatrixXd basis;
+  std::vector<sh::Direction> directions;
+  Eigen::MatrixXd basis;  ///< empty when not tabulated
 };
 
 const MeshBasis& GetMeshBasis(int level, int degree) {
   static std::mutex mutex;
   static std::map<std::pair<int, int>, std::unique_ptr<MeshBasis>> cache;
   std::lock_guard lock(mutex);
-  auto& slot = cache[{level, degree}];
+  const size_t nv = 10 * (size_t{1} << (2 * level)) + 2;
+  const int nc = sh::CoefficientCount(degree);
+  const bool tabulate = nv * static_cast<size_t>(nc) <= kMaxBasisValues;
+  auto& slot = cache[{level, tabulate ? degree : -1}];
   if (!slot) {
     auto b = std::make_unique<MeshBasis>();
     b->sphere = BuildIcosphere(level);
@@ -92,16 +102,20 @@ const MeshBasis& GetMeshBasis(int level, int degree) {
     const MeshCheck check = CheckMesh(b->sphere, false, true);
     if (!check.ok())
       throw Error("shape: icosphere level " + std::to_string(level) + ": " + check.problem);
-    const int nc = sh::CoefficientCount(degree);
-    b->basis.resize(static_cast<Eigen::Index>(b->sphere.vertices.size()), nc);
-    std::vector<double> y(static_cast<size_t>(nc));
-    for (size_t i = 0; i < b->sphere.vertices.size(); ++i) {
-      const Vec3& u = b->sphere.vertices[i];
-      const double theta = std::acos(std::clamp(u[2], -1.0, 1.0));
-      const double phi = std::atan2(u[1], u[0]);
-      sh::EvaluateBasis(degree, theta, phi, y);
-      for (int k = 0; k < nc; ++k)
-        b->basis(static_cast<Eigen::Index>(i), k) = y[static_cast<size_t>(k)];
+    for (const Vec3& u : b->sphere.vertices) {
+      b->directions.push_back(sh::Direction::FromVector(u[0], u[1], u[2]));
+    }
+    if (tabulate) {
+      b->basis.resize(static_cast<Eigen::Index>(b->sphere.vertices.size()), nc);
+      std::vector<double> y(static_cast<size_t>(nc));
+      for (size_t i = 0; i < b->sphere.vertices.size(); ++i) {
+        const Vec3& u = b->sphere.vertices[i];
+        const double theta = std::acos(std::clamp(u[2], -1.0, 1.0));
+        const double phi = std::atan2(u[1], u[0]);
+        sh::EvaluateBasis(degree, theta, phi, y);
+        for (int k = 0; k < nc; ++k)
+          b->basis(static_cast<Eigen::Index>(i), k) = y[static_cast<size_t>(k)];
+      }
     }
     slot = std::move(b);
   }
@@ -131,7 +145,14 @@ TriangleMesh BuildShMesh(std::span<const double> coefficients, int level) {
   const MeshBasis& b = GetMeshBasis(level, degree);
   Eigen::Map<const Eigen::VectorXd> c(coefficients.data(),
                                       static_cast<Eigen::Index>(coefficients.size()));
-  Eigen::VectorXd r = b.basis * c;
+  Eigen::VectorXd r(static_cast<Eigen::Index>(b.sphere.vertices.size()));
+  if (b.basis.size() > 0) {
+    r.noalias() = b.basis * c;
+  } else {
+    for (size_t i = 0; i < b.directions.size(); ++i) {
+      r(static_cast<Eigen::Index>(i)) = sh::Evaluate(degree, coefficients, b.directions[i]);
+    }
+  }
   TriangleMesh m;
   m.faces = b.sphere.faces;
   m.vertices.resize(b.sphere.vertices.size());

@@ -2,7 +2,7 @@ add_library(ct2dem_shape_test_util STATIC shape_test_util.cc)
 target_link_libraries(ct2dem_shape_test_util PUBLIC ct2dem_core)
 
 ct2dem_add_test(NAME shape_tests
-  SOURCES sh_transform_test.cc descriptors_test.cc grain_fit_test.cc
+  SOURCES sh_transform_test.cc descriptors_test.cc grain_fit_test.cc stress_test.cc
   LIBS ct2dem_shape ct2dem_shape_test_util
   LABELS unit)
 
