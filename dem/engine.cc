@@ -207,6 +207,10 @@ size_t Engine::AddPlane(const PlaneWall& wall) {
   if (!(n > 0))
     throw InvalidArgument(fmt::format("dem: wall {}: normal has zero length", planes_.size()));
   w.normal *= 1.0 / n;
+  if (!(w.stiffness_factor > 0)) {
+    throw InvalidArgument(fmt::format("dem: wall {}: stiffness_factor = {}: must be > 0",
+                                      planes_.size(), w.stiffness_factor));
+  }
   if (w.servo.enabled && !(w.servo.area > 0 && w.servo.gain > 0 && w.servo.max_speed > 0)) {
     throw InvalidArgument(
         fmt::format("dem: wall {}: servo needs area, gain and max_speed > 0", planes_.size()));
@@ -224,6 +228,10 @@ size_t Engine::AddCylinder(const CylinderWall& wall) {
   if (!(w.radius > 0)) {
     throw InvalidArgument(
         fmt::format("dem: cylinder {}: radius = {}: must be > 0 (m)", cylinders_.size(), w.radius));
+  }
+  if (!(w.stiffness_factor > 0)) {
+    throw InvalidArgument(fmt::format("dem: cylinder {}: stiffness_factor = {}: must be > 0",
+                                      cylinders_.size(), w.stiffness_factor));
   }
   w.axis *= 1.0 / n;
   cylinders_.push_back(w);
@@ -615,9 +623,9 @@ void Engine::BuildNeighbors() {
 
 // --- time step ---
 
-double Engine::WallContactStiffness(double r, double m, double& ks) const {
+double Engine::WallContactStiffness(double r, double m, double& ks, double factor) const {
   if (contact_.model == ContactModel::kLinear) {
-    const double kn = contact_.modulus * M_PI * r;  // A = π r², L = r
+    const double kn = factor * contact_.modulus * M_PI * r;  // A = π r², L = r
     ks = kn / contact_.stiffness_ratio;
     return kn;
   }
@@ -625,8 +633,8 @@ double Engine::WallContactStiffness(double r, double m, double& ks) const {
   const double g = contact_.modulus / (2 * (1 + contact_.poisson));
   const double g_star = g / (2 - contact_.poisson);
   const double delta = options_.hertz_reference_overlap * r;
-  ks = 8 * g_star * std::sqrt(r * delta);
-  return 2 * e_star * std::sqrt(r * delta);
+  ks = factor * 8 * g_star * std::sqrt(r * delta);
+  return factor * 2 * e_star * std::sqrt(r * delta);
 }
 
 double Engine::ComputeCriticalTimeStep() const {
@@ -674,22 +682,22 @@ double Engine::ComputeCriticalTimeStep() const {
     add(j, kn, ks, r_[j]);
   }
   // Walls count for the balls touching them or about to (gap < r/10), independent of the skin.
-  auto add_wall = [&](uint32_t i, double distance) {
+  auto add_wall = [&](uint32_t i, double distance, double factor) {
     if (distance - r_[i] > 0.1 * r_[i]) return;
     double ks = 0;
-    const double kn = WallContactStiffness(r_[i], m_[i], ks);
+    const double kn = WallContactStiffness(r_[i], m_[i], ks, factor);
     add(i, kn, ks, r_[i]);
   };
   for (size_t k = 0; k < planes_.size(); ++k) {
     for (uint32_t i : plane_lists_[k].ball) {
-      add_wall(i, Dot(x_[i] - planes_[k].point, planes_[k].normal));
+      add_wall(i, Dot(x_[i] - planes_[k].point, planes_[k].normal), planes_[k].stiffness_factor);
     }
   }
   for (size_t k = 0; k < cylinders_.size(); ++k) {
     const CylinderWall& c = cylinders_[k];
     for (uint32_t i : cyl_lists_[k].ball) {
       const Vec3 rel = x_[i] - c.point;
-      add_wall(i, c.radius - Norm(rel - Dot(rel, c.axis) * c.axis));
+      add_wall(i, c.radius - Norm(rel - Dot(rel, c.axis) * c.axis), c.stiffness_factor);
     }
   }
   double dt = std::numeric_limits<double>::infinity();
@@ -713,10 +721,12 @@ void Engine::WallPass() {
   const double beta = linear_beta_, alpha = hertz_alpha_;
   const bool linear = contact_.model == ContactModel::kLinear;
   const double nu = contact_.poisson;
-  const double e_star = contact_.modulus / (1 - nu * nu);
-  const double g_star = contact_.modulus / (2 * (1 + nu)) / (2 - nu);
   const bool energy = options_.track_energy;
-  auto run = [&](WallList& list, double mu, auto&& geometry, Vec3& total, double& normal_sum) {
+  auto run = [&](WallList& list, double mu, double factor, auto&& geometry, Vec3& total,
+                 double& normal_sum) {
+    const double modulus = factor * contact_.modulus;
+    const double e_star = modulus / (1 - nu * nu);
+    const double g_star = modulus / (2 * (1 + nu)) / (2 - nu);
     const size_t nl = list.ball.size();
     const size_t nbk = NumBlocks(nl);
     std::vector<double> fric(energy ? nbk : 0), visc(energy ? nbk : 0);
@@ -743,7 +753,7 @@ void Engine::WallPass() {
         const double mass = 1.0 / inv_m_[i];
         double fne, kn, ks, cn, cs;
         if (linear) {
-          kn = contact_.modulus * M_PI * r_[i];
+          kn = modulus * M_PI * r_[i];
           ks = kn / contact_.stiffness_ratio;
           fne = kn * delta;
           cn = beta > 0 ? 2 * beta * std::sqrt(mass * kn) : 0;
@@ -802,7 +812,7 @@ void Engine::WallPass() {
     const double mu = w.friction >= 0 ? w.friction : contact_.friction;
     double nsum = 0;
     run(
-        plane_lists_[k], mu,
+        plane_lists_[k], mu, w.stiffness_factor,
         [&](uint32_t i, Vec3& n, Vec3& vw) {
           n = w.normal;
           vw = w.velocity;
@@ -815,7 +825,7 @@ void Engine::WallPass() {
     const CylinderWall& c = cylinders_[k];
     const double mu = c.friction >= 0 ? c.friction : contact_.friction;
     run(
-        cyl_lists_[k], mu,
+        cyl_lists_[k], mu, c.stiffness_factor,
         [&](uint32_t i, Vec3& n, Vec3& vw) {
           const Vec3 rel = x_[i] - c.point;
           const Vec3 rho = rel - Dot(rel, c.axis) * c.axis;
@@ -1315,24 +1325,28 @@ Energy Engine::ComputeEnergy() const {
     }
     if (ks > 0) strain += 0.5 * Norm2(pshear_[p]) / ks;
   }
-  auto wall_strain = [&](const WallList& list) {
+  auto wall_strain = [&](const WallList& list, double factor) {
     for (size_t k = 0; k < list.ball.size(); ++k) {
       const double fe = list.fe[k];
       if (fe == 0) continue;
       const double r = r_[list.ball[k]];
       if (contact_.model == ContactModel::kLinear) {
-        strain += 0.5 * fe * fe / (contact_.modulus * M_PI * r);
+        strain += 0.5 * fe * fe / (factor * contact_.modulus * M_PI * r);
       } else {
         // δ from F = (4/3) E* √r δ^{3/2}; energy (2/5) F δ.
-        const double e_star = contact_.modulus / (1 - nu * nu);
+        const double e_star = factor * contact_.modulus / (1 - nu * nu);
         const double delta = std::cbrt(std::pow(fe / (4.0 / 3.0 * e_star * std::sqrt(r)), 2));
         strain += 0.4 * fe * delta;
       }
       if (list.ks[k] > 0) strain += 0.5 * Norm2(list.shear[k]) / list.ks[k];
     }
   };
-  for (const auto& l : plane_lists_) wall_strain(l);
-  for (const auto& l : cyl_lists_) wall_strain(l);
+  for (size_t k = 0; k < plane_lists_.size(); ++k) {
+    wall_strain(plane_lists_[k], planes_[k].stiffness_factor);
+  }
+  for (size_t k = 0; k < cyl_lists_.size(); ++k) {
+    wall_strain(cyl_lists_[k], cylinders_[k].stiffness_factor);
+  }
   e.contact_strain = strain;
   double bstrain = 0;
   for (size_t b = 0; b < bi_.size(); ++b) {

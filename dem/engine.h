@@ -93,6 +93,9 @@ struct PlaneWall {
   Vec3 velocity;         ///< m/s; ignored when the servo is enabled
   double friction = -1;  ///< μ ball–wall; < 0 = the ball–ball friction
   WallServo servo;
+  /// Multiplier of the contact modulus for contacts with this wall (> 0; 1 = the ball–ball
+  /// modulus): a stiffer (or softer) wall. Enters the critical step.
+  double stiffness_factor = 1;
 };
 
 /// A fixed cylinder wall; balls live inside it.
@@ -101,6 +104,7 @@ struct CylinderWall {
   Vec3 axis{0, 0, 1};  ///< axis direction (normalised by AddCylinder)
   double radius = 0;   ///< m
   double friction = -1;
+  double stiffness_factor = 1;  ///< as PlaneWall::stiffness_factor
 };
 
 /// Engine options.
@@ -263,7 +267,7 @@ class Engine {
   void Check();
   void SaveGood();
   void RestoreGood();
-  double WallContactStiffness(double r, double m, double& ks) const;
+  double WallContactStiffness(double r, double m, double& ks, double factor = 1) const;
   double BondEnergy(size_t b) const;
 
   ContactParams contact_;
