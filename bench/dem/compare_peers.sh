@@ -1,0 +1,109 @@
+#!/usr/bin/env bash
+# ct2dem against LAMMPS, LIGGGHTS and YADE on the peers' scenes, in ONE run, back to back, on
+# 1 thread / 1 rank, timed in CPU seconds (user + sys of the whole process, /usr/bin/time), as
+# the machine is shared and wall time measures the other users. Writes the peers CSV of
+# bench/TRADEOFF.md and the raw logs.
+#
+#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick]
+#
+# PEERS_COPY: a scratch copy of /work/shared/peers (never committed) in which gen_scenes.py and
+# the dense bed start have been made (run_peers.sh's first lines; see RESULTS.md).
+# BENCH_DEM: the bench_dem executable. OUT_DIR gets runs/*.log|*.time, peers.csv, load.txt.
+# --quick: agglomerate 500 steps, bed 500 steps, no YADE (about 2 minutes).
+set -euo pipefail
+peers="$(cd "${1:?usage: $0 PEERS_COPY BENCH_DEM OUT_DIR [--quick]}" && pwd)"
+bench="$(readlink -f "${2:?bench_dem}")"
+out="$(mkdir -p "${3:?OUT_DIR}" && cd "$3" && pwd)"
+quick="${4:-}"
+export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive
+AS=2000 BS=2500 YADE=1
+if [ "$quick" = "--quick" ]; then AS=500 BS=500 YADE=0; fi
+mkdir -p "$out/runs"
+cd "$peers"
+[ -f data/bed_dense.lmp ] || { echo "compare_peers: $peers/data/bed_dense.lmp missing (run the peers' prep)" >&2; exit 2; }
+
+one() {  # one TAG cmd...
+  local tag=$1
+  shift
+  echo "$(date -u +%T) $tag load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$out/load.txt" >&2
+  /usr/bin/time -v -o "$out/runs/$tag.time" "$@" > "$out/runs/$tag.log" 2>&1 || echo "$tag failed" >&2
+}
+one ct2dem_agg10000 "$bench" agg 10000 "$AS" 1
+one lammps_agg10000 lmp -in lammps/in.agg -var N 10000 -var vpl 0.2 -var steps "$AS" -var data data -log none
+if [ "$YADE" = 1 ] && command -v yade > /dev/null; then
+  one yade_agg10000 env PEER_N=10000 PEER_STEPS="$AS" PEER_DATA=data PEER_OUT="$out/runs/yade_agg.hist" yade -j1 -n -x yade/agg.py
+fi
+one ct2dem_bed "$bench" bedfile data/bed_dense.lmp data/bed_dense.lid "$BS" 1
+one lammps_bed lmp -in lammps/in.bed -var steps "$BS" -var data data -log none
+one liggghts_bed liggghts -in liggghts/in.bed -var steps "$BS" -var data data -log none
+if [ "$YADE" = 1 ] && command -v yade > /dev/null; then
+  one yade_bed env PEER_STEPS="$BS" PEER_DATA=data yade -j1 -n -x yade/bed.py
+fi
+echo "$(date -u +%T) end load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
+
+python3 - "$out" "$AS" "$BS" <<'EOF'
+import json, os, re, sys
+out, AS, BS = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+def tv(path, key):
+    for line in open(path, errors="replace"):
+        if key in line:
+            return line.split(":")[-1].strip()
+    return None
+rows = []
+for f in sorted(os.listdir(os.path.join(out, "runs"))):
+    if not f.endswith(".log"):
+        continue
+    tag = f[:-4]
+    code, scene = tag.split("_")[0], ("agg10000" if "agg" in tag else "bed20k")
+    t = os.path.join(out, "runs", tag + ".time")
+    if not os.path.exists(t):
+        continue
+    cpu = float(tv(t, "User time")) + float(tv(t, "System time"))
+    rss = float(tv(t, "Maximum resident set size")) / 1024
+    txt = open(os.path.join(out, "runs", f), errors="replace").read()
+    n, steps = (10005, AS) if scene == "agg10000" else (20000, BS)
+    m = {"cpu_s_whole_run": (cpu, "s"), "ball_steps_per_cpu_s": (n * steps / cpu, "1/s"),
+         "peak_rss": (rss, "MB")}
+    if code == "ct2dem":
+        j = json.loads([l for l in txt.splitlines() if l.startswith("{")][-1])
+        m["ball_steps_per_cpu_s_loop"] = (j["ball_steps_per_cpu_s"], "1/s")
+        m["contacts"] = (j["contacts"], "1")
+        if scene == "agg10000":
+            m["peak_platen_force"] = (j["peak_force_top"], "N")
+            m["first_bond_failure_step"] = (j["first_break_step"], "step")
+        else:
+            m["lid_force"] = (j["lid_force"], "N")
+    elif code == "yade":
+        r = [l for l in txt.splitlines() if l.startswith("RESULT")]
+        if r:
+            kv = dict(x.split("=", 1) for x in r[-1].split()[1:])
+            if scene == "agg10000":
+                m["peak_platen_force"] = (float(kv["peak_force"]), "N")
+                m["first_bond_failure_step"] = (int(kv["first_break_step_le"]), "step")
+                m["contacts"] = (int(kv["contacts_unbonded"]), "1")
+            else:
+                m["lid_force"] = (float(kv["lid_force"]), "N")
+                m["contacts"] = (int(kv["contacts"]), "1")
+    else:
+        nums = [[float(x) for x in l.split()] for l in txt.splitlines()
+                if l.split() and l.split()[0].isdigit() and all(re.match(r"^-?[\d.eE+-]+$", x) for x in l.split())]
+        if scene == "agg10000":
+            th = [r for r in nums if len(r) == 6]
+            if th:
+                pk = max(th, key=lambda r: abs(r[2]))
+                m["peak_platen_force"] = (abs(pk[2]), "N")
+                fb = [int(r[0]) for r in th if r[4] > 0]
+                m["first_bond_failure_step"] = (fb[0] if fb else -1, "step")
+        else:
+            th = [r for r in nums if len(r) == 5]
+            lig = [r for r in nums if len(r) == 4]
+            if code == "lammps" and th:
+                m["lid_force"] = (abs(th[-1][3]), "N")
+            if code == "liggghts" and len(lig) >= 2:
+                m["lid_force"] = (abs(lig[-2][3]), "N")
+    for k, (v, u) in m.items():
+        rows.append(f"dem,{scene},{code},1,{k},{v:.6g},{u}")
+with open(os.path.join(out, "peers.csv"), "w") as fh:
+    fh.write("stage,scene,code,threads,metric,value,unit\n" + "\n".join(rows) + "\n")
+print("\n".join(rows))
+EOF
