@@ -132,7 +132,15 @@ double RadialErrorVsTruth(const ShapeRecord& r, const testing::SyntheticGrain& g
   return std::sqrt(sum / static_cast<double>(r.mesh.vertices.size()));
 }
 
-void ErrorVsDegree(const fs::path& out, int n_grains) {
+// One row of bench/TRADEOFF.md's CSV.
+struct TradeoffRow {
+  std::string case_name, error_name, error_unit;
+  int degree;
+  double error, time_s;
+  int repeats;
+};
+
+void ErrorVsDegree(const fs::path& out, int n_grains, std::vector<TradeoffRow>* tradeoff) {
   std::mt19937_64 rng(2026);
   const std::array<uint64_t, 3> shape{44, 44, 44};
   struct Sample {
@@ -208,6 +216,21 @@ void ErrorVsDegree(const fs::path& out, int n_grains) {
       phases << fmt::format("{},{},{:.3f},{:.3f},{:.3f},{:.3f},{:.3f},{:.3f}\n", name, degree,
                             Median(ph[0]), Median(ph[1]), Median(ph[2]), Median(ph[3]),
                             Median(ph[4]), Median(ph[5]));
+      if (tradeoff) {
+        // Errors as magnitudes (smaller is better), medians over the grains; time = median CPU
+        // seconds of one FitGrain (rays, transform, descriptors, mesh, hull), 1 thread.
+        auto med_abs = [](std::vector<double> v) {
+          for (double& x : v) x = std::abs(x);
+          return Median(v);
+        };
+        const std::string case_name = "sh_grain30_" + name;
+        const double t = 1e-3 * Median(cpu_ms);
+        tradeoff->push_back(
+            {case_name, "rms_radial_error", "voxel", degree, Median(e_r), t, n_grains});
+        tradeoff->push_back({case_name, "volume_error", "1", degree, med_abs(e_v), t, n_grains});
+        tradeoff->push_back(
+            {case_name, "sphericity_error", "1", degree, med_abs(e_s), t, n_grains});
+      }
       rms.x.push_back(degree);
       rms.y.push_back(Median(e_r));
       vol.x.push_back(degree);
@@ -460,13 +483,14 @@ void EvaluatorBench(const fs::path& out) {
 
 // Transform vs least squares on the same Gauss–Legendre samples of a degree-30 truth with
 // 0.1-voxel noise, fitted at degree 20; and least squares on as many random scattered points.
-void TransformVsLeastSquares(const fs::path& out) {
+void TransformVsLeastSquares(const fs::path& out, bool quick) {
   std::mt19937_64 rng(7);
   std::normal_distribution<double> noise(0, 0.1);
   std::uniform_real_distribution<double> u(0, 1);
   std::ofstream csv(out / "transform_vs_lsq.csv");
   csv << "method,degree,points,rms_coefficient_error_vox,ms\n";
   for (int degree : {10, 20, 30}) {
+    if (quick && degree > 20) break;  // least squares at L = 30 takes ~10 s
     const auto truth = TruthCoefficients(15.0, rng);
     FitOptions opt;
     ShTransform t(degree, opt.RingsFor(degree));
@@ -594,13 +618,30 @@ void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axi
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    fmt::print(stderr, "usage: shape_bench OUT_DIR [--quick]\n");
+  const char* usage =
+      "usage: shape_bench OUT_DIR [--quick] [--tradeoff-csv FILE]\n"
+      "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput\n";
+  if (argc < 2 || argv[1][0] == '-') {
+    fmt::print(stderr, "{}", usage);
     return 2;
   }
   const fs::path out = argv[1];
-  const std::string mode = argc > 2 ? argv[2] : "";
-  const bool quick = mode == "--quick";
+  std::string mode;
+  bool quick = false;
+  fs::path tradeoff_csv;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--quick") {
+      quick = true;
+    } else if (a == "--tradeoff-csv" && i + 1 < argc) {
+      tradeoff_csv = argv[++i];
+    } else if (a == "--profile" || a == "--evaluator" || a == "--hull" || a == "--throughput") {
+      mode = a;
+    } else {
+      fmt::print(stderr, "shape_bench: unknown or incomplete option '{}'\n{}", a, usage);
+      return 2;
+    }
+  }
   fs::create_directories(out);
   SetLogLevel(LogLevel::kError);
   KeepFreedMemoryForReuse();  // as RunShape does
@@ -622,8 +663,28 @@ int main(int argc, char** argv) {
     Throughput(out, 4, 4, 2);
     return 0;
   }
-  ErrorVsDegree(out, quick ? 3 : 12);
-  TransformVsLeastSquares(out);
+  std::vector<TradeoffRow> rows;
+  ErrorVsDegree(out, quick ? 3 : 12, &rows);
+  if (!tradeoff_csv.empty()) {
+    // Written as soon as the sweep is done, to a temporary name renamed when complete.
+    if (tradeoff_csv.has_parent_path()) fs::create_directories(tradeoff_csv.parent_path());
+    const fs::path tmp = tradeoff_csv.string() + ".tmp";
+    {
+      std::ofstream f(tmp);
+      f << "stage,case,knob,knob_value,error_name,error,error_unit,time_s,time_kind,threads,"
+           "repeats\n";
+      for (const TradeoffRow& r : rows) {
+        f << fmt::format("shape,{},degree,{},{},{:.6g},{},{:.6g},cpu,1,{}\n", r.case_name, r.degree,
+                         r.error_name, r.error, r.error_unit, r.time_s, r.repeats);
+      }
+      if (!f) {
+        fmt::print(stderr, "shape_bench: cannot write {}\n", tmp.string());
+        return 1;
+      }
+    }
+    fs::rename(tmp, tradeoff_csv);
+  }
+  TransformVsLeastSquares(out, quick);
   if (quick) {
     Throughput(out, 4, 4, 2);
   } else {
