@@ -9,6 +9,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/h5.h"
+#include "core/hash.h"
 #include "core/provenance.h"
 #ifdef CT2DEM_HAVE_PLOT
 #include "core/plot.h"
@@ -114,7 +115,16 @@ void DescribeColumns(std::string& md, const h5::File& f, const Job& job, const f
   if (fig.series.empty()) return;
   fs::path png = base / fmt::format("{}_descriptors.png", job.name);
   try {
-    plot::WritePng(png, fig);
+    // Drawn beside the old plot and kept only when it differs, so a run that changed nothing
+    // leaves the report's plots untouched (same mtime), like the stage outputs.
+    fs::path fresh = base / fmt::format(".{}_descriptors.new.png", job.name);
+    plot::WritePng(fresh, fig);
+    std::error_code ec;
+    if (fs::exists(png, ec) && HashFile(png) == HashFile(fresh)) {
+      fs::remove(fresh, ec);
+    } else {
+      fs::rename(fresh, png);
+    }
     md += fmt::format("\n![{} descriptors]({})\n", job.name, png.filename().string());
   } catch (const Error& e) {
     md += fmt::format("\n(descriptor plot not drawn: {})\n", e.what());
