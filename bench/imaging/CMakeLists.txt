@@ -9,3 +9,5 @@ if(TARGET ct2dem_phantom)
   target_link_libraries(imaging_accuracy_table PRIVATE ct2dem_imaging ct2dem_phantom
                         ct2dem_warnings)
 endif()
+add_executable(imaging_compare_labels compare_labels.cc)
+target_link_libraries(imaging_compare_labels PRIVATE ct2dem_imaging ct2dem_warnings)

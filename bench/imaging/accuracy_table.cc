@@ -2,16 +2,29 @@
 // (default 256, ~200 grains at d50 = 20) it varies noise (SNR 10, 5, 3), grain size (12, 20, 40
 // voxels across) and elongation, segments with the default options and prints a Markdown table:
 // matched fraction at IoU >= 0.8, over-/under-segmentation, median volume error, run time.
+//
+// accuracy_table --tradeoff-csv FILE [--quick] [--threads N]: instead, the run-time-against-
+// error sweep of bench/TRADEOFF.md on one phantom (256³, SNR 1.5, d50 = 12; --quick: 128³ and
+// one timed repeat instead of three; times are process CPU seconds): knobs gaussian_sigma (0 = no
+// denoise … 2), nlmeans_h_factor (h as a multiple of the estimated noise σ) and h_maxima (marker h,
+// voxels); errors matched_fraction_miss (1 − matched at IoU ≥ 0.8), over_segmentation,
+// under_segmentation.
 #include <fmt/format.h>
 #include <omp.h>
+#include <sys/resource.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <iostream>
 #include <string>
+#include <vector>
 
 #include "core/cli.h"
+#include "core/error.h"
 #include "imaging/evaluate.h"
+#include "imaging/passes.h"
 #include "imaging/phantom/phantom.h"
 #include "imaging/segment.h"
 
@@ -21,7 +34,136 @@ struct Case {
   double snr, d50, elongation;
 };
 
+ct2dem::phantom::Phantom MakePhantom(int size, double snr, double d50, double elongation) {
+  ct2dem::phantom::PhantomOptions po;
+  po.size = size;
+  po.snr = snr;
+  po.d50 = d50;
+  po.elongation = elongation;
+  po.blur = 1;
+  // ~200 grains at d50 = 20 in 256³; the count scales with (size / d50)³ at fixed fill.
+  po.grains = std::max(8, static_cast<int>(std::lround(200.0 * std::pow(size / 256.0, 3) *
+                                                       std::pow(20.0 / d50, 3))));
+  po.seed = 11;
+  // A floor, not a target: few large grains, or elongated ones, jam below the default 45 %.
+  po.min_solid_fraction = 0.35;
+  return ct2dem::phantom::GeneratePhantom(po);
+}
+
+ct2dem::imaging::InputVolume Input(const ct2dem::phantom::Phantom& ph) {
+  ct2dem::imaging::InputVolume in;
+  in.shape = ph.geometry.shape;
+  in.dtype = ct2dem::imaging::Dtype::kUInt8;
+  in.u8.assign(ph.grey.begin(), ph.grey.end());
+  return in;
+}
+
+double CpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
+// bench/TRADEOFF.md rows for one phantom and three knobs.
+int Tradeoff(const std::string& path, bool quick) {
+  namespace im = ct2dem::imaging;
+  const int size = quick ? 128 : 256;
+  const int repeats = quick ? 1 : 3;
+  // SNR 1.5 and small grains (d50 = 12): hard enough that the knobs matter (at SNR 3, d50 = 20
+  // every setting but h = 0.5 is perfect).
+  const double snr = 1.5, d50 = 12;
+  const ct2dem::phantom::Phantom ph = MakePhantom(size, snr, d50, 0.8);
+  const std::string case_name = fmt::format("phantom{}_snr{}_d{}", size, snr, d50);
+  std::ofstream csv(path);
+  if (!csv) throw ct2dem::IoError(fmt::format("accuracy_table: {}: cannot write", path));
+  csv << "stage,case,knob,knob_value,error_name,error,error_unit,time_s,time_kind,threads,"
+         "repeats\n";
+  ct2dem::imaging::Grid grid;
+  grid.shape = ph.geometry.shape;
+  const double noise = im::EstimateNoiseSigma(std::span<const uint16_t>(ph.grey), grid);
+  struct Config {
+    std::string knob;
+    double value;
+    im::SegmentOptions options;
+  };
+  std::vector<Config> configs;
+  for (double sigma : {0.0, 0.5, 0.75, 1.0, 1.5, 2.0}) {
+    im::SegmentOptions o;
+    o.denoise = sigma > 0 ? "gaussian" : "none";
+    o.sigma = sigma;
+    configs.push_back({"gaussian_sigma", sigma, o});
+  }
+  for (double f : {0.5, 1.0, 1.5, 2.0}) {
+    im::SegmentOptions o;
+    o.denoise = "nlmeans";
+    o.nlm_h = f * noise;
+    configs.push_back({"nlmeans_h_factor", f, o});
+  }
+  for (double h : {0.5, 1.0, 2.0, 3.0, 4.0}) {
+    im::SegmentOptions o;
+    o.h = h;
+    configs.push_back({"h_maxima", h, o});
+  }
+  const int threads = omp_get_max_threads();
+  for (Config& c : configs) {
+    c.options.voxel_size = ph.geometry.voxel_size;
+    std::vector<double> times;
+    im::MatchStats m;
+    bool failed = false;
+    for (int r = 0; r < repeats; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      try {
+        const im::SegmentResult res =
+            im::Segment(Input(ph), c.options, ct2dem::ProgressMode::kNone);
+        times.push_back(
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        if (r == 0) m = im::MatchLabels(ph.labels, res.labels, 0.8);
+      } catch (const ct2dem::Error& e) {
+        // A refused configuration (e.g. no denoise at SNR 3 is not bimodal): every grain missed.
+        std::cerr << fmt::format("{} = {}: {}\n", c.knob, c.value, e.what());
+        times.push_back(CpuSeconds() - t0);
+        failed = true;
+        break;
+      }
+    }
+    std::sort(times.begin(), times.end());
+    const double t = times[times.size() / 2];
+    const double errors[3] = {failed ? 1.0 : 1 - m.matched_fraction(),
+                              failed ? 1.0 : m.over_fraction(), failed ? 1.0 : m.under_fraction()};
+    const char* names[3] = {"matched_fraction_miss", "over_segmentation", "under_segmentation"};
+    // A refused configuration has no segmentation to call over or under: its miss row only.
+    for (int k = 0; k < (failed ? 1 : 3); ++k) {
+      csv << fmt::format("imaging,{},{},{},{},{:.6g},1,{:.4g},cpu,{},{}\n", case_name, c.knob,
+                         c.value, names[k], errors[k], t, threads, times.size());
+    }
+    std::cerr << fmt::format("{} = {}: miss {:.3f}, over {:.3f}, under {:.3f}, {:.2f} s\n", c.knob,
+                             c.value, errors[0], errors[1], errors[2], t);
+  }
+  if (!csv) throw ct2dem::IoError(fmt::format("accuracy_table: {}: write failed", path));
+  return 0;
+}
+
 int Table(int argc, char** argv) {
+  // --tradeoff-csv FILE [--quick] [--threads N]
+  std::string tradeoff;
+  bool quick = false;
+  std::vector<char*> positional{argv[0]};
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--tradeoff-csv" && i + 1 < argc) {
+      tradeoff = argv[++i];
+    } else if (a == "--quick") {
+      quick = true;
+    } else if (a == "--threads" && i + 1 < argc) {
+      omp_set_num_threads(std::stoi(argv[++i]));
+    } else {
+      positional.push_back(argv[i]);
+    }
+  }
+  if (!tradeoff.empty()) return Tradeoff(tradeoff, quick);
+  argc = static_cast<int>(positional.size());
+  argv = positional.data();
   const int size = argc > 1 ? std::stoi(argv[1]) : 256;
   if (argc > 2) omp_set_num_threads(std::stoi(argv[2]));
   const std::vector<Case> cases{{10, 20, 0.8}, {5, 20, 0.8}, {3, 20, 0.8}, {5, 12, 0.8},
@@ -32,23 +174,8 @@ int Table(int argc, char** argv) {
   const size_t first = argc > 3 ? std::stoul(argv[3]) : 0;
   for (size_t k = first; k < cases.size(); ++k) {
     const Case& c = cases[k];
-    ct2dem::phantom::PhantomOptions po;
-    po.size = size;
-    po.snr = c.snr;
-    po.d50 = c.d50;
-    po.elongation = c.elongation;
-    po.blur = 1;
-    // ~200 grains at d50 = 20 in 256³; the count scales with (size / d50)³ at fixed fill.
-    po.grains = std::max(8, static_cast<int>(std::lround(200.0 * std::pow(size / 256.0, 3) *
-                                                         std::pow(20.0 / c.d50, 3))));
-    po.seed = 11;
-    // A floor, not a target: few large grains, or elongated ones, jam below the default 45 %.
-    po.min_solid_fraction = 0.35;
-    const ct2dem::phantom::Phantom ph = ct2dem::phantom::GeneratePhantom(po);
-    ct2dem::imaging::InputVolume in;
-    in.shape = ph.geometry.shape;
-    in.dtype = ct2dem::imaging::Dtype::kUInt8;
-    in.u8.assign(ph.grey.begin(), ph.grey.end());
+    const ct2dem::phantom::Phantom ph = MakePhantom(size, c.snr, c.d50, c.elongation);
+    ct2dem::imaging::InputVolume in = Input(ph);
     ct2dem::imaging::SegmentOptions o;
     o.voxel_size = ph.geometry.voxel_size;
     const auto t0 = std::chrono::steady_clock::now();

@@ -1,12 +1,15 @@
 // scaling N [N ...]: time per pass and peak memory of the imaging pipeline on synthetic N³ 8-bit
 // volumes of touching balls (radius ~9.5 voxels on a jittered lattice, pore 60, solid 190, noise
 // sigma 26 = SNR 5), segmented with the default options. Prints one Markdown row per size.
+// scaling --write-raw N FILE: writes that N³ volume as raw uint8 (for the slab benchmark of
+// ct2dem-imaging --memory-limit, bench/imaging/run_slabs.sh).
 #include <fmt/format.h>
 #include <omp.h>
 #include <sys/resource.h>
 
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <iostream>
 #include <random>
 #include <string>
@@ -60,6 +63,14 @@ ct2dem::imaging::InputVolume Balls(uint64_t n, uint64_t seed) {
 }
 
 int Scaling(int argc, char** argv) {
+  if (argc == 4 && std::string(argv[1]) == "--write-raw") {
+    const ct2dem::imaging::InputVolume in = Balls(std::stoull(argv[2]), 5);
+    std::ofstream out(argv[3], std::ios::binary);
+    out.write(reinterpret_cast<const char*>(in.u8.data()),
+              static_cast<std::streamsize>(in.u8.size()));
+    if (!out) throw std::runtime_error(fmt::format("scaling: {}: write failed", argv[3]));
+    return 0;
+  }
   std::cout << "| N³ | voxels | grains | denoise | threshold | fill | specks | EDT | watershed | "
                "relabel+table | total (s) | peak RSS (GB) |\n|---|---|---|---|---|---|---|---|---|"
                "---|---|---|\n";
