@@ -234,7 +234,10 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
   plane({0, 0, 0}, {0, 1, 0});
   plane({0, ly, 0}, {0, -1, 0});
   plane({0, 0, 0}, {0, 0, 1});
-  const size_t lid = plane({0, 0, z_lid}, {0, 0, -1}, {0, 0, -2.0});
+  // The peers' prep compresses the loose lattice at 2 m/s; their measured run (in.bed's default
+  // vlid) moves the lid at 0.5 m/s.
+  const double v_lid = data.empty() ? 2.0 : 0.5;
+  const size_t lid = plane({0, 0, z_lid}, {0, 0, -1}, {0, 0, -v_lid});
   omp_set_num_threads(threads);
   e.Initialize(1);
   if (!vel.empty()) {
@@ -323,10 +326,10 @@ CrushPoint CrushSphere(double per_diameter, double dt_factor) {
 int Tradeoff(bool quick, const std::string& csv, const std::string& png) {
   omp_set_num_threads(1);
   const std::vector<double> res =
-      quick ? std::vector<double>{6, 8, 10} : std::vector<double>{6, 8, 10, 14, 20};
+      quick ? std::vector<double>{6, 8, 10} : std::vector<double>{6, 8, 10, 14};
   const std::vector<double> dts = quick ? std::vector<double>{0.1, 0.5, 0.9}
                                         : std::vector<double>{0.05, 0.1, 0.25, 0.5, 0.9, 1.0};
-  const double dt_res = quick ? 8 : 10;  // resolution of the time-step sweep
+  const double dt_res = 8;  // resolution of the time-step sweep
   std::vector<CrushPoint> by_res, by_dt;
   for (double n : res) by_res.push_back(CrushSphere(n, 0.25));
   for (double f : dts) by_dt.push_back(CrushSphere(dt_res, f));
