@@ -8,6 +8,7 @@
 #include <charconv>
 #include <chrono>
 #include <exception>
+#include <memory>
 #include <set>
 #include <unordered_map>
 
@@ -140,12 +141,15 @@ std::vector<GrainBox> ReadBatch(const h5::Dataset& labels, const h5::Dataset* gr
   const h5::Dims off{static_cast<uint64_t>(lo[2]), static_cast<uint64_t>(lo[1]),
                      static_cast<uint64_t>(lo[0])};
   const h5::Dims cnt{n[2], n[1], n[0]};
-  std::vector<uint32_t> slab(n[0] * n[1] * n[2]);
-  labels.ReadSlab<uint32_t>(off, cnt, std::span<uint32_t>(slab));
-  std::vector<float> gslab;
+  // Uninitialised buffers: HDF5 overwrites every element, and zero-filling a slab of up to
+  // read_budget_voxels values cost ~15 % of the whole command (bench/shape/RESULTS.md).
+  const size_t slab_size = n[0] * n[1] * n[2];
+  std::unique_ptr<uint32_t[]> slab(new uint32_t[slab_size]);
+  labels.ReadSlab<uint32_t>(off, cnt, std::span<uint32_t>(slab.get(), slab_size));
+  std::unique_ptr<float[]> gslab;
   if (gray) {
-    gslab.resize(slab.size());
-    gray->ReadSlab<float>(off, cnt, std::span<float>(gslab));
+    gslab.reset(new float[slab_size]);
+    gray->ReadSlab<float>(off, cnt, std::span<float>(gslab.get(), slab_size));
   }
   std::vector<GrainBox> boxes(jobs.size());
   for (size_t i = 0; i < jobs.size(); ++i) {
@@ -168,10 +172,10 @@ std::vector<GrainBox> ReadBatch(const h5::Dataset& labels, const h5::Dataset* gr
         const size_t row = static_cast<size_t>(
             ((z - lo[2]) * static_cast<int64_t>(n[1]) + (y - lo[1])) * static_cast<int64_t>(n[0]) +
             (a[0] - lo[0]));
-        std::copy_n(slab.begin() + static_cast<std::ptrdiff_t>(row), box.size[0],
+        std::copy_n(slab.get() + row, box.size[0],
                     box.labels.begin() + static_cast<std::ptrdiff_t>(k));
         if (gray) {
-          std::copy_n(gslab.begin() + static_cast<std::ptrdiff_t>(row), box.size[0],
+          std::copy_n(gslab.get() + row, box.size[0],
                       box.gray.begin() + static_cast<std::ptrdiff_t>(k));
         }
         k += static_cast<size_t>(box.size[0]);
