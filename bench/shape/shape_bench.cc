@@ -620,7 +620,7 @@ void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axi
 int main(int argc, char** argv) {
   const char* usage =
       "usage: shape_bench OUT_DIR [--quick] [--tradeoff-csv FILE]\n"
-      "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput\n";
+      "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput|--throughput-full\n";
   if (argc < 2 || argv[1][0] == '-') {
     fmt::print(stderr, "{}", usage);
     return 2;
@@ -635,7 +635,8 @@ int main(int argc, char** argv) {
       quick = true;
     } else if (a == "--tradeoff-csv" && i + 1 < argc) {
       tradeoff_csv = argv[++i];
-    } else if (a == "--profile" || a == "--evaluator" || a == "--hull" || a == "--throughput") {
+    } else if (a == "--profile" || a == "--evaluator" || a == "--hull" || a == "--throughput" ||
+               a == "--throughput-full") {
       mode = a;
     } else {
       fmt::print(stderr, "shape_bench: unknown or incomplete option '{}'\n{}", a, usage);
@@ -659,8 +660,12 @@ int main(int argc, char** argv) {
     HullError(out, 12);
     return 0;
   }
-  if (mode == "--throughput") {
-    Throughput(out, 4, 4, 2);
+  if (mode == "--throughput" || mode == "--throughput-full") {
+    if (mode == "--throughput") {
+      Throughput(out, 4, 4, 2);  // 32 grains
+    } else {
+      Throughput(out, 8, 8, 6);  // 384 grains
+    }
     return 0;
   }
   std::vector<TradeoffRow> rows;
