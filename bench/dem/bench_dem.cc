@@ -132,6 +132,8 @@ int Agg(int target, int64_t steps, int threads) {
     }
   }
   PlaneWall bot, top;
+  // The peers' platens have k_n = 1e5 N/m; ct2dem's wall contact is E* π r = 2 k_n at factor 1.
+  bot.stiffness_factor = top.stiffness_factor = 0.5;
   bot.point = {0, 0, zmin - 1e-12};
   bot.velocity = {0, 0, 0.2};
   top.point = {0, 0, zmax + 1e-12};
@@ -224,6 +226,7 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
   const double lx = nx * sp, ly = ny * sp;
   auto plane = [&](Vec3 p, Vec3 n, Vec3 v = {}) {
     PlaneWall w;
+    w.stiffness_factor = 0.5;  // the peers' walls have k_n = 1e5 N/m (E* π r = 2 k_n)
     w.point = p;
     w.normal = n;
     w.velocity = v;
