@@ -176,6 +176,9 @@ int RunImaging(int argc, char** argv) {
   slab_options.memory_limit = memory_limit;
   slab_options.halo = halo;
   slab_options.core_slices = slab_slices;
+  // The limit bounds the peak RSS: what the process holds already does not count as working
+  // memory.
+  slab_options.baseline = imaging::ProcessResidentBytes();
   bool use_slabs = slab_slices > 0;
   if (memory_limit > 0 && !use_slabs) {
     imaging::ReadOptions probe_options = read;
@@ -185,7 +188,7 @@ int RunImaging(int argc, char** argv) {
                           : probe.dtype == imaging::Dtype::kUInt16 ? 2
                                                                    : 4;
     const uint64_t need = imaging::InMemoryBytes(probe.shape, elem);
-    if (need > memory_limit) {
+    if (need + slab_options.baseline > memory_limit) {
       LogInfo("the volume needs about {:.2f} GB in memory, above --memory-limit {}: slabs",
               static_cast<double>(need) / (1 << 30), memory_text);
       use_slabs = true;

@@ -1,10 +1,12 @@
 #include "imaging/slab.h"
 
 #include <fmt/format.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <numbers>
@@ -110,6 +112,13 @@ std::vector<PassTime> SumTimings(const std::vector<PassTime>& in) {
 
 }  // namespace
 
+uint64_t ProcessResidentBytes() {
+  std::ifstream statm("/proc/self/statm");
+  uint64_t size = 0, resident = 0;
+  if (!(statm >> size >> resident)) return 0;
+  return resident * static_cast<uint64_t>(sysconf(_SC_PAGESIZE));
+}
+
 uint64_t InMemoryBytes(const std::array<uint64_t, 3>& shape, uint64_t input_bytes) {
   return shape[0] * shape[1] * shape[2] * (input_bytes + 8);
 }
@@ -131,7 +140,8 @@ SlabPlan PlanSlabs(const std::array<uint64_t, 3>& shape, uint64_t input_bytes,
   } else if (o.memory_limit == 0) {
     plan.core = nz;
   } else {
-    const uint64_t slices = o.memory_limit > fixed ? (o.memory_limit - fixed) / per_slice : 0;
+    const uint64_t slices =
+        o.memory_limit > fixed + o.baseline ? (o.memory_limit - fixed - o.baseline) / per_slice : 0;
     if (slices < 2 * o.halo + 1) {
       throw InvalidArgument(fmt::format(
           "imaging: --memory-limit of {} bytes ({:.3f} GB) is too small for slabs of {} slices "
@@ -146,7 +156,7 @@ SlabPlan PlanSlabs(const std::array<uint64_t, 3>& shape, uint64_t input_bytes,
   plan.count = (nz + plan.core - 1) / plan.core;
   plan.core = (nz + plan.count - 1) / plan.count;  // balanced
   const uint64_t slab = std::min(nz, plan.core + 2 * o.halo);
-  plan.peak_bytes = fixed + slab * per_slice;
+  plan.peak_bytes = o.baseline + fixed + slab * per_slice;
   return plan;
 }
 

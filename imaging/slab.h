@@ -37,7 +37,13 @@ struct SlabOptions {
   uint64_t memory_limit = 0;  ///< bytes of working memory; 0 = no limit (one slab)
   uint64_t halo = 48;         ///< slices read on each side of a slab's core; > the longest grain
   uint64_t core_slices = 0;   ///< core slices per slab; 0 = as many as the memory limit allows
+  /// Bytes the process holds already (code, libraries, caches: ProcessResidentBytes() before the
+  /// run), subtracted from memory_limit so that the peak RSS stays under it.
+  uint64_t baseline = 0;
 };
+
+/// Resident set size of this process now (bytes; 0 where /proc/self/statm is unavailable).
+uint64_t ProcessResidentBytes();
 
 /// The slab layout.
 struct SlabPlan {

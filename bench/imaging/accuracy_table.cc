@@ -112,15 +112,15 @@ int Tradeoff(const std::string& path, bool quick) {
     im::MatchStats m;
     bool failed = false;
     for (int r = 0; r < repeats; ++r) {
-      const auto t0 = std::chrono::steady_clock::now();
+      // CPU time (user + system) of the process: the shared machine makes wall time noise.
+      const double t0 = CpuSeconds();
       try {
         const im::SegmentResult res =
             im::Segment(Input(ph), c.options, ct2dem::ProgressMode::kNone);
-        times.push_back(
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        times.push_back(CpuSeconds() - t0);
         if (r == 0) m = im::MatchLabels(ph.labels, res.labels, 0.8);
       } catch (const ct2dem::Error& e) {
-        // A refused configuration (e.g. no denoise at SNR 3 is not bimodal): every grain missed.
+        // A refused configuration (a histogram that is not bimodal): every grain missed.
         std::cerr << fmt::format("{} = {}: {}\n", c.knob, c.value, e.what());
         times.push_back(CpuSeconds() - t0);
         failed = true;

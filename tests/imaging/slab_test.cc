@@ -135,13 +135,17 @@ TEST(Slabs, PlanFitsTheMemoryLimitOrSaysWhy) {
 TEST(Slabs, CommandSwitchesToSlabsUnderTheMemoryLimit) {
   TempDir dir;
   Case c = MakeCase(dir, 2);
+  // The command subtracts what the process holds already (here the test's phantom and the
+  // in-memory result); 34 MB of working memory are below the 37.7 MB in-memory need.
+  const uint64_t limit = ProcessResidentBytes() + (uint64_t{34} << 20);
   ASSERT_GT(InMemoryBytes(c.read.shape, 1), uint64_t{34} << 20);
   const fs::path out = dir / "labels.h5";
   std::vector<std::string> args{
-      "ct2dem-imaging", c.raw.string(), "-o",           out.string(),
-      "--shape",        "256,128,128",  "--voxel-size", "1e-5",
-      "--memory-limit", "34M",          "--halo",       std::to_string(c.longest + 1),
-      "--progress",     "none",         "--json"};
+      "ct2dem-imaging",      c.raw.string(), "-o",
+      out.string(),          "--shape",      "256,128,128",
+      "--voxel-size",        "1e-5",         "--memory-limit",
+      std::to_string(limit), "--halo",       std::to_string(c.longest + 1),
+      "--progress",          "none",         "--json"};
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   ::testing::internal::CaptureStdout();
@@ -150,7 +154,7 @@ TEST(Slabs, CommandSwitchesToSlabsUnderTheMemoryLimit) {
   ASSERT_EQ(code, 0);
   EXPECT_NE(out_text.find("\"slabs\""), std::string::npos);
   SlabOptions so;
-  so.memory_limit = uint64_t{34} << 20;
+  so.memory_limit = uint64_t{34} << 20;  // the working memory the command had
   so.halo = c.longest + 1;
   const SlabPlan plan = PlanSlabs(c.read.shape, 1, so);
   EXPECT_GE(plan.count, 3u);

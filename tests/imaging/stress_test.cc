@@ -134,7 +134,8 @@ TEST(Stress, Snr2MeetsTheStatedAccuracyWithGaussianAndNonLocalMeans) {
 // Strong rings (amplitude 1.0, the phantom's maximum: offsets of N(0, 1) × the grain/pore
 // contrast on 20 % of the radii around the rotation axis, so some rings shift a voxel across
 // the threshold) at SNR 5. The Gaussian spreads a ring's offset over its neighbours and the hole
-// fill and speck removal repair the rest. Stated accuracy: ≥ 85 % matched at IoU ≥ 0.8.
+// fill and speck removal repair the rest. Stated accuracy: ≥ 85 % matched at IoU ≥ 0.8
+// (measured 88.6 %, no over- or under-segmentation; at amplitude 0.5: 100 %).
 TEST(Stress, StrongRingsMeetTheStatedAccuracy) {
   phantom::PhantomOptions po = Options128(5);
   po.ring_artifacts = 1.0;
