@@ -10,6 +10,7 @@
 #include "core/h5.h"
 #include "core/provenance.h"
 #include "core/shapes_schema.h"
+#include "core/table.h"
 #include "tests/shape/shape_test_util.h"
 #include "tests/support/test_support.h"
 
@@ -87,6 +88,23 @@ TEST(ShapeCli, EndToEndWritesShapesVtpAndStl) {
     EXPECT_NEAR(s.volume / v, 1.0, 0.1);  // radius 12 perturbed by ~10 %
     EXPECT_NEAR(s.equivalent_diameter, std::cbrt(6 * s.volume / std::numbers::pi), 1e-15);
   }
+  // Diagnostics columns: the voxel centroid is the frame origin for these compact grains.
+  {
+    const h5::Group g = f.OpenGroup("grains");
+    const auto moved = table::Read<int32_t>(g, "origin_moved", 2);
+    const auto vc = table::ReadArray<double, 3>(g, "voxel_centroid", 2);
+    for (size_t i = 0; i < 2; ++i) {
+      EXPECT_EQ(moved[i], 0);
+      for (size_t a = 0; a < 3; ++a) EXPECT_DOUBLE_EQ(vc[i][a], shapes[i].centroid[a]);
+    }
+  }
+  // The optional CGAL test agrees (and is recorded in the options).
+  ASSERT_EQ(RunCli({(dir / "labels.h5").string(), "-o", (dir / "checked.h5").string(),
+                    "--check-self-intersection", "--grains", "1"}),
+            0);
+  EXPECT_NE(ReadProvenance(OpenShapesFile(dir / "checked.h5"))
+                .options.find("\"check_self_intersection\":true"),
+            std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(dir / "all.vtp"));
   EXPECT_TRUE(std::filesystem::exists(dir / "g2.stl"));
   EXPECT_EQ(std::filesystem::file_size(dir / "g2.stl"), 84u + 50u * 5120u);
