@@ -493,6 +493,17 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   const auto& R = rec.rotation;
   int multi = 0;
   const bool centre_outside = field.Sample(q0[0], q0[1], q0[2]) <= 0;
+  // Rays stop where no voxel of the grain is within the blur's reach (farthest voxel centre plus
+  // the kernel's half-width across a voxel diagonal plus one voxel): beyond it the mask field is
+  // exactly "outside", and with grey values only pore voxels remain, whose noise must not count
+  // as a crossing. Saves a third of the marching against going to the box's edge.
+  double reach = 0;
+  for (const auto& p : pts) {
+    const double dx = p[0] - q0[0] * s[0], dy = p[1] - q0[1] * s[1], dz = p[2] - q0[2] * s[2];
+    reach = std::max(reach, dx * dx + dy * dy + dz * dz);
+  }
+  reach = std::sqrt(reach) +
+          (std::ceil(3 * options.smoothing) * std::sqrt(3.0) + 1.0) * std::max({s[0], s[1], s[2]});
   for (int i = 0; i < grid.n_theta(); ++i) {
     const double st = std::sin(grid.theta(i)), ct = std::cos(grid.theta(i));
     for (int j = 0; j < grid.n_phi(); ++j) {
@@ -505,7 +516,7 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       }
       const double len = std::sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]);
       const double dt = 0.5 / len;  // ≤ half a voxel per step
-      double t_max = INFINITY;
+      double t_max = reach;
       const double extent[3] = {static_cast<double>(nx - 1), static_cast<double>(ny - 1),
                                 static_cast<double>(nz - 1)};
       for (int a = 0; a < 3; ++a) {

@@ -10,7 +10,8 @@
 /// the grain. Blurring moves a curved level set inwards by σ² H (H the mean curvature); this is
 /// corrected to first order from the curvature of a first fit (σ² = smoothing² for the mask,
 /// smoothing² + gray_blur² for grey values).
-/// Each ray marches from the centroid in steps of ≤ 0.5 voxel to the edge of the grain's box;
+/// Each ray marches from the centroid in steps of ≤ 0.5 voxel to the edge of the grain's box or
+/// to the blur's reach beyond the farthest voxel of the grain, whichever comes first;
 /// every inside→outside change is a crossing; the last one is refined by bisection.
 ///
 /// Ray origin. Rays start at the voxel centroid, unless it lies outside the grain (shell
