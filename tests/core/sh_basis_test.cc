@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <random>
@@ -69,6 +70,37 @@ TEST(ShBasis, GradientMatchesFiniteDifferences) {
       // Central differences have O(h²)·r''' error plus round-off ~1e-16/h; 1e-6 covers both.
       EXPECT_NEAR(s.dr_dtheta, dt, 1e-6 * (1 + std::abs(dt)));
       EXPECT_NEAR(s.dr_dphi, dp, 1e-6 * (1 + std::abs(dp)));
+    }
+  }
+}
+
+// The allocation-free evaluator against the basis: r = Σ c Y from EvaluateBasis, from angles,
+// from a cached Direction, and above the tabulated degree (own recurrence table). Round-off of
+// sums of ~(L+1)² terms of size ~1: 1e-12 relative.
+TEST(ShBasis, EvaluatorMatchesBasisAtEveryDegree) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0, 1);
+  for (int L : {0, 1, 7, 40, kTabulatedDegree + 10}) {
+    std::vector<double> c(static_cast<size_t>(CoefficientCount(L)));
+    for (double& v : c) v = n(rng);
+    std::vector<double> y(c.size());
+    for (const auto& [x, yy, z] :
+         {std::array<double, 3>{0.3, -0.5, 0.8}, std::array<double, 3>{-1.0, 0.2, -0.1},
+          std::array<double, 3>{0.0, 0.0, 2.0}}) {
+      const double theta = std::acos(z / std::sqrt(x * x + yy * yy + z * z));
+      const double phi = std::atan2(yy, x);
+      EvaluateBasis(L, theta, phi, y);
+      double expect = 0, scale = 0;
+      for (size_t k = 0; k < c.size(); ++k) {
+        expect += c[k] * y[k];
+        scale += std::abs(c[k] * y[k]);
+      }
+      SCOPED_TRACE(::testing::Message() << "L = " << L << " at " << x << "," << yy << "," << z);
+      EXPECT_NEAR(Evaluate(L, c, theta, phi), expect, 1e-12 * (1 + scale));
+      EXPECT_NEAR(Evaluate(L, c, Direction::FromVector(x, yy, z)), expect, 1e-12 * (1 + scale));
+      const RadialSample g = EvaluateWithGradient(L, c, Direction::FromVector(x, yy, z));
+      EXPECT_NEAR(g.r, expect, 1e-12 * (1 + scale));
+      EXPECT_TRUE(std::isfinite(g.dr_dtheta) && std::isfinite(g.dr_dphi));
     }
   }
 }
