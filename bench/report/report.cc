@@ -392,6 +392,11 @@ std::string BuildReport(const ReportInputs& in) {
         scenes.push_back(p.scene);
       }
     }
+    if (scenes.empty()) {
+      md +=
+          "\nNo peer comparison rows for this stage (its benchmark wrote no `--peers-csv` "
+          "file).\n";
+    }
     for (const std::string& scene : scenes) {
       std::vector<std::pair<std::string, int>> columns;
       std::vector<std::pair<std::string, std::string>> metrics;  // (metric, unit)

@@ -144,6 +144,10 @@ TEST(BenchReportTest, ReportHasEveryStageFigureTableAndMachine) {
   // The packing stage has no run and no rows: said so.
   size_t packing = md.find("## packing");
   EXPECT_NE(md.find("No run-time-against-error rows", packing), std::string::npos);
+  EXPECT_NE(md.find("No peer comparison rows", packing), std::string::npos);
+  EXPECT_EQ(md.find("No peer comparison rows", md.find("## dem")),
+            md.find("No peer", md.find("## oedometer")))
+      << "dem has peer rows";
 }
 
 TEST(BenchReportTest, SlugIsFileNameSafe) {
