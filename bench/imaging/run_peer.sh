@@ -5,7 +5,7 @@
 # Peak memory from /usr/bin/time -v. Usage (from the repository root, after a build):
 #   bench/imaging/run_peer.sh BUILD_DIR [VOLUME] [THREADS] [--peers-csv FILE] [--quick]
 # --peers-csv appends nothing: it writes FILE with the header of bench/TRADEOFF.md and, for each
-# code, rows wall_time (s), cpu_time (user + sys, s) and peak_rss (GB). --quick changes nothing
+# code, rows wall_time (s), cpu_time (user + sys, s) and peak_rss (GiB). --quick changes nothing
 # here (one run of each on the 300³ carbonate crop takes ~1 min) and is accepted for report.sh.
 # Needs: apt-get install -y --no-install-recommends python3-skimage python3-scipy python3-tifffile time
 set -eu
@@ -63,7 +63,7 @@ if [ -n "$csv" ]; then
       END {
         printf "imaging,%s,%s,%s,wall_time,%.3f,s\n", scene, code, threads, w
         printf "imaging,%s,%s,%s,cpu_time,%.3f,s\n", scene, code, threads, u + s
-        printf "imaging,%s,%s,%s,peak_rss,%.3f,GB\n", scene, code, threads, rss
+        printf "imaging,%s,%s,%s,peak_rss,%.3f,GiB\n", scene, code, threads, rss
       }' "$2"
   }
   {
