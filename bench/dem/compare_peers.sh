@@ -89,6 +89,9 @@ for f in sorted(os.listdir(os.path.join(out, "runs"))):
                 if l.split() and l.split()[0].isdigit() and all(re.match(r"^-?[\d.eE+-]+$", x) for x in l.split())]
         if scene == "agg10000":
             th = [r for r in nums if len(r) == 6]
+            fin = [r for r in nums if len(r) == 4]  # step contacts bonds broken
+            if fin:
+                m["contacts"] = (int(fin[-1][1]), "1")
             if th:
                 pk = max(th, key=lambda r: abs(r[2]))
                 m["peak_platen_force"] = (abs(pk[2]), "N")
@@ -97,10 +100,14 @@ for f in sorted(os.listdir(os.path.join(out, "runs"))):
         else:
             th = [r for r in nums if len(r) == 5]
             lig = [r for r in nums if len(r) == 4]
+            fin = [r for r in nums if len(r) == 3]  # lammps: step contacts zlid
             if code == "lammps" and th:
                 m["lid_force"] = (abs(th[-1][3]), "N")
-            if code == "liggghts" and len(lig) >= 2:
+            if code == "lammps" and fin:
+                m["contacts"] = (int(fin[-1][1]), "1")
+            if code == "liggghts" and len(lig) >= 2:  # ... step atoms ke flid, then step atoms nct flid
                 m["lid_force"] = (abs(lig[-2][3]), "N")
+                m["contacts"] = (int(lig[-1][2]), "1")
     for k, (v, u) in m.items():
         rows.append(f"dem,{scene},{code},1,{k},{v:.6g},{u}")
 with open(os.path.join(out, "peers.csv"), "w") as fh:
