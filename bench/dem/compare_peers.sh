@@ -4,7 +4,7 @@
 # the machine is shared and wall time measures the other users. Writes the peers CSV of
 # bench/TRADEOFF.md and the raw logs.
 #
-#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick]
+#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick] [--peers-csv FILE]
 #
 # PEERS_COPY: a scratch copy of /work/shared/peers (never committed) in which gen_scenes.py and
 # the dense bed start have been made (run_peers.sh's first lines; see RESULTS.md).
@@ -14,7 +14,16 @@ set -euo pipefail
 peers="$(cd "${1:?usage: $0 PEERS_COPY BENCH_DEM OUT_DIR [--quick]}" && pwd)"
 bench="$(readlink -f "${2:?bench_dem}")"
 out="$(mkdir -p "${3:?OUT_DIR}" && cd "$3" && pwd)"
-quick="${4:-}"
+shift 3
+quick="" peers_csv=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --quick) quick=--quick ;;
+    --peers-csv) peers_csv="$(readlink -f "${2:?--peers-csv FILE}")"; shift ;;
+    *) echo "compare_peers: unknown argument '$1'" >&2; exit 2 ;;
+  esac
+  shift
+done
 export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive
 AS=2000 BS=2500 YADE=1
 if [ "$quick" = "--quick" ]; then AS=500 BS=500 YADE=0; fi
@@ -114,3 +123,4 @@ with open(os.path.join(out, "peers.csv"), "w") as fh:
     fh.write("stage,scene,code,threads,metric,value,unit\n" + "\n".join(rows) + "\n")
 print("\n".join(rows))
 EOF
+[ -z "$peers_csv" ] || cp "$out/peers.csv" "$peers_csv"
