@@ -73,6 +73,17 @@ default_command() {
   esac
 }
 
+# Peer side-by-side runs (--peers-csv; a peer needs its own install, see the stage's page). PEERS
+# and WORK are substituted; empty = none. dem's needs the prepared peer scratch directory of
+# bench/dem/RESULTS.md, given as REPORT_DEM_PEERS_DIR.
+default_peer_command() {
+  case "$1" in
+    imaging) echo "$src/bench/imaging/run_peer.sh $build --peers-csv PEERS $mode" ;;
+    dem) [ -n "${REPORT_DEM_PEERS_DIR:-}" ] &&
+      echo "$src/bench/dem/compare_peers.sh $REPORT_DEM_PEERS_DIR $bin/bench_dem WORK $mode" ;;
+  esac
+}
+
 stages="imaging shape packing dem oedometer"
 tradeoff_args=()
 peer_args=()
@@ -110,15 +121,31 @@ for stage in $stages; do
   after="$(loadavg)"
   shown="${cmd//$src\//}"
   if [ "$code" -eq 124 ]; then
-    record "$stage" failed "$seconds" "$before" "$after" "timed out after $timeout_s s: $shown"
+    st=failed; detail="timed out after $timeout_s s: $shown"
   elif [ "$code" -ne 0 ]; then
-    record "$stage" failed "$seconds" "$before" "$after" \
-      "exit $code: $shown: $(grep -v '^\s*$' "$dir/log" | tail -n 1 | cut -c1-200)"
+    st=failed; detail="exit $code: $shown: $(grep -v '^\s*$' "$dir/log" | tail -n 1 | cut -c1-200)"
   elif [ ! -s "$dir/tradeoff.csv" ]; then
-    record "$stage" missing "$seconds" "$before" "$after" "ran (exit 0) but wrote no tradeoff CSV: $shown"
+    st=missing; detail="ran (exit 0) but wrote no tradeoff CSV: $shown"
   else
-    record "$stage" ok "$seconds" "$before" "$after" "$shown"
+    st=ok; detail="$shown"
   fi
+  pcmd="$(default_peer_command "$stage")"
+  if [ -n "$pcmd" ] && [ -z "${!var:-}" ]; then
+    pcmd="${pcmd//PEERS/$dir/peers.csv}"
+    pcmd="${pcmd//WORK/$dir/work}"
+    echo "report.sh: $stage peers: $pcmd" >&2
+    # shellcheck disable=SC2086
+    OMP_NUM_THREADS="$threads" timeout "$timeout_s" $pcmd > "$dir/peers.log" 2>&1
+    pcode=$?
+    [ -s "$dir/work/peers.csv" ] && [ ! -s "$dir/peers.csv" ] && cp "$dir/work/peers.csv" "$dir/peers.csv"
+    if [ -s "$dir/peers.csv" ]; then
+      detail="$detail; peers: ${pcmd//$src\//}"
+    else
+      detail="$detail; peers not run (exit $pcode: $(grep -v '^\s*$' "$dir/peers.log" | tail -n 1 | cut -c1-160))"
+    fi
+  fi
+  after="$(loadavg)"
+  record "$stage" "$st" "$seconds" "$before" "$after" "$detail"
   # Whatever was written is used (a failed run may still have written some rows), and kept next
   # to the report so the figures can be redrawn.
   if [ -s "$dir/tradeoff.csv" ]; then
