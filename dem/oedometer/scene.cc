@@ -38,10 +38,11 @@ std::unique_ptr<dem::Engine> BuildEngine(const SceneOptions& o, const Sample& s,
                                          const std::vector<Vec3>& x, double friction,
                                          double wall_friction, double gravity, bool energy,
                                          double top_z, Walls& walls, double bottom_z = 0,
-                                         double cylinder_radius = 0) {
+                                         double cylinder_radius = 0, double damping = -1) {
   dem::ContactParams contact = o.contact;
   contact.friction = friction;
   dem::EngineOptions eo = o.engine;
+  if (damping >= 0) eo.local_damping = damping;
   eo.gravity = Vec3{0, 0, -gravity};
   eo.track_energy = energy;
   auto e = std::make_unique<dem::Engine>(contact, o.bond, eo);
@@ -375,7 +376,7 @@ class Scene {
     const double friction =
         o_.deposition_friction >= 0 ? o_.deposition_friction : o_.contact.friction;
     engine_ = BuildEngine(o_, s, Positions(), friction, o_.wall_friction, o_.gravity, false,
-                          s.height * (1 + 1e-6) + 1e-9, walls_);
+                          s.height * (1 + 1e-6) + 1e-9, walls_, 0, 0, o_.deposition_damping);
     Initialize();
     LogInfo("settling {} agglomerates ({} balls, {} bonds) under g = {} m/s^2; time step {:.4g} s",
             s.grains.size(), s.radii.size(), s.bonds.size(), o_.gravity, res_.time_step);
@@ -493,11 +494,13 @@ class Scene {
   // rate, or (compression.strain_rate = 0) the rate that keeps the inertial number
   // I = rate x D50 x sqrt(rho_scaled / sigma) at compression.inertial_number, with sigma the
   // stress carried now (compression.rate_follows_stress) or fixed at sigma_ref = target/100. The
-  // stress used is at least sigma_ref, so the loose start is never driven faster than before.
+  // stress used is clamped to [sigma_ref, target]: the loose start is never driven faster than
+  // with the fixed rule, and the speed never exceeds the one at the target.
   double SpeedFor(double stress) const {
     if (o_.strain_rate > 0) return o_.strain_rate * gap0_;
     const double sigma_ref = std::max(o_.target_stress / 100, 1e3);
-    const double sigma = o_.rate_follows_stress ? std::max(stress, sigma_ref) : sigma_ref;
+    const double sigma =
+        o_.rate_follows_stress ? std::clamp(stress, sigma_ref, o_.target_stress) : sigma_ref;
     return o_.inertial_number * std::sqrt(sigma / (o_.density * o_.engine.density_scale)) / d50_ *
            gap0_;
   }
@@ -519,8 +522,10 @@ class Scene {
     for (;;) {
       // The speed follows the stress (when asked); a chunk is a tenth of an output strain step at
       // the current speed, so the stride in strain stays the same as the platen speeds up.
-      const double sv = std::max(0.0, 0.5 * (top_stress + BottomStress()));
-      const double speed = SpeedFor(sv) * (approach ? o_.approach_factor : 1.0);
+      // The stress the whole sample carries (as for the target): a platen striking a grain reads a
+      // high stress for an instant, which must not speed the platen up.
+      const double speed = SpeedFor(std::max(0.0, std::min(top_stress, BottomStress()))) *
+                           (approach ? o_.approach_factor : 1.0);
       engine_->plane(walls_.top).velocity = {0, 0, phase == 2 ? speed : -speed};
       max_speed_ = std::max(max_speed_, speed);
       const int64_t chunk =

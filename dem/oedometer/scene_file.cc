@@ -139,6 +139,8 @@ void SceneOptions::Validate() const {
   };
   check(density > 0, "ball.density", density, "must be > 0 (kg/m^3)");
   check(gravity >= 0, "deposition.gravity", gravity, "must be >= 0 (m/s^2)");
+  check(deposition_damping < 1, "deposition.local_damping", deposition_damping,
+        "must be < 1 (< 0: time.local_damping)");
   check(equilibrium_ratio > 0, "deposition.equilibrium_ratio", equilibrium_ratio, "must be > 0");
   check(kinetic_ratio > 0, "deposition.kinetic_ratio", kinetic_ratio, "must be > 0");
   check(max_settle_steps > 0, "deposition.max_steps", static_cast<double>(max_settle_steps),
@@ -181,6 +183,7 @@ Json SceneOptions::ToJson() const {
   Json d = Json::MakeObject();
   d["gravity"] = gravity;
   d["friction"] = deposition_friction;
+  d["local_damping"] = deposition_damping;
   d["equilibrium_ratio"] = equilibrium_ratio;
   d["kinetic_ratio"] = kinetic_ratio;
   d["max_steps"] = max_settle_steps;
@@ -317,6 +320,7 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     TableReader r(table("deposition"), "deposition.", origin);
     r.Double("gravity", o.gravity);
     r.Double("friction", o.deposition_friction);
+    r.Double("local_damping", o.deposition_damping);
     r.Double("equilibrium_ratio", o.equilibrium_ratio);
     r.Double("kinetic_ratio", o.kinetic_ratio);
     r.Int("max_steps", o.max_settle_steps);

@@ -221,6 +221,70 @@ grading_at = [1e6, 2e6]
   EXPECT_THROW(ParseScene("[compression]\ntarget_stress = -1\n"), InvalidArgument);
 }
 
+TEST(SceneFileTest, ParsesContainerRateAndOutputKeys) {
+  const SceneOptions o = ParseScene(R"(
+[sample]
+container = "box"
+[deposition]
+local_damping = 0.2
+[compression]
+rate_follows_stress = true
+[output]
+stress_step = 0.1
+)");
+  EXPECT_TRUE(o.box);
+  EXPECT_EQ(o.deposition_damping, 0.2);
+  EXPECT_TRUE(o.rate_follows_stress);
+  EXPECT_EQ(o.output_stress_step, 0.1);
+  EXPECT_THROW(ParseScene("[sample]\ncontainer = \"tube\"\n"), InvalidArgument);
+  EXPECT_THROW(ParseScene("[deposition]\nlocal_damping = 1.0\n"), InvalidArgument);
+  EXPECT_THROW(ParseScene("[output]\nstress_step = -0.1\n"), InvalidArgument);
+}
+
+TEST(SceneTest, BoxContainerReachesTheTargetWithLateralStress) {
+  // Four plane side walls instead of the cylinder: same sample, stresses over the square's area.
+  SceneOptions o = SmallScene();
+  o.box = true;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_FALSE(r.failed) << r.failure;
+  EXPECT_GE(std::min(r.rows.back().stress_top, r.rows.back().stress_bottom), 0.3e6);
+  EXPECT_GT(r.rows.back().stress_lateral, 0);
+  EXPECT_LT(r.rows.back().void_ratio, r.rows.front().void_ratio);
+}
+
+TEST(SceneTest, PlatenSpeedFollowsTheStress) {
+  // strain_rate = 0 and rate_follows_stress: the speed keeps I at the stress carried, from
+  // sigma_ref = target/100 up to the target (the stress used is clamped there), so it grows by at
+  // most sqrt(100) = 10, and by at least 3: the platen reaches the target from well below it.
+  SceneOptions o = SmallScene();
+  o.strain_rate = 0;
+  o.inertial_number = 0.05;
+  o.rate_follows_stress = true;
+  o.approach_factor = 1;
+  o.output_stress_step = 0.2;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_FALSE(r.failed) << r.failure;
+  const double d50 = r.initial_grading.SizeAt(0.5);
+  const double sigma_ref = 0.3e6 / 100;
+  const double v0 = 0.05 * std::sqrt(sigma_ref / (2650 * 100.0)) / d50 * r.rows.front().gap;
+  const double ratio = r.summary.Find("max_platen_speed")->as_double() / v0;
+  EXPECT_GT(ratio, 3);
+  EXPECT_LE(ratio, 10 * (1 + 1e-9));
+  // Rows by stress as well: at least one per 0.2 decade over the two decades loaded.
+  EXPECT_GE(r.rows.size(), 10u);
+}
+
+TEST(OedometerCliTest, SelectGrainsKeepsTheListedOnes) {
+  const std::vector<Agglomerate> lib = SmallLibrary();
+  const std::vector<Agglomerate> two = SelectGrains(lib, "2", "lib.h5");
+  ASSERT_EQ(two.size(), 1u);
+  EXPECT_EQ(two[0].id, 2u);
+  // An id the shape stage dropped (the driver passes ranges) is logged, not an error.
+  EXPECT_EQ(SelectGrains(lib, "2,9", "lib.h5").size(), 1u);
+  EXPECT_THROW(SelectGrains(lib, "9", "lib.h5"), InvalidArgument);
+  EXPECT_THROW(SelectGrains(lib, "2,x", "lib.h5"), InvalidArgument);
+}
+
 TEST(SceneFileTest, BundledSampleSceneIsValid) {
   std::filesystem::path src = ct2dem::testing::SourceDir();
 #ifdef CT2DEM_OEDOMETER_SOURCE_DIR
