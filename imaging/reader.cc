@@ -7,6 +7,7 @@
 #include <cctype>
 #include <charconv>
 #include <fstream>
+#include <limits>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -65,7 +66,8 @@ void CheckRoi(const Roi& roi, const std::array<uint64_t, 3>& shape_zyx) {
   if (!roi.active()) return;
   const std::array<uint64_t, 3> n{shape_zyx[2], shape_zyx[1], shape_zyx[0]};
   for (int a = 0; a < 3; ++a) {
-    if (roi.offset[a] + roi.extent[a] > n[a]) {
+    // Written so that offset + extent cannot wrap past 2^64 (found by fuzz_imaging_reader).
+    if (roi.offset[a] > n[a] || roi.extent[a] > n[a] - roi.offset[a]) {
       throw InvalidArgument(fmt::format(
           "imaging: --roi {},{},{},{},{},{} lies outside the volume of {} x {} x {} voxels "
           "(x, y, z)",
@@ -158,11 +160,41 @@ void StoreSlice(InputVolume& v, const cv::Mat& m, const Box& box, uint64_t z_out
   (void)file;
 }
 
+// True when `file` starts with the TIFF (II*\0 / MM\0*) or PNG signature. OpenCV would hand
+// anything else to another decoder (Debian's GDCM aborts on some corrupt inputs: found by
+// fuzz_imaging_reader), so only these two formats reach cv::imread.
+bool HasImageMagic(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  unsigned char b[8] = {0};
+  in.read(reinterpret_cast<char*>(b), 8);
+  if (in.gcount() < 4) return false;
+  const bool tiff = (b[0] == 'I' && b[1] == 'I' && b[2] == 42 && b[3] == 0) ||
+                    (b[0] == 'M' && b[1] == 'M' && b[2] == 0 && b[3] == 42);
+  const bool png = in.gcount() == 8 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G' &&
+                   b[4] == 0x0D && b[5] == 0x0A && b[6] == 0x1A && b[7] == 0x0A;
+  return tiff || png;
+}
+
+// cv::imread restricted to TIFF/PNG, with OpenCV's exceptions (absurd sizes) turned into a
+// message naming the slice; empty Mat when the file cannot be decoded.
+cv::Mat ReadImage(const fs::path& file) {
+  if (!HasImageMagic(file)) {
+    throw InvalidArgument(
+        fmt::format("imaging: slice {}: not a TIFF or PNG file (bad signature)", file.string()));
+  }
+  try {
+    return cv::imread(file.string(), cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception& e) {
+    throw InvalidArgument(
+        fmt::format("imaging: slice {}: cannot be read as an image ({})", file.string(), e.msg));
+  }
+}
+
 InputVolume ReadSlices(const std::vector<fs::path>& files, const Roi& roi, const std::string& kind,
                        bool probe, Progress* progress) {
   InputVolume v;
   v.kind = kind;
-  cv::Mat first = cv::imread(files.front().string(), cv::IMREAD_UNCHANGED);
+  cv::Mat first = ReadImage(files.front());
   if (first.empty()) {
     throw InvalidArgument(
         fmt::format("imaging: slice {}: cannot be read as an image", files.front().string()));
@@ -183,7 +215,7 @@ InputVolume ReadSlices(const std::vector<fs::path>& files, const Roi& roi, const
   if (progress) progress->Start("read slices", box.extent[2]);
   for (uint64_t z = 0; z < box.extent[2]; ++z) {
     const fs::path& file = files[box.offset[2] + z];
-    cv::Mat m = (box.offset[2] + z == 0) ? first : cv::imread(file.string(), cv::IMREAD_UNCHANGED);
+    cv::Mat m = (box.offset[2] + z == 0) ? first : ReadImage(file);
     if (m.empty()) {
       throw InvalidArgument(
           fmt::format("imaging: slice {}: cannot be read as an image", file.string()));
@@ -245,6 +277,10 @@ InputVolume ReadSliceDirectory(const fs::path& dir, const Roi& roi, bool probe,
 InputVolume ReadMultipage(const fs::path& file, const Roi& roi, bool probe, Progress* progress) {
   std::vector<cv::Mat> pages;
   bool ok = false;
+  if (!HasImageMagic(file)) {
+    throw InvalidArgument(
+        fmt::format("imaging: {}: not a TIFF file (bad signature)", file.string()));
+  }
   try {
     ok = cv::imreadmulti(file.string(), pages, cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception& e) {
@@ -307,7 +343,15 @@ InputVolume ReadRaw(const ReadOptions& o, Progress* progress) {
     throw InvalidArgument(fmt::format("imaging: --endian '{}': expected little or big", o.endian));
   }
   const uint64_t elem = v.dtype == Dtype::kUInt8 ? 1 : v.dtype == Dtype::kUInt16 ? 2 : 4;
-  const uint64_t expected = o.shape[0] * o.shape[1] * o.shape[2] * elem;
+  uint64_t expected = elem;
+  for (uint64_t d : o.shape) {
+    if (d != 0 && expected > std::numeric_limits<uint64_t>::max() / d) {
+      throw InvalidArgument(
+          fmt::format("imaging: --shape {},{},{} of {}: the byte count overflows 64 bits",
+                      o.shape[0], o.shape[1], o.shape[2], o.dtype));
+    }
+    expected *= d;
+  }
   const uint64_t actual = fs::file_size(file);
   if (actual != expected) {
     throw InvalidArgument(
