@@ -390,7 +390,11 @@ YieldResult YieldStress(std::span<const double> stress, std::span<const double> 
     r.casagrande_stress = std::numeric_limits<double>::quiet_NaN();
   } else {
     const double xc = (r.ncl.intercept - r.e_at_max_curvature + bisector * xp) / denom;
-    r.casagrande_stress = std::pow(10.0, xc);
+    // The construction is an interpolation: a bisector meeting the NCL outside the measured
+    // curve (a curve that flattens again after its knee, e.g. at platen lock-up) gives no
+    // Casagrande yield stress rather than an extrapolated one (1.9e12 Pa was seen).
+    r.casagrande_stress =
+        (xc >= x0 && xc <= x1) ? std::pow(10.0, xc) : std::numeric_limits<double>::quiet_NaN();
   }
   return r;
 }

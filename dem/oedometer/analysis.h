@@ -150,7 +150,8 @@ struct YieldOptions {
 /// Result of the yield analysis.
 struct YieldResult {
   double max_curvature_stress = 0;  ///< Pa, point of maximum curvature of e(log10 σ)
-  double casagrande_stress = 0;     ///< Pa, Casagrande's (1936) construction
+  double casagrande_stress = 0;     ///< Pa, Casagrande's (1936) construction; NaN when the
+                                    ///< bisector meets the NCL outside the measured stress range
   double e_at_max_curvature = 0;
   double tangent_slope = 0;  ///< de/dlog10σ at the point of maximum curvature
   LineFit ncl;               ///< e = intercept + slope·log10 σ fitted for σ ≥ ncl_from

@@ -5,6 +5,7 @@
 #include <toml++/toml.h>
 
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 
@@ -42,6 +43,10 @@ class TableReader {
   void Int(const char* key, int& out) {
     int64_t v = out;
     Int(key, v);
+    // No silent truncation (4294967297 must not read as 1; found by fuzz_oedometer_scene).
+    if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max()) {
+      Wrong(key, "an integer that fits in 32 bits");
+    }
     out = static_cast<int>(v);
   }
   void Bool(const char* key, bool& out) {
@@ -73,7 +78,10 @@ class TableReader {
       if (!n->is_array()) Wrong(key, "an array of grain ids");
       out.clear();
       for (const toml::node& e : *n->as_array()) {
-        if (!e.is_integer() || *e.value<int64_t>() < 0) Wrong(key, "an array of grain ids");
+        if (!e.is_integer() || *e.value<int64_t>() < 0 ||
+            *e.value<int64_t>() > std::numeric_limits<uint32_t>::max()) {
+          Wrong(key, "an array of grain ids (0 to 4294967295)");
+        }
         out.push_back(static_cast<uint32_t>(*e.value<int64_t>()));
       }
     }

@@ -226,6 +226,25 @@ TEST(YieldTest, CasagrandeOnASmoothCurve) {
   EXPECT_NEAR(-y.ncl.slope, cc, 0.01);
 }
 
+TEST(YieldTest, CasagrandeIsNotExtrapolatedBeyondTheCurve) {
+  // A knee followed by lock-up (the curve flattens again): the NCL fitted over the last points is
+  // shallower than the bisector through the knee, so the two meet far outside the measured
+  // range. The construction then has no answer (NaN), never an extrapolated stress.
+  std::vector<double> s, e;
+  for (int i = 0; i <= 120; ++i) {
+    const double x = 5 + i * 3.0 / 120;
+    double ev = 1.0 - 0.02 * (x - 5);
+    if (x > 6.5) ev -= 0.6 * (std::min(x, 6.8) - 6.5);
+    if (x > 6.8) ev -= 0.005 * (x - 6.8);
+    s.push_back(std::pow(10.0, x));
+    e.push_back(ev);
+  }
+  const YieldResult y = YieldStress(s, e);
+  EXPECT_TRUE(std::isnan(y.casagrande_stress)) << y.casagrande_stress;
+  EXPECT_GT(y.max_curvature_stress, s.front());
+  EXPECT_LT(y.max_curvature_stress, s.back());
+}
+
 TEST(YieldTest, RejectsBadCurves) {
   std::vector<double> s{1, 2, 3}, e{1, 0.9, 0.8};
   EXPECT_THROW(YieldStress(s, e), InvalidArgument);
