@@ -1156,7 +1156,8 @@ void Engine::Step() {
     // Gravity work of this step, Σ m g·Δx with Δx = dt v(t + dt/2), summed over fixed blocks
     // (thread-count independent), so the energy budget closes at every step.
     const size_t nbk = NumBlocks(n);
-    std::vector<double> work(nbk, 0);
+    std::vector<double>& work = gravity_sums_;
+    work.assign(nbk, 0);
 #pragma omp parallel for schedule(static) reduction(max : max_d2) if (nbk > 1)
     for (size_t blk = 0; blk < nbk; ++blk) {
       double wsum = 0;

@@ -347,6 +347,8 @@ class Engine {
   Energy acc_energy_;
   double energy_in_ = 0;  // initial energy, for the blow-up test
   std::vector<double> block_sums_;
+  std::vector<double>
+      gravity_sums_;  // per-block gravity work of one step (kept: no allocation per step)
 
   // Last good state.
   struct Good {
