@@ -365,6 +365,20 @@ void SegmentSolid(std::vector<uint32_t>& labels, const Grid& grid, const Segment
 
 }  // namespace internal
 
+double SolidFractionOrThrow(uint64_t solid, uint64_t valid, double threshold) {
+  if (solid == 0) {
+    throw InvalidArgument(fmt::format(
+        "imaging: threshold {} leaves no solid voxel: the volume is all background", threshold));
+  }
+  if (solid == valid) {
+    throw InvalidArgument(fmt::format(
+        "imaging: threshold {} makes every voxel solid: the volume is all solid, no pore space "
+        "to separate grains",
+        threshold));
+  }
+  return static_cast<double>(solid) / static_cast<double>(valid);
+}
+
 SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode mode,
                       const GrayCallback& gray_callback) {
   o.Validate();
@@ -451,18 +465,7 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
       valid += inside(i);
     }
   }
-  result.solid_fraction = valid ? static_cast<double>(solid) / static_cast<double>(valid) : 0;
-  if (solid == 0) {
-    throw InvalidArgument(
-        fmt::format("imaging: threshold {} leaves no solid voxel: the volume is all background",
-                    result.threshold));
-  }
-  if (solid == valid) {
-    throw InvalidArgument(fmt::format(
-        "imaging: threshold {} makes every voxel solid: the volume is all solid, no pore space "
-        "to separate grains",
-        result.threshold));
-  }
+  result.solid_fraction = SolidFractionOrThrow(solid, valid, result.threshold);
   LogInfo("solid fraction {:.3f}", result.solid_fraction);
 
   internal::SegmentSolid(labels, grid, o, result, &progress);

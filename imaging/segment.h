@@ -82,6 +82,11 @@ using GrayCallback =
 
 /// Runs the pipeline on `input` (consumed, freed as soon as possible). Throws InvalidArgument
 /// (exit 2) when the volume is uniform, all background or all solid, or no grain is left.
+/// Solid fraction solid / valid of the thresholded voxels inside the field of view; throws
+/// InvalidArgument (exit 2) naming `threshold` when nothing, or everything, is solid. Shared by
+/// the in-memory and the slab paths.
+double SolidFractionOrThrow(uint64_t solid, uint64_t valid, double threshold);
+
 SegmentResult Segment(InputVolume input, const SegmentOptions& options, ProgressMode mode,
                       const GrayCallback& gray = {});
 

@@ -495,18 +495,7 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
   progress.End();
   prev = {};
 
-  result.solid_fraction = valid ? static_cast<double>(solid) / static_cast<double>(valid) : 0;
-  if (solid == 0) {
-    throw InvalidArgument(
-        fmt::format("imaging: threshold {} leaves no solid voxel: the volume is all background",
-                    result.threshold));
-  }
-  if (solid == valid) {
-    throw InvalidArgument(fmt::format(
-        "imaging: threshold {} makes every voxel solid: the volume is all solid, no pore space "
-        "to separate grains",
-        result.threshold));
-  }
+  result.solid_fraction = SolidFractionOrThrow(solid, valid, result.threshold);
 
   // Unify, drop small grains, renumber in raster order of the first voxel.
   std::vector<uint32_t> final_id(acc.size(), 0);
