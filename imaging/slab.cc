@@ -356,7 +356,7 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
       if (result.binary_input) {
         PassTimer t(timings, "threshold");
         labels.assign(n, 0);
-        Visit(in, [&](auto data) {
+        Visit(in, [&, c0 = c0, c1 = c1](auto data) {  // clang 14: no capture of bindings
           for (uint64_t i = 0; i < n; ++i) labels[i] = (data[i] != 0 && inside(i)) ? kSolid : 0;
           if (gray_ds) {
             std::vector<float> g(data.begin() + static_cast<std::ptrdiff_t>(core_begin),
