@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "core/h5.h"
 #include "core/shapes_schema.h"
+#include "core/version.h"
 
 namespace ct2dem::pipeline {
 
@@ -17,9 +18,11 @@ namespace fs = std::filesystem;
 namespace {
 
 // Which ids to take from each shard: the wanted ids it holds that no earlier shard gave.
+// `producers` gets the distinct `producer` attributes of the shards that contribute grains.
 template <typename Record>
 std::vector<Record> Collect(const std::vector<fs::path>& shards, const GrainSet& ids,
-                            const std::string& schema, double* lambda) {
+                            const std::string& schema, double* lambda,
+                            std::vector<std::string>* producers) {
   std::set<uint32_t> wanted(ids.begin(), ids.end());
   std::set<uint32_t> taken;
   std::vector<Record> out;
@@ -38,6 +41,9 @@ std::vector<Record> Collect(const std::vector<fs::path>& shards, const GrainSet&
     }
     if (take.empty()) continue;
     taken.insert(take.begin(), take.end());
+    if (std::find(producers->begin(), producers->end(), info.producer) == producers->end()) {
+      producers->push_back(info.producer);
+    }
     std::vector<Record> part;
     if constexpr (std::is_same_v<Record, ShapeRecord>) {
       part = ReadShapes(file, take);
@@ -72,21 +78,27 @@ size_t MergeShards(const std::vector<fs::path>& shards, const GrainSet& ids, con
                    Provenance provenance) {
   if (shards.empty()) throw InvalidArgument("ct2dem: merge: no shard files");
   std::string schema;
+  std::vector<std::string> producers;
   {
     h5::File first = h5::File::Open(shards.front());
-    schema = ReadProvenance(first).schema;
+    ProvenanceInfo info = ReadProvenance(first);
+    schema = info.schema;
+    producers.push_back(info.producer);  // kept only if no shard contributes a grain
   }
+  std::vector<std::string> contributing;
   h5::File out = h5::File::Create(output);
   size_t count = 0;
   if (schema == kShapesSchema) {
-    std::vector<ShapeRecord> records = Collect<ShapeRecord>(shards, ids, schema, nullptr);
+    std::vector<ShapeRecord> records =
+        Collect<ShapeRecord>(shards, ids, schema, nullptr, &contributing);
     provenance.schema = std::string(kShapesSchema);
     provenance.version = kShapesVersion;
     WriteShapes(out, records);
     count = records.size();
   } else if (schema == kAgglomeratesSchema) {
     double lambda = 0;
-    std::vector<Agglomerate> records = Collect<Agglomerate>(shards, ids, schema, &lambda);
+    std::vector<Agglomerate> records =
+        Collect<Agglomerate>(shards, ids, schema, &lambda, &contributing);
     provenance.schema = std::string(kAgglomeratesSchema);
     provenance.version = kAgglomeratesVersion;
     WriteAgglomerates(out, records, lambda);
@@ -98,6 +110,15 @@ size_t MergeShards(const std::vector<fs::path>& shards, const GrainSet& ids, con
                     shards.front().string(), schema, kShapesSchema, kAgglomeratesSchema));
   }
   WriteProvenance(out, provenance);
+  // The data were computed by the stage that wrote the shards, not by the driver: the producer
+  // names that stage (tool, version, git SHA, as the shards carry it) and then the merge step,
+  // e.g. "ct2dem-packing 0.1.0 (abc); shards merged by ct2dem merge 0.1.0 (abc)".
+  if (!contributing.empty()) producers = contributing;
+  std::string stage;
+  for (const std::string& p : producers)
+    stage += fmt::format("{}{}", stage.empty() ? "" : " + ", p.empty() ? "unknown producer" : p);
+  out.SetAttribute("producer", fmt::format("{}; shards merged by {}", stage,
+                                           ProducerString(provenance.tool + " merge")));
   std::string from;
   for (const fs::path& s : shards)
     from += fmt::format("{}{}", from.empty() ? "" : "\n", s.string());

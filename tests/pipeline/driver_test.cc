@@ -17,6 +17,7 @@
 #include "core/error.h"
 #include "core/h5.h"
 #include "core/hash.h"
+#include "core/provenance.h"
 #include "core/shapes_schema.h"
 #include "pipeline/cli.h"
 #include "pipeline/config.h"
@@ -254,6 +255,10 @@ TEST_F(DriverTest, KilledStageLeavesNoOutputAndTheNextRunResumes) {
   for (const std::string& f : testing::ListFiles(shards)) {
     EXPECT_EQ(f.find(".tmp-"), f.npos) << "stale temporary file not removed: " << f;
   }
+  // The merged output of the per-grain shard is the packing stage's data, merged by the driver.
+  std::string producer = ReadProvenance(h5::File::Open(Out("agglomerates.h5"))).producer;
+  EXPECT_EQ(producer.rfind("ct2dem-packing ", 0), 0u) << producer;
+  EXPECT_NE(producer.find("; shards merged by ct2dem merge "), std::string::npos) << producer;
 }
 
 TEST_F(DriverTest, FailedStageExitsOneAndNamesTheLog) {
@@ -578,6 +583,11 @@ TEST_F(DriverTest, MergeCommandJoinsShardFiles) {
   std::vector<uint32_t> ids = f.Read<uint32_t>("grains/id");
   ASSERT_EQ(ids.size(), 30u);
   EXPECT_TRUE(std::is_sorted(ids.begin(), ids.end()));
+  // The producer names the stage that computed the grains, then the merge step (not just
+  // "ct2dem", which computed none of them).
+  std::string producer = ReadProvenance(f).producer;
+  EXPECT_EQ(producer.rfind("ct2dem-shape ", 0), 0u) << producer;
+  EXPECT_NE(producer.find("; shards merged by ct2dem merge "), std::string::npos) << producer;
   // Snakefile export with shards: one rule per shard and a merge rule.
   Options o;
   o.extra_jobs = "";
