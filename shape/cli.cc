@@ -7,8 +7,10 @@
 #include <atomic>
 #include <charconv>
 #include <chrono>
+#include <condition_variable>
 #include <exception>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <unordered_map>
 
@@ -113,77 +115,98 @@ Json ShapeOptions::ToJson() const {
 
 namespace {
 
-// Reads the grain boxes of a batch from one slab of the volume (the union of their boxes), so
-// each compressed chunk is decoded once per batch instead of once per grain.
-std::vector<GrainBox> ReadBatch(const h5::Dataset& labels, const h5::Dataset* gray,
-                                const VolumeGeometry& geo, double threshold, bool bright,
-                                const std::vector<Job>& jobs, int margin) {
-  std::array<int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
+// One slab of the volume: the union of a batch's grain boxes (each its bbox plus the margin),
+// stored z-y-x with uninitialised buffers (HDF5 overwrites every element; zero-filling a slab
+// of up to read_budget_voxels values cost ~15 % of the whole command, bench/shape/RESULTS.md).
+struct Slab {
+  std::array<int64_t, 3> lo{}, hi{};  // voxel index (x, y, z), inclusive
+  std::array<int64_t, 3> n{};         // voxels (x, y, z)
+  std::unique_ptr<uint32_t[]> labels;
+  std::unique_ptr<float[]> gray;
+};
+
+// The box of grain `g` (bbox plus margin, clamped to the volume), voxel indices x, y, z.
+void BoxBounds(const GrainRecord& g, const VolumeGeometry& geo, int margin,
+               std::array<int64_t, 3>& a, std::array<int64_t, 3>& b) {
   const std::array<int64_t, 3> dims{static_cast<int64_t>(geo.nx()), static_cast<int64_t>(geo.ny()),
                                     static_cast<int64_t>(geo.nz())};
-  auto box_of = [&](const GrainRecord& g, std::array<int64_t, 3>& a, std::array<int64_t, 3>& b) {
-    for (size_t k = 0; k < 3; ++k) {
-      a[k] = std::clamp<int64_t>(g.bbox_min[k] - margin, 0, dims[k] - 1);
-      b[k] = std::clamp<int64_t>(g.bbox_max[k] + margin, 0, dims[k] - 1);
-    }
-  };
+  for (size_t k = 0; k < 3; ++k) {
+    a[k] = std::clamp<int64_t>(g.bbox_min[k] - margin, 0, dims[k] - 1);
+    b[k] = std::clamp<int64_t>(g.bbox_max[k] + margin, 0, dims[k] - 1);
+  }
+}
+
+Slab AllocateSlab(const VolumeGeometry& geo, bool gray, const std::vector<Job>& jobs, int margin) {
+  Slab slab;
+  slab.lo = {INT64_MAX, INT64_MAX, INT64_MAX};
+  slab.hi = {INT64_MIN, INT64_MIN, INT64_MIN};
   for (const Job& j : jobs) {
     std::array<int64_t, 3> a, b;
-    box_of(j.grain, a, b);
+    BoxBounds(j.grain, geo, margin, a, b);
     for (size_t k = 0; k < 3; ++k) {
-      lo[k] = std::min(lo[k], a[k]);
-      hi[k] = std::max(hi[k], b[k]);
+      slab.lo[k] = std::min(slab.lo[k], a[k]);
+      slab.hi[k] = std::max(slab.hi[k], b[k]);
     }
   }
-  const std::array<uint64_t, 3> n{static_cast<uint64_t>(hi[0] - lo[0] + 1),
-                                  static_cast<uint64_t>(hi[1] - lo[1] + 1),
-                                  static_cast<uint64_t>(hi[2] - lo[2] + 1)};
-  const h5::Dims off{static_cast<uint64_t>(lo[2]), static_cast<uint64_t>(lo[1]),
-                     static_cast<uint64_t>(lo[0])};
-  const h5::Dims cnt{n[2], n[1], n[0]};
-  // Uninitialised buffers: HDF5 overwrites every element, and zero-filling a slab of up to
-  // read_budget_voxels values cost ~15 % of the whole command (bench/shape/RESULTS.md).
-  const size_t slab_size = n[0] * n[1] * n[2];
-  std::unique_ptr<uint32_t[]> slab(new uint32_t[slab_size]);
-  labels.ReadSlab<uint32_t>(off, cnt, std::span<uint32_t>(slab.get(), slab_size));
-  std::unique_ptr<float[]> gslab;
-  if (gray) {
-    gslab.reset(new float[slab_size]);
-    gray->ReadSlab<float>(off, cnt, std::span<float>(gslab.get(), slab_size));
-  }
-  std::vector<GrainBox> boxes(jobs.size());
-  for (size_t i = 0; i < jobs.size(); ++i) {
-    GrainBox& box = boxes[i];
-    std::array<int64_t, 3> a, b;
-    box_of(jobs[i].grain, a, b);
-    box.id = jobs[i].grain.id;
-    box.offset = a;
-    for (size_t k = 0; k < 3; ++k) box.size[k] = b[k] - a[k] + 1;
-    box.voxel_size = geo.voxel_size;
-    box.origin = geo.origin;
-    box.threshold = threshold;
-    box.solid_is_bright = bright;
-    const size_t bn = static_cast<size_t>(box.size[0] * box.size[1] * box.size[2]);
-    box.labels.resize(bn);
-    if (gray) box.gray.resize(bn);
-    size_t k = 0;
-    for (int64_t z = a[2]; z <= b[2]; ++z) {
-      for (int64_t y = a[1]; y <= b[1]; ++y) {
-        const size_t row = static_cast<size_t>(
-            ((z - lo[2]) * static_cast<int64_t>(n[1]) + (y - lo[1])) * static_cast<int64_t>(n[0]) +
-            (a[0] - lo[0]));
-        std::copy_n(slab.get() + row, box.size[0],
-                    box.labels.begin() + static_cast<std::ptrdiff_t>(k));
-        if (gray) {
-          std::copy_n(gslab.get() + row, box.size[0],
-                      box.gray.begin() + static_cast<std::ptrdiff_t>(k));
-        }
-        k += static_cast<size_t>(box.size[0]);
-      }
-    }
-  }
-  return boxes;
+  for (size_t k = 0; k < 3; ++k) slab.n[k] = slab.hi[k] - slab.lo[k] + 1;
+  const auto size = static_cast<size_t>(slab.n[0] * slab.n[1] * slab.n[2]);
+  slab.labels.reset(new uint32_t[size]);
+  if (gray) slab.gray.reset(new float[size]);
+  return slab;
 }
+
+// Reads z planes [z0, z1] of the slab (contiguous in its z-y-x layout).
+void ReadSlabPlanes(const h5::Dataset& labels, const h5::Dataset* gray, Slab& slab, int64_t z0,
+                    int64_t z1) {
+  const h5::Dims off{static_cast<uint64_t>(z0), static_cast<uint64_t>(slab.lo[1]),
+                     static_cast<uint64_t>(slab.lo[0])};
+  const h5::Dims cnt{static_cast<uint64_t>(z1 - z0 + 1), static_cast<uint64_t>(slab.n[1]),
+                     static_cast<uint64_t>(slab.n[0])};
+  const auto first = static_cast<size_t>((z0 - slab.lo[2]) * slab.n[1] * slab.n[0]);
+  const auto count = static_cast<size_t>((z1 - z0 + 1) * slab.n[1] * slab.n[0]);
+  labels.ReadSlab<uint32_t>(off, cnt, std::span<uint32_t>(slab.labels.get() + first, count));
+  if (gray) gray->ReadSlab<float>(off, cnt, std::span<float>(slab.gray.get() + first, count));
+}
+
+// Cuts grain `g`'s box out of the slab into `box`, reusing its buffers (a thread keeps one box
+// for all its grains, so the buffers are not zero-filled and faulted in again per grain).
+void CutBox(const Slab& slab, const GrainRecord& g, const VolumeGeometry& geo, double threshold,
+            bool bright, int margin, GrainBox& box) {
+  std::array<int64_t, 3> a, b;
+  BoxBounds(g, geo, margin, a, b);
+  box.id = g.id;
+  box.offset = a;
+  for (size_t k = 0; k < 3; ++k) box.size[k] = b[k] - a[k] + 1;
+  box.voxel_size = geo.voxel_size;
+  box.origin = geo.origin;
+  box.threshold = threshold;
+  box.solid_is_bright = bright;
+  const auto bn = static_cast<size_t>(box.size[0] * box.size[1] * box.size[2]);
+  box.labels.resize(bn);
+  if (slab.gray) {
+    box.gray.resize(bn);
+  } else {
+    box.gray.clear();
+  }
+  size_t k = 0;
+  for (int64_t z = a[2]; z <= b[2]; ++z) {
+    for (int64_t y = a[1]; y <= b[1]; ++y) {
+      const auto row = static_cast<size_t>(
+          ((z - slab.lo[2]) * slab.n[1] + (y - slab.lo[1])) * slab.n[0] + (a[0] - slab.lo[0]));
+      std::copy_n(slab.labels.get() + row, box.size[0],
+                  box.labels.begin() + static_cast<std::ptrdiff_t>(k));
+      if (slab.gray) {
+        std::copy_n(slab.gray.get() + row, box.size[0],
+                    box.gray.begin() + static_cast<std::ptrdiff_t>(k));
+      }
+      k += static_cast<size_t>(box.size[0]);
+    }
+  }
+}
+
+// z planes read per piece of a slab: the labels schema's chunk edge, so pieces start on chunk
+// boundaries and each compressed chunk is decoded once.
+constexpr int64_t kSlabPiece = 64;
 
 }  // namespace
 
@@ -368,21 +391,72 @@ int RunShape(int argc, char** argv) {
         jobs.push_back({order[b], g});
         ++b;
       }
-      std::vector<GrainBox> boxes =
-          ReadBatch(labels, gray.get(), geo, threshold, bright, jobs, margin);
-#pragma omp parallel for schedule(dynamic, 1)
+      // Thread 0 reads the slab piece by piece (HDF5 calls stay on one thread) while the
+      // others already fit the grains whose boxes are complete; grains are taken in the order of
+      // their box's last z plane. With one thread this is read-all-then-fit, as before.
+      Slab slab = AllocateSlab(geo, gray != nullptr, jobs, margin);
+      std::vector<std::pair<int64_t, size_t>> by_top(jobs.size());
       for (size_t j = 0; j < jobs.size(); ++j) {
-        if (stop.load(std::memory_order_relaxed)) continue;
-        const size_t slot = jobs[j].slot;
-        try {
-          fits[slot] = FitGrain(boxes[j], o.fit, transforms);
-        } catch (...) {
-          errors[slot] = std::current_exception();
-          if (!o.skip_bad) stop = true;
-        }
-        boxes[j] = GrainBox{};  // free memory early
-        if (!progress.Advance()) stop = true;
+        std::array<int64_t, 3> a, bb;
+        BoxBounds(jobs[j].grain, geo, margin, a, bb);
+        by_top[j] = {bb[2], j};
       }
+      std::sort(by_top.begin(), by_top.end());
+      std::atomic<int64_t> ready_z{slab.lo[2] - 1};
+      std::atomic<bool> read_done{false};
+      std::atomic<size_t> next{0};
+      std::exception_ptr read_error;
+      std::mutex ready_mutex;
+      std::condition_variable ready_cv;
+#pragma omp parallel
+      {
+        if (omp_get_thread_num() == 0) {
+          try {
+            for (int64_t za = slab.lo[2]; za <= slab.hi[2] && !stop;) {
+              const int64_t zb = std::min(slab.hi[2], (za / kSlabPiece + 1) * kSlabPiece - 1);
+              ReadSlabPlanes(labels, gray.get(), slab, za, zb);
+              {
+                std::lock_guard lock(ready_mutex);
+                ready_z.store(zb, std::memory_order_release);
+              }
+              ready_cv.notify_all();
+              za = zb + 1;
+            }
+          } catch (...) {
+            read_error = std::current_exception();
+            stop = true;
+          }
+          {
+            std::lock_guard lock(ready_mutex);
+            read_done = true;
+          }
+          ready_cv.notify_all();
+        }
+        GrainBox box;  // this thread's, reused for each of its grains
+        for (;;) {
+          const size_t q = next.fetch_add(1, std::memory_order_relaxed);
+          if (q >= jobs.size() || stop.load(std::memory_order_relaxed)) break;
+          const auto [top, j] = by_top[q];
+          if (ready_z.load(std::memory_order_acquire) < top) {
+            std::unique_lock lock(ready_mutex);
+            ready_cv.wait(lock, [&] {
+              return ready_z.load(std::memory_order_acquire) >= top || read_done.load() ||
+                     stop.load();
+            });
+          }
+          if (ready_z.load(std::memory_order_acquire) < top) break;  // read failed or cancelled
+          const size_t slot = jobs[j].slot;
+          try {
+            CutBox(slab, jobs[j].grain, geo, threshold, bright, margin, box);
+            fits[slot] = FitGrain(box, o.fit, transforms);
+          } catch (...) {
+            errors[slot] = std::current_exception();
+            if (!o.skip_bad) stop = true;
+          }
+          if (!progress.Advance()) stop = true;
+        }
+      }
+      if (read_error) std::rethrow_exception(read_error);
     }
     progress.End();
     if (CancelRequested()) throw Cancelled("shape: cancelled");

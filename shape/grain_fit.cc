@@ -158,6 +158,84 @@ struct Field {
   }
 };
 
+// Sign classes of the cells of a field (cell (x0, y0, z0) has corners x0..x0+1, …; index
+// (z0·ny + y0)·nx + x0 as the field's voxels): +1 when all eight corners exceed eps, −1 when all
+// are below −eps, 0 otherwise. Trilinear interpolation is a convex combination of the corners,
+// and with eps = 1e-5 · max|v| it cannot change sign by rounding in float either (each of its
+// seven lerps errs by ≲ 2 ulp of max|v|, 1.2e-7 each), so for a class ±1 cell the sign of
+// Field::Sample anywhere in it is known without interpolating: the ray march samples only cells
+// that straddle the surface, and returns the same answers as sampling every step. Empty when a
+// side of the box is shorter than two voxels.
+void ClassifyCells(const Field& f, std::vector<int8_t>& cls, std::vector<float>& lo,
+                   std::vector<float>& hi) {
+  cls.clear();
+  const int64_t nx = f.nx, ny = f.ny, nz = f.nz;
+  if (nx < 2 || ny < 2 || nz < 2) return;
+  const size_t n = f.v.size();
+  float max_abs = 0;
+  for (float x : f.v) max_abs = std::max(max_abs, std::abs(x));
+  const float eps = 1e-5f * max_abs + 1e-30f;
+  lo.resize(n);
+  hi.resize(n);
+  const float* v = f.v.data();
+  // Pairwise min/max along x, then y, then z, in place; the entries of the last row/plane
+  // (never a cell's first corner) are left as they are.
+  for (size_t k = 0; k + 1 < n; ++k) {
+    lo[k] = std::min(v[k], v[k + 1]);
+    hi[k] = std::max(v[k], v[k + 1]);
+  }
+  const auto sy = static_cast<size_t>(nx), sz = static_cast<size_t>(nx * ny);
+  for (size_t k = 0; k + sy < n; ++k) {
+    lo[k] = std::min(lo[k], lo[k + sy]);
+    hi[k] = std::max(hi[k], hi[k + sy]);
+  }
+  for (size_t k = 0; k + sz < n; ++k) {
+    lo[k] = std::min(lo[k], lo[k + sz]);
+    hi[k] = std::max(hi[k], hi[k + sz]);
+  }
+  cls.resize(n);
+  for (size_t k = 0; k < n; ++k) {
+    cls[k] = static_cast<int8_t>(lo[k] > eps ? 1 : (hi[k] < -eps ? -1 : 0));
+  }
+  // Cells of the last x column, y row and z plane do not exist: the march never asks for them
+  // (Sample's corner is clamped to n − 2), so nothing to fix here.
+}
+
+// Distances (voxels) from q to the nearest cell not of class +1 (every point closer than
+// `safe` lies in a +1 cell, so Sample > 0 there) and to the farthest point of a cell not of
+// class −1 (every point of the box farther than `far` is in a −1 cell, or outside the box, where
+// Sample is kOutside: either way ≤ 0). The march skips the steps closer than `safe` and stops
+// after the first step beyond `far`, with the same result as taking every step.
+void SignBounds(const std::vector<int8_t>& cls, int64_t nx, int64_t ny, int64_t nz,
+                const double q[3], double& safe, double& far) {
+  double safe2 = INFINITY, far2 = 0;
+  for (int64_t z = 0; z + 1 < nz; ++z) {
+    const double dz_near = std::max({0.0, z - q[2], q[2] - (z + 1)});
+    const double dz_far = std::max(std::abs(z - q[2]), std::abs(z + 1 - q[2]));
+    for (int64_t y = 0; y + 1 < ny; ++y) {
+      const double dy_near = std::max({0.0, y - q[1], q[1] - (y + 1)});
+      const double dy_far = std::max(std::abs(y - q[1]), std::abs(y + 1 - q[1]));
+      const int8_t* row = cls.data() + static_cast<size_t>((z * ny + y) * nx);
+      for (int64_t x = 0; x + 1 < nx; ++x) {
+        const int8_t c = row[x];
+        if (c != 1) {
+          const double dx = std::max({0.0, x - q[0], q[0] - (x + 1)});
+          safe2 = std::min(safe2, dx * dx + dy_near * dy_near + dz_near * dz_near);
+        }
+        if (c != -1) {
+          const double dx = std::max(std::abs(x - q[0]), std::abs(x + 1 - q[0]));
+          far2 = std::max(far2, dx * dx + dy_far * dy_far + dz_far * dz_far);
+        }
+      }
+    }
+  }
+  // Beyond the box Sample is kOutside, so `safe` must not reach past its faces either.
+  safe = std::isfinite(safe2) ? std::sqrt(safe2) : INFINITY;
+  safe = std::min({safe, q[0], q[1], q[2], nx - 1 - q[0], ny - 1 - q[1], nz - 1 - q[2]});
+  safe = std::max(safe, 0.0);
+  far = std::sqrt(far2);
+}
+
 // Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
 // from the box edge, except at the volume border, where outside is background anyway). Every
 // axis is done as whole contiguous rows scaled and added (x: along the row; y, z: rows of
@@ -490,9 +568,18 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
     }
     fit.info.origin_moved = true;
   }
+  std::vector<int8_t> cls;
+  {
+    std::vector<float> lo, hi;
+    ClassifyCells(field, cls, lo, hi);
+  }
   const auto& R = rec.rotation;
   int multi = 0;
   const bool centre_outside = field.Sample(q0[0], q0[1], q0[2]) <= 0;
+  // Sign bounds about the ray origin (voxel units); without classes the march takes every step.
+  double safe = 0, far = INFINITY;
+  if (!cls.empty()) SignBounds(cls, nx, ny, nz, q0, safe, far);
+  if (centre_outside) safe = 0;
   // Rays stop where no voxel of the grain is within the blur's reach (farthest voxel centre plus
   // the kernel's half-width across a voxel diagonal plus one voxel): beyond it the mask field is
   // exactly "outside", and with grey values only pore voxels remain, whose noise must not count
@@ -526,13 +613,34 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       auto f_at = [&](double t) {
         return field.Sample(q0[0] + t * dq[0], q0[1] + t * dq[1], q0[2] + t * dq[2]);
       };
+      // f_at(t) > 0, looking at the cell's sign class first (ClassifyCells): the same answer,
+      // but most steps lie in cells wholly inside or outside and need no interpolation.
+      auto inside_at = [&](double t) {
+        const double x = q0[0] + t * dq[0], y = q0[1] + t * dq[1], z = q0[2] + t * dq[2];
+        if (!cls.empty() && x >= 0 && y >= 0 && z >= 0 && x <= nx - 1 && y <= ny - 1 &&
+            z <= nz - 1) {
+          const int64_t x0 = std::min<int64_t>(static_cast<int64_t>(x), nx - 2);
+          const int64_t y0 = std::min<int64_t>(static_cast<int64_t>(y), ny - 2);
+          const int64_t z0 = std::min<int64_t>(static_cast<int64_t>(z), nz - 2);
+          const int8_t c = cls[static_cast<size_t>((z0 * ny + y0) * nx + x0)];
+          if (c != 0) return c > 0;
+        }
+        return field.Sample(x, y, z) > 0;
+      };
       bool inside = !centre_outside;
       int crossings = 0;
       double t_in = 0, t_out = 0;
-      const int steps = static_cast<int>(std::ceil(t_max / dt)) + 1;
-      for (int k = 1; k <= steps; ++k) {
+      int steps = static_cast<int>(std::ceil(t_max / dt)) + 1;
+      // Steps closer than `safe` are inside; after the first step beyond `far` all are outside
+      // (SignBounds), so neither can add a crossing. The 1e-6-voxel slack covers rounding.
+      const double step_len = dt * len;
+      const int k_first = std::max(1, static_cast<int>(std::floor((safe - 1e-6) / step_len)));
+      if (std::isfinite(far)) {
+        steps = std::min(steps, static_cast<int>(std::floor((far + 1e-6) / step_len)) + 1);
+      }
+      for (int k = k_first; k <= steps; ++k) {
         const double t = k * dt;
-        const bool now_inside = f_at(t) > 0;
+        const bool now_inside = inside_at(t);
         if (inside && !now_inside) {
           ++crossings;
           t_in = t - dt;
