@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <numeric>
 #include <random>
@@ -42,14 +43,30 @@ std::string_view KindName(Strength::Kind k) {
 }
 
 // Rotates an old shear vector into the plane normal to n, keeping its magnitude (the contact
-// plane turned with the pair).
+// plane turned with the pair): p = s − (s·n) n, scaled by |s|/|p| = (1 − x)^(−1/2) with
+// x = (s·n)²/|s|². The old vector lies in the old plane, so x is the square of the turn of the
+// normal in one step (≈ 1e-8 in the benches); for x < 1e-6 the series 1 + x/2 + 3x²/8 is exact
+// to rounding (the next term, 5x³/16 < 3.2e-19, is below half an ulp of 1), one division
+// instead of a division and a square root on the critical path of every contact and bond.
 inline Vec3 ToPlane(const Vec3& s, const Vec3& n) {
   const double s2 = Norm2(s);
   if (s2 == 0) return s;
-  Vec3 p = s - Dot(s, n) * n;
+  const double c = Dot(s, n);
+  const Vec3 p = s - c * n;
+  const double x = c * c / s2;
+  if (x < 1e-6) return p * (1 + x * (0.5 + 0.375 * x));
   const double p2 = Norm2(p);
   if (p2 == 0) return Vec3{};
   return p * std::sqrt(s2 / p2);
+}
+
+// Number of slabs of the pair pass for n balls: a power of two with about kSlabBalls balls or
+// more each, from n only (the result must not depend on the thread count).
+constexpr size_t kSlabBalls = 2048;
+size_t NumSlabs(size_t n) {
+  size_t s = 1;
+  while (2 * s * kSlabBalls <= n && s < 64) s *= 2;
+  return s;
 }
 
 inline double Sign(double v) { return v > 0 ? 1.0 : (v < 0 ? -1.0 : 0.0); }
@@ -390,7 +407,6 @@ void Engine::Initialize(uint64_t seed) {
   dt_ = 0;
   const bool energy = options_.track_energy;
   options_.track_energy = false;
-  direct_ = omp_get_max_threads() == 1;
   WallPass();
   if (contact_.model == ContactModel::kLinear) {
     PairPass<ContactModel::kLinear, false>();
@@ -412,7 +428,7 @@ void Engine::Initialize(uint64_t seed) {
 }
 
 void Engine::BuildBondGather() {
-  // Each bond goes to its pair in the Verlet list (pairs are sorted by (i, j), bonds have
+  // Each bond goes to its pair in the Verlet list (ball i's row, sorted by j; bonds have
   // i < j), or, when its balls are too far apart to be listed, to the orphan list that the
   // bond pass and the bond gather cover.
   const size_t n = x_.size();
@@ -421,10 +437,8 @@ void Engine::BuildBondGather() {
   orphan_.clear();
   for (size_t b = 0; b < bi_.size(); ++b) {
     const uint32_t i = bi_[b], j = bj_[b];
-    const auto first = std::lower_bound(pi_.begin(), pi_.end(), i);
-    const size_t lo = static_cast<size_t>(first - pi_.begin());
-    const auto last = std::upper_bound(first, pi_.end(), i);
-    const size_t hi = static_cast<size_t>(last - pi_.begin());
+    // Row of ball i (its pairs, sorted by j).
+    const size_t lo = row_[row_of_[i]], hi = row_[row_of_[i] + 1];
     const auto it = std::lower_bound(pj_.begin() + lo, pj_.begin() + hi, j);
     const size_t p = static_cast<size_t>(it - pj_.begin());
     if (p < hi && pj_[p] == j && pbond_[p] == kNoBond) {
@@ -459,6 +473,13 @@ void Engine::BuildNeighbors() {
 
   pi_.clear();
   pj_.clear();
+  // One slab and one row per ball until the cell sort below (n ≤ 1).
+  order_.resize(n);
+  std::iota(order_.begin(), order_.end(), 0u);
+  row_.assign(n + 1, 0);
+  row_of_.resize(n);
+  slab_of_.assign(n, 0);
+  slab_row_ = {0, static_cast<uint32_t>(n)};
   if (n > 1) {
     Vec3 lo = x_[0], hi = x_[0];
     double rmax = 0;
@@ -490,39 +511,58 @@ void Engine::BuildNeighbors() {
       cell *= 1.5;
     }
     for (int k = 0; k < 3; ++k) dims[k] = static_cast<int64_t>((hi[k] - lo[k]) / cell) + 1;
-    const int64_t ncell = dims[0] * dims[1] * dims[2];
-    std::vector<uint32_t> cell_of(n), start(ncell + 1, 0), sorted(n);
+    // Cells are numbered with the longest axis slowest, so cell order is slab order.
+    int ax[3] = {0, 1, 2};
+    for (int k = 1; k < 3; ++k) {
+      if (hi[k] - lo[k] > hi[ax[0]] - lo[ax[0]]) ax[0] = k;
+    }
+    ax[1] = ax[0] == 0 ? 1 : 0;
+    ax[2] = ax[0] == 2 ? 1 : 2;
+    const int64_t d0 = dims[ax[0]], d1 = dims[ax[1]], d2 = dims[ax[2]];
+    const int64_t ncell = d0 * d1 * d2;
+    std::vector<uint32_t> cell_of(n), start(ncell + 1, 0), by_cell(n);
     for (size_t i = 0; i < n; ++i) {
       int64_t c[3];
       for (int k = 0; k < 3; ++k) {
         c[k] = std::clamp<int64_t>(static_cast<int64_t>((x_[i][k] - lo[k]) / cell), 0, dims[k] - 1);
       }
-      cell_of[i] = static_cast<uint32_t>((c[2] * dims[1] + c[1]) * dims[0] + c[0]);
+      cell_of[i] = static_cast<uint32_t>((c[ax[0]] * d1 + c[ax[1]]) * d2 + c[ax[2]]);
       ++start[cell_of[i] + 1];
     }
     for (int64_t c = 0; c < ncell; ++c) start[c + 1] += start[c];
     {
       std::vector<uint32_t> cur(start.begin(), start.end() - 1);
-      for (size_t i = 0; i < n; ++i) sorted[cur[cell_of[i]]++] = static_cast<uint32_t>(i);
+      for (size_t i = 0; i < n; ++i) by_cell[cur[cell_of[i]]++] = static_cast<uint32_t>(i);
     }
-    // Two passes (count, fill) over balls; each ball's row is sorted by j, so the list is
-    // ordered by (i, j) whatever the thread count.
-    std::vector<uint32_t> row(n + 1, 0);
-    auto visit = [&](size_t i, auto&& emit) {
+    // Slabs: contiguous ranges of ball indices (rows in index order, as the bond records): a
+    // slab is a compact region when indices are spatially local (lattices, agglomerates added
+    // one after the other; a space-filling-curve order of the balls would make it so for any
+    // input), and any order stays correct, only with more pairs gathered.
+    const size_t ns = NumSlabs(n);
+    slab_row_.resize(ns + 1);
+    for (size_t t = 0; t <= ns; ++t) slab_row_[t] = static_cast<uint32_t>(t * n / ns);
+    for (size_t t = 0; t < ns; ++t) {
+      for (uint32_t i = slab_row_[t]; i < slab_row_[t + 1]; ++i)
+        slab_of_[i] = static_cast<uint16_t>(t);
+    }
+    // Two passes (count, fill) over rows; each row is sorted by j, so the list does not
+    // depend on the thread count.
+    auto visit = [&](size_t q, auto&& emit) {
+      const uint32_t i = order_[q];
       const uint32_t c = cell_of[i];
-      const int64_t cx = c % dims[0], cy = (c / dims[0]) % dims[1], cz = c / (dims[0] * dims[1]);
-      for (int64_t dz = -1; dz <= 1; ++dz) {
-        const int64_t z = cz + dz;
-        if (z < 0 || z >= dims[2]) continue;
-        for (int64_t dy = -1; dy <= 1; ++dy) {
-          const int64_t y = cy + dy;
-          if (y < 0 || y >= dims[1]) continue;
-          for (int64_t dx = -1; dx <= 1; ++dx) {
-            const int64_t xx = cx + dx;
-            if (xx < 0 || xx >= dims[0]) continue;
-            const int64_t cc = (z * dims[1] + y) * dims[0] + xx;
+      const int64_t c2 = c % d2, c1 = (c / d2) % d1, c0 = c / (d1 * d2);
+      for (int64_t o0 = -1; o0 <= 1; ++o0) {
+        const int64_t z = c0 + o0;
+        if (z < 0 || z >= d0) continue;
+        for (int64_t o1 = -1; o1 <= 1; ++o1) {
+          const int64_t y = c1 + o1;
+          if (y < 0 || y >= d1) continue;
+          for (int64_t o2 = -1; o2 <= 1; ++o2) {
+            const int64_t xx = c2 + o2;
+            if (xx < 0 || xx >= d2) continue;
+            const int64_t cc = (z * d1 + y) * d2 + xx;
             for (uint32_t s = start[cc]; s < start[cc + 1]; ++s) {
-              const uint32_t j = sorted[s];
+              const uint32_t j = by_cell[s];
               if (j <= i) continue;
               const double cut = r_[i] + r_[j] + skin_;
               if (Norm2(x_[j] - x_[i]) < cut * cut) emit(j);
@@ -532,52 +572,89 @@ void Engine::BuildNeighbors() {
       }
     };
 #pragma omp parallel for schedule(dynamic, 256) if (n > kBlock)
-    for (size_t i = 0; i < n; ++i) {
+    for (size_t q = 0; q < n; ++q) {
       uint32_t count = 0;
-      visit(i, [&](uint32_t) { ++count; });
-      row[i + 1] = count;
+      visit(q, [&](uint32_t) { ++count; });
+      row_[q + 1] = count;
     }
-    for (size_t i = 0; i < n; ++i) row[i + 1] += row[i];
-    pi_.resize(row[n]);
-    pj_.resize(row[n]);
+    for (size_t q = 0; q < n; ++q) row_[q + 1] += row_[q];
+    pi_.resize(row_[n]);
+    pj_.resize(row_[n]);
 #pragma omp parallel for schedule(dynamic, 256) if (n > kBlock)
-    for (size_t i = 0; i < n; ++i) {
-      uint32_t k = row[i];
-      visit(i, [&](uint32_t j) {
-        pi_[k] = static_cast<uint32_t>(i);
+    for (size_t q = 0; q < n; ++q) {
+      uint32_t k = row_[q];
+      visit(q, [&](uint32_t j) {
+        pi_[k] = order_[q];
         pj_[k] = j;
         ++k;
       });
-      std::sort(pj_.begin() + row[i], pj_.begin() + row[i + 1]);
+      std::sort(pj_.begin() + row_[q], pj_.begin() + row_[q + 1]);
     }
   }
+  for (size_t q = 0; q < n; ++q) row_of_[order_[q]] = static_cast<uint32_t>(q);
   const size_t np = pi_.size();
   pkey_.resize(np);
   pshear_.assign(np, {});
   pfn_.assign(np, 0);
-  pout_.resize(np);
+  pc_.resize(np);
+  const double lin_mod = contact_.modulus * M_PI, inv_kappa = 1.0 / contact_.stiffness_ratio;
+  const double beta = linear_beta_, alpha = hertz_alpha_;
+  const double e_star = contact_.modulus / (2 * (1 - contact_.poisson * contact_.poisson));
+  const bool linear = contact_.model == ContactModel::kLinear;
 #pragma omp parallel for schedule(static) if (np > kBlock)
   for (size_t p = 0; p < np; ++p) {
-    const uint64_t a = id_[pi_[p]], b = id_[pj_[p]];
+    const uint32_t i = pi_[p], j = pj_[p];
+    const uint64_t a = id_[i], b = id_[j];
     pkey_[p] = a < b ? (a << 32) | b : (b << 32) | a;
     if (!old.empty()) {
       auto it = std::lower_bound(old.begin(), old.end(), pkey_[p],
                                  [](const auto& e, uint64_t k) { return e.first < k; });
       if (it != old.end() && it->first == pkey_[p]) pshear_[p] = it->second;
     }
+    // The contact constants of the pair (the same expressions the pass used to evaluate).
+    const double rs = r_[i] + r_[j];
+    const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
+    PairConst& k = pc_[p];
+    if (linear) {
+      const double rmin = std::min(r_[i], r_[j]);
+      k.a = lin_mod * rmin * rmin / rs;
+      k.b = k.a * inv_kappa;
+      k.c = beta > 0 ? 2 * beta * std::sqrt(mstar * k.a) : 0;
+      k.d = beta > 0 ? 2 * beta * std::sqrt(mstar * k.b) : 0;
+    } else {
+      const double rstar = r_[i] * r_[j] / rs;
+      const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
+      k.a = rstar;
+      k.b = mstar;
+      k.c = alpha > 0 ? alpha * std::sqrt(mstar * kh) : 0;
+      k.d = 0;
+    }
   }
+  // Cross-slab pairs: one output slot each, in list order; ball j gathers its slots.
+  const size_t ns = slab_row_.size() - 1;
+  slab_cross_.assign(ns + 1, 0);
   gather_off_.assign(n + 1, 0);
-  for (size_t p = 0; p < np; ++p) {
-    ++gather_off_[pi_[p] + 1];
-    ++gather_off_[pj_[p] + 1];
+  uint32_t slots = 0;
+  for (size_t s = 0; s < ns; ++s) {
+    slab_cross_[s] = slots;
+    for (uint32_t p = row_[slab_row_[s]]; p < row_[slab_row_[s + 1]]; ++p) {
+      if (slab_of_[pj_[p]] != s) {
+        ++slots;
+        ++gather_off_[pj_[p] + 1];
+      }
+    }
   }
+  slab_cross_[ns] = slots;
   for (size_t i = 0; i < n; ++i) gather_off_[i + 1] += gather_off_[i];
-  gather_idx_.resize(gather_off_[n]);
+  gather_idx_.resize(slots);
+  cross_out_.resize(slots);
   {
     std::vector<uint32_t> cur(gather_off_.begin(), gather_off_.end() - 1);
-    for (size_t p = 0; p < np; ++p) {
-      gather_idx_[cur[pi_[p]]++] = static_cast<uint32_t>(p << 1);
-      gather_idx_[cur[pj_[p]]++] = static_cast<uint32_t>((p << 1) | 1);
+    uint32_t slot = 0;
+    for (size_t s = 0; s < ns; ++s) {
+      for (uint32_t p = row_[slab_row_[s]]; p < row_[slab_row_[s + 1]]; ++p) {
+        if (slab_of_[pj_[p]] != s) gather_idx_[cur[pj_[p]]++] = slot++;
+      }
     }
   }
 
@@ -864,126 +941,134 @@ inline int Engine::UpdateBond(const BondConst& c, BondForce& st, const Vec3& n, 
 
 template <ContactModel kModel, bool kEnergy>
 void Engine::PairPass() {
-  const size_t np = pi_.size();
   const double dt = dt_;
-  const double beta = linear_beta_, alpha = hertz_alpha_;
+  const double alpha = hertz_alpha_;
   const double mu = contact_.friction;
   const double nu = contact_.poisson;
   const double e_star = contact_.modulus / (2 * (1 - nu * nu));
   const double g_star = contact_.modulus / (2 * (1 + nu)) / (2 * (2 - nu));
-  const double lin_mod = contact_.modulus * M_PI, inv_kappa = 1.0 / contact_.stiffness_ratio;
-  const size_t nbk = NumBlocks(np);
-  if constexpr (kEnergy) block_sums_.assign(2 * nbk, 0);
-  const bool direct = direct_;
+  const size_t ns = slab_row_.size() - 1;
+  if constexpr (kEnergy) block_sums_.assign(2 * ns, 0);
   // Bonds whose balls are in the Verlet list are updated here, on the pair's geometry (one
   // sqrt, one normal, one relative velocity for both laws, and one output per pair).
   const bool bonds = !pbond_.empty();
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
-#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (nbk > 1 && !direct)
-  for (size_t blk = 0; blk < nbk; ++blk) {
+  // One slab per iteration: its thread adds into the accumulators of the slab's balls only;
+  // pairs reaching into another slab write the j side into their output slot.
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
+  for (size_t sl = 0; sl < ns; ++sl) {
     double e_fric = 0, e_visc = 0;
-    const size_t end = std::min(np, (blk + 1) * kBlock);
-    for (size_t p = blk * kBlock; p < end; ++p) {
-      const uint32_t i = pi_[p], j = pj_[p];
-      const uint32_t b = bonds ? pbond_[p] : kNoBond;
-      const bool bonded = b != kNoBond && bstate_[b] == 0;
-      const Vec3 d = x_[j] - x_[i];
-      const double rs = r_[i] + r_[j];
-      const double dist2 = Norm2(d);
-      const bool touching = dist2 < rs * rs;
-      if (!touching) {
-        pfn_[p] = 0;
-        pshear_[p] = {};
-        if (!bonded) continue;
-      }
-      const double dist = std::sqrt(dist2);
-      const Vec3 n = d * (1.0 / dist);
-      const double delta = rs - dist;
-      const double li = r_[i] - 0.5 * delta, lj = r_[j] - 0.5 * delta;
-      const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (v_[i] + Cross(w_[i], li * n));
-      const double vn = Dot(vrel, n);
-      const Vec3 vs = vrel - vn * n;
-      Vec3 force, ti, tj;
-      bool any = false;
-      if (touching) {
-        const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
-        double fne, ks, cn = 0, cs = 0;
-        if constexpr (kModel == ContactModel::kLinear) {
-          const double rmin = std::min(r_[i], r_[j]);
-          const double kn = lin_mod * rmin * rmin / rs;
-          ks = kn * inv_kappa;
-          fne = kn * delta;
-          if (beta > 0) {
-            cn = 2 * beta * std::sqrt(mstar * kn);
-            cs = 2 * beta * std::sqrt(mstar * ks);
-          }
-        } else {
-          const double rstar = r_[i] * r_[j] / rs;
-          const double srd = std::sqrt(rstar * delta);
-          fne = 4.0 / 3.0 * e_star * srd * delta;
-          ks = 8 * g_star * srd;
-          if (alpha > 0) {
-            const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
-            cn = alpha * std::sqrt(mstar * kh) * std::sqrt(std::sqrt(delta));
-            cs = alpha * std::sqrt(2.0 / 3.0 * mstar * ks);
+    uint32_t slot = slab_cross_[sl];
+    for (uint32_t q = slab_row_[sl]; q < slab_row_[sl + 1]; ++q) {
+      const uint32_t pb = row_[q], pe = row_[q + 1];
+      if (pb == pe) continue;
+      const uint32_t i = order_[q];
+      const Vec3 xi = x_[i], vi = v_[i], wi = w_[i];
+      const double ri = r_[i];
+      // Ball i's sums stay in registers over its row: the same additions, in the same order,
+      // as adding each pair into acc_f_[i] (no other pair of the row touches ball i).
+      Vec3 fi = acc_f_[i], ti_sum = acc_t_[i];
+      for (uint32_t p = pb; p < pe; ++p) {
+        const uint32_t j = pj_[p];
+        const bool cross = slab_of_[j] != sl;
+        const uint32_t b = bonds ? pbond_[p] : kNoBond;
+        const bool bonded = b != kNoBond && bstate_[b] == 0;
+        const Vec3 d = x_[j] - xi;
+        const double rj = r_[j];
+        const double rs = ri + rj;
+        const double dist2 = Norm2(d);
+        const bool touching = dist2 < rs * rs;
+        if (!touching) {
+          pfn_[p] = 0;
+          pshear_[p] = {};
+          if (!bonded) {
+            if (cross) cross_out_[slot++] = {};
+            continue;
           }
         }
-        Vec3 fs = ToPlane(pshear_[p], n) - ks * dt * vs;
-        const double lim = mu * fne;
-        const double fs2 = Norm2(fs);
-        bool sliding = false;
-        if (fs2 > lim * lim) {
-          const double fs_mag = std::sqrt(fs2);
-          if constexpr (kEnergy) e_fric += (fs_mag - lim) / ks * lim;
-          fs *= lim / fs_mag;
-          sliding = true;
+        const double dist = std::sqrt(dist2);
+        const Vec3 n = d * (1.0 / dist);
+        const double delta = rs - dist;
+        const double li = ri - 0.5 * delta, lj = rj - 0.5 * delta;
+        const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (vi + Cross(wi, li * n));
+        const double vn = Dot(vrel, n);
+        const Vec3 vs = vrel - vn * n;
+        Vec3 force, ti, tj;
+        if (touching) {
+          const PairConst& k = pc_[p];
+          double fne, ks, cn, cs;
+          if constexpr (kModel == ContactModel::kLinear) {
+            ks = k.b;
+            fne = k.a * delta;
+            cn = k.c;
+            cs = k.d;
+          } else {
+            const double srd = std::sqrt(k.a * delta);
+            fne = 4.0 / 3.0 * e_star * srd * delta;
+            ks = 8 * g_star * srd;
+            cn = 0;
+            cs = 0;
+            if (alpha > 0) {
+              cn = k.c * std::sqrt(std::sqrt(delta));
+              cs = alpha * std::sqrt(2.0 / 3.0 * k.b * ks);
+            }
+          }
+          Vec3 fs = ToPlane(pshear_[p], n) - ks * dt * vs;
+          const double lim = mu * fne;
+          const double fs2 = Norm2(fs);
+          bool sliding = false;
+          if (fs2 > lim * lim) {
+            const double fs_mag = std::sqrt(fs2);
+            if constexpr (kEnergy) e_fric += (fs_mag - lim) / ks * lim;
+            fs *= lim / fs_mag;
+            sliding = true;
+          }
+          pshear_[p] = fs;
+          pfn_[p] = fne;
+          const Vec3 fs_total = sliding ? fs : fs - cs * vs;
+          const double fn_total = fne - cn * vn;
+          if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
+          const Vec3 nxf = Cross(n, fs_total);
+          force = fn_total * n + fs_total;
+          ti = -li * nxf;
+          tj = -lj * nxf;
         }
-        pshear_[p] = fs;
-        pfn_[p] = fne;
-        const Vec3 fs_total = sliding ? fs : fs - cs * vs;
-        const double fn_total = fne - cn * vn;
-        if constexpr (kEnergy) e_visc += (cn * vn * vn + (sliding ? 0 : cs * Norm2(vs))) * dt;
-        const Vec3 nxf = Cross(n, fs_total);
-        force = fn_total * n + fs_total;
-        ti = -li * nxf;
-        tj = -lj * nxf;
-        any = true;
-      }
-      if (bonded) {
-        BondForce& st = bs_[b];
-        const int broke = UpdateBond(bc_[b], st, n, vn, vs, (w_[j] - w_[i]) * dt, dt, breakable);
-        if (broke != 0) {
-          bstate_[b] = static_cast<uint8_t>(broke);
-          bbreak_[b] = step_;
-          ++newly_broken;
+        if (bonded) {
+          BondForce& st = bs_[b];
+          const int broke = UpdateBond(bc_[b], st, n, vn, vs, (w_[j] - wi) * dt, dt, breakable);
+          if (broke != 0) {
+            bstate_[b] = static_cast<uint8_t>(broke);
+            bbreak_[b] = step_;
+            ++newly_broken;
+          } else {
+            const Vec3 moment = st.mt * n + st.mb;
+            const Vec3 nxf = Cross(n, st.fs);
+            force += -st.fn * n + st.fs;
+            ti += -li * nxf - moment;
+            tj += -lj * nxf + moment;
+          }
+        }
+        // A broken bond without contact adds zeros (exact: x + 0 = x for the sums here).
+        fi -= force;
+        ti_sum += ti;
+        if (cross) {
+          cross_out_[slot++] = {force, tj};
         } else {
-          const Vec3 moment = st.mt * n + st.mb;
-          const Vec3 nxf = Cross(n, st.fs);
-          force += -st.fn * n + st.fs;
-          ti += -li * nxf - moment;
-          tj += -lj * nxf + moment;
-          any = true;
+          acc_f_[j] += force;
+          acc_t_[j] += tj;
         }
       }
-      if (!any) continue;
-      if (direct) {
-        // One thread: add in pass order, which is the gather's order per ball (bit-identical).
-        acc_f_[i] -= force;
-        acc_t_[i] += ti;
-        acc_f_[j] += force;
-        acc_t_[j] += tj;
-      } else {
-        pout_[p] = {force, ti, tj};
-      }
+      acc_f_[i] = fi;
+      acc_t_[i] = ti_sum;
     }
     if constexpr (kEnergy) {
-      block_sums_[2 * blk] = e_fric;
-      block_sums_[2 * blk + 1] = e_visc;
+      block_sums_[2 * sl] = e_fric;
+      block_sums_[2 * sl + 1] = e_visc;
     }
   }
   if constexpr (kEnergy) {
-    for (size_t b = 0; b < nbk; ++b) {
+    for (size_t b = 0; b < ns; ++b) {
       acc_energy_.friction += block_sums_[2 * b];
       acc_energy_.viscous += block_sums_[2 * b + 1];
     }
@@ -1013,8 +1098,7 @@ void Engine::BondPass() {
   const double dt = dt_;
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
-  const bool direct = direct_;
-#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (no > kBlock && !direct)
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (no > kBlock)
   for (size_t k = 0; k < no; ++k) {
     const uint32_t b = orphan_[k];
     if (bstate_[b] != 0) continue;
@@ -1038,14 +1122,7 @@ void Engine::BondPass() {
     const Vec3 moment = st.mt * n + st.mb;
     const Vec3 nxf = Cross(n, st.fs);
     const Vec3 force = -st.fn * n + st.fs;
-    if (direct) {
-      acc_f_[i] -= force;
-      acc_t_[i] += -li * nxf - moment;
-      acc_f_[j] += force;
-      acc_t_[j] += -lj * nxf + moment;
-    } else {
-      bout_[b] = {force, -li * nxf - moment, -lj * nxf + moment};
-    }
+    bout_[b] = {force, -li * nxf - moment, -lj * nxf + moment};
   }
   if (newly_broken > 0) FinishBreaks();
 }
@@ -1064,8 +1141,7 @@ void Engine::GatherIntegrate() {
   const double alpha = options_.local_damping;
   const Vec3 g = options_.gravity;
   const bool gravity = Norm2(g) > 0;
-  const bool bonds = !bi_.empty();
-  const bool direct = direct_;
+  const bool bonds = !orphan_.empty();
   const size_t nbk = NumBlocks(n);
   if constexpr (kEnergy) block_sums_.assign(nbk, 0);
 #pragma omp parallel for schedule(static) if (nbk > 1)
@@ -1076,20 +1152,13 @@ void Engine::GatherIntegrate() {
       Vec3 f = acc_f_[i], t = acc_t_[i];
       acc_f_[i] = {};
       acc_t_[i] = {};
-      for (uint32_t k = direct ? 0 : gather_off_[i]; k < (direct ? 0 : gather_off_[i + 1]); ++k) {
-        const uint32_t e = gather_idx_[k];
-        const uint32_t p = e >> 1;
-        if (pfn_[p] == 0 && !(bonds && pbond_[p] != kNoBond && bstate_[pbond_[p]] == 0)) continue;
-        const Out& o = pout_[p];
-        if (e & 1) {
-          f += o.f;
-          t += o.tj;
-        } else {
-          f -= o.f;
-          t += o.ti;
-        }
+      // Pairs of other slabs, in list order (slots are numbered in list order).
+      for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+        const OutJ& o = cross_out_[gather_idx_[k]];
+        f += o.f;
+        t += o.t;
       }
-      if (bonds && !direct) {
+      if (bonds) {
         for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
           const uint32_t e = bgather_idx_[k];
           const uint32_t b = e >> 1;
@@ -1193,7 +1262,6 @@ void Engine::Step() {
   const double max_d = std::sqrt(max_d2);
   if (2 * max_d > skin_ || max_d + wall_d > skin_) BuildNeighbors();
 
-  direct_ = omp_get_max_threads() == 1;
   if (!planes_.empty() || !cylinders_.empty()) WallPass();
   const bool energy = options_.track_energy;
   if (contact_.model == ContactModel::kLinear) {

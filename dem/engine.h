@@ -10,11 +10,17 @@
 ///     copies after them (none yet): force passes read ghosts, integration skips them.
 ///   - Bonds and contact history are keyed by stable ball ids, so a rebuild (or a future
 ///     re-ordering or migration of balls) keeps the shear springs and bond forces.
-///   - Each force pass (walls, pairs, bonds) writes the force of an interaction into that
-///     interaction's own slot; one gather pass per ball sums them in a fixed order (walls, then
-///     pairs in list order, then bonds). No atomics, no per-thread buffers, and the result is
-///     bit-identical for ANY thread count. Energies are reduced over fixed blocks, also
-///     thread-count independent.
+///   - The balls are split into slabs, contiguous ranges of indices (a power of two of them,
+///     from the ball count only: never from the thread count), and the Verlet list is ordered
+///     by rows (one ball i each) in index order. A pair belongs to the slab of its ball i. One
+///     thread owns a slab in the pair pass and adds the pair forces straight into its own
+///     balls' accumulators; only the pairs whose ball j lies in another slab (the slab
+///     surfaces when indices are spatially local: 9 % of the pairs in the 10k agglomerate)
+///     write an output slot, which one gather pass per ball adds afterwards. Per ball the order
+///     of additions is fixed (walls; its slab's pairs in list order; other slabs' pairs in list
+///     order; bonds outside the list): no atomics, no per-thread buffers, and the result is
+///     bit-identical for ANY thread count. Energies are reduced over fixed blocks
+///     (or slabs), also thread-count independent.
 ///   - Only the passes a scene needs run: no bonds → no bond pass, no walls → no wall pass, no
 ///     gravity → no gravity term, energy accounting only when asked.
 ///
@@ -245,6 +251,10 @@ class Engine {
   double time() const { return time_; }
   int64_t step() const { return step_; }
   int64_t rebuilds() const { return rebuilds_; }
+  /// Pairs in the Verlet list, and those of them whose balls lie in different slabs (gathered).
+  size_t num_pairs() const { return pj_.size(); }
+  size_t num_cross_pairs() const { return cross_out_.size(); }
+  size_t num_slabs() const { return slab_row_.empty() ? 0 : slab_row_.size() - 1; }
   const EngineOptions& options() const { return options_; }
   const ContactParams& contact() const { return contact_; }
   const BondParams& bond_params() const { return bond_; }
@@ -275,7 +285,6 @@ class Engine {
   EngineOptions options_;
   bool initialized_ = false;
   bool rebaseline_ = false;
-  bool direct_ = false;  // one thread: passes add into the ball accumulators, no gather
 
   // Ball state (SoA).
   std::vector<Vec3> x_, v_, w_, f_, t_, acc_f_, acc_t_, x_build_;
@@ -288,13 +297,30 @@ class Engine {
   struct Out {
     Vec3 f, ti, tj;
   };
-  // Verlet pair list (i < j by index) with contact history.
+  // Output of a cross-slab pair for its ball j: force and torque on j.
+  struct OutJ {
+    Vec3 f, t;
+  };
+  // Per-pair constants of the contact law, set at each rebuild from radii and masses. Linear:
+  // k_n, k_s, c_n, c_s. Hertz–Mindlin: R*, m*, α√(m* K_h), unused.
+  struct PairConst {
+    double a, b, c, d;
+  };
+  // Verlet pair list (i < j by index) with contact history, ordered by rows (one ball i each,
+  // in order_), then j.
   std::vector<uint32_t> pi_, pj_;
   std::vector<uint64_t> pkey_;  // (min id << 32) | max id
   std::vector<Vec3> pshear_;    // shear force history (on j)
   std::vector<double> pfn_;     // elastic normal force at the last step (N), 0 = no contact
-  std::vector<Out> pout_;
-  std::vector<uint32_t> gather_off_, gather_idx_;  // per ball: (pair << 1) | side(j=1)
+  std::vector<PairConst> pc_;
+  std::vector<uint32_t> order_;       // balls in row order (index order today)
+  std::vector<uint32_t> row_;         // pairs of row q: [row_[q], row_[q + 1])
+  std::vector<uint32_t> row_of_;      // per ball: its row q
+  std::vector<uint32_t> slab_row_;    // rows of slab s: [slab_row_[s], slab_row_[s + 1])
+  std::vector<uint32_t> slab_cross_;  // first cross-slab output slot of slab s
+  std::vector<uint16_t> slab_of_;     // per ball
+  std::vector<OutJ> cross_out_;       // one slot per cross-slab pair, in list order
+  std::vector<uint32_t> gather_off_, gather_idx_;  // per ball j: its cross-slab slots
 
   // Bonds.
   std::vector<uint32_t> bi_, bj_;

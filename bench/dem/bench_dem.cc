@@ -16,6 +16,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <ctime>
 #include <fstream>
 #include <map>
@@ -58,6 +59,27 @@ double PeakRssMb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return static_cast<double>(u.ru_maxrss) / 1024.0;
+}
+
+// FNV-1a over the bits of every position and velocity: equal hashes for 1 and 2 threads check
+// that the engine's results do not depend on the thread count on the full-size scenes.
+std::string StateHash(const Engine& e) {
+  uint64_t h = 1469598103934665603ull;
+  auto add = [&](double v) {
+    uint64_t bits;
+    std::memcpy(&bits, &v, sizeof bits);
+    for (int k = 0; k < 8; ++k) {
+      h ^= (bits >> (8 * k)) & 0xff;
+      h *= 1099511628211ull;
+    }
+  };
+  for (size_t i = 0; i < e.num_balls(); ++i) {
+    for (int k = 0; k < 3; ++k) {
+      add(e.positions()[i][k]);
+      add(e.velocities()[i][k]);
+    }
+  }
+  return fmt::format("{:016x}", h);
 }
 
 Vec3 Rotate(Vec3 p) {
@@ -163,11 +185,12 @@ int Agg(int target, int64_t steps, int threads) {
       "3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
       "\"ball_steps_per_s\":{:.4g},\"bonds_initial\":{},\"bonds_final\":{},\"contacts\":{},"
       "\"peak_force_top\":{:.5g},\"peak_step\":{},\"first_break_step\":{},\"rebuilds\":{},"
-      "\"peak_rss_mb\":{:.1f}}}\n",
+      "\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},\"hash\":\"{}\"}}\n",
       pts.size(), steps, threads, wall, cpu, static_cast<double>(pts.size()) * steps / cpu,
       static_cast<double>(pts.size()) * steps / wall, bonds0,
       bonds0 - e.broken_tension() - e.broken_shear(), e.CountContacts(), peak, peak_step,
-      e.first_break_step(), e.rebuilds(), PeakRssMb());
+      e.first_break_step(), e.rebuilds(), PeakRssMb(), e.num_pairs(), e.num_cross_pairs(),
+      e.num_slabs(), StateHash(e));
   return 0;
 }
 
@@ -264,10 +287,11 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
       "{},"
       "\"wall_s\":{:.3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
       "\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
-      "\"rebuilds\":{},\"peak_rss_mb\":{:.1f}}}\n",
+      "\"rebuilds\":{},\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},"
+      "\"hash\":\"{}\"}}\n",
       n, prep, steps, threads, wall, cpu, static_cast<double>(n) * steps / cpu,
       static_cast<double>(n) * steps / wall, e.CountContacts(), e.plane_force(lid).z, e.rebuilds(),
-      PeakRssMb());
+      PeakRssMb(), e.num_pairs(), e.num_cross_pairs(), e.num_slabs(), StateHash(e));
   return 0;
 }
 
