@@ -84,8 +84,39 @@ constexpr size_t kMaxBasisValues = size_t{4} << 20;
 struct MeshBasis {
   TriangleMesh sphere;
   std::vector<sh::Direction> directions;
-  Eigen::MatrixXd basis;  ///< empty when not tabulated
+  /// The icosphere is centrally symmetric, exactly in floating point (its 12 base vertices come
+  /// in ± pairs, and a normalised midpoint of −a, −b is the negated one of a, b): vertex
+  /// half[i] has its antipode at anti[i]. Since Y_lm(−u) = (−1)^l Y_lm(u), the basis is
+  /// tabulated at the `half` vertices only, and r(±u) = E ± O from one product with the even-l
+  /// and odd-l coefficients: half the table to stream from memory per mesh.
+  std::vector<int32_t> half, anti;
+  /// [half vertex][coefficient], the even-l columns first (in index order), then the odd-l
+  /// ones, so E and O are two matrix-vector products over disjoint columns; empty when not
+  /// tabulated.
+  Eigen::MatrixXd basis;
+  Eigen::Index even_columns = 0;
 };
+
+// Pairs each vertex of a centrally symmetric vertex set with its exact antipode; empty if some
+// vertex has none (then the full evaluation is used).
+void PairAntipodes(const std::vector<Vec3>& v, std::vector<int32_t>& half,
+                   std::vector<int32_t>& anti) {
+  std::map<Vec3, int32_t> index;
+  for (size_t i = 0; i < v.size(); ++i) index.emplace(v[i], static_cast<int32_t>(i));
+  std::vector<bool> done(v.size(), false);
+  for (size_t i = 0; i < v.size(); ++i) {
+    if (done[i]) continue;
+    auto it = index.find({-v[i][0], -v[i][1], -v[i][2]});
+    if (it == index.end() || static_cast<size_t>(it->second) == i) {
+      half.clear();
+      anti.clear();
+      return;
+    }
+    half.push_back(static_cast<int32_t>(i));
+    anti.push_back(it->second);
+    done[i] = done[static_cast<size_t>(it->second)] = true;
+  }
+}
 
 const MeshBasis& GetMeshBasis(int level, int degree) {
   static std::mutex mutex;
@@ -105,16 +136,25 @@ const MeshBasis& GetMeshBasis(int level, int degree) {
     for (const Vec3& u : b->sphere.vertices) {
       b->directions.push_back(sh::Direction::FromVector(u[0], u[1], u[2]));
     }
-    if (tabulate) {
-      b->basis.resize(static_cast<Eigen::Index>(b->sphere.vertices.size()), nc);
+    PairAntipodes(b->sphere.vertices, b->half, b->anti);
+    if (tabulate && !b->half.empty()) {
+      b->basis.resize(static_cast<Eigen::Index>(b->half.size()), nc);
       std::vector<double> y(static_cast<size_t>(nc));
-      for (size_t i = 0; i < b->sphere.vertices.size(); ++i) {
-        const Vec3& u = b->sphere.vertices[i];
+      for (size_t i = 0; i < b->half.size(); ++i) {
+        const Vec3& u = b->sphere.vertices[static_cast<size_t>(b->half[i])];
         const double theta = std::acos(std::clamp(u[2], -1.0, 1.0));
         const double phi = std::atan2(u[1], u[0]);
         sh::EvaluateBasis(degree, theta, phi, y);
-        for (int k = 0; k < nc; ++k)
-          b->basis(static_cast<Eigen::Index>(i), k) = y[static_cast<size_t>(k)];
+        Eigen::Index col = 0;
+        for (int parity = 0; parity < 2; ++parity) {
+          for (int l = parity; l <= degree; l += 2) {
+            for (int m = -l; m <= l; ++m) {
+              b->basis(static_cast<Eigen::Index>(i), col++) =
+                  y[static_cast<size_t>(sh::Index(l, m))];
+            }
+          }
+          if (parity == 0) b->even_columns = col;
+        }
       }
     }
     slot = std::move(b);
@@ -147,7 +187,29 @@ TriangleMesh BuildShMesh(std::span<const double> coefficients, int level) {
                                       static_cast<Eigen::Index>(coefficients.size()));
   Eigen::VectorXd r(static_cast<Eigen::Index>(b.sphere.vertices.size()));
   if (b.basis.size() > 0) {
-    r.noalias() = b.basis * c;
+    Eigen::VectorXd ce(b.even_columns), co(b.basis.cols() - b.even_columns);
+    Eigen::Index col = 0;
+    for (int parity = 0; parity < 2; ++parity) {
+      for (int l = parity; l <= degree; l += 2) {
+        for (int m = -l; m <= l; ++m) {
+          (parity == 0 ? ce(col) : co(col - b.even_columns)) = c(sh::Index(l, m));
+          ++col;
+        }
+      }
+    }
+    Eigen::VectorXd e(static_cast<Eigen::Index>(b.half.size())),
+        o(static_cast<Eigen::Index>(b.half.size()));
+    e.noalias() = b.basis.leftCols(b.even_columns) * ce;
+    if (co.size() > 0) {
+      o.noalias() = b.basis.rightCols(co.size()) * co;
+    } else {
+      o.setZero();
+    }
+    for (size_t i = 0; i < b.half.size(); ++i) {
+      const auto k = static_cast<Eigen::Index>(i);
+      r(b.half[i]) = e(k) + o(k);
+      r(b.anti[i]) = e(k) - o(k);
+    }
   } else {
     for (size_t i = 0; i < b.directions.size(); ++i) {
       r(static_cast<Eigen::Index>(i)) = sh::Evaluate(degree, coefficients, b.directions[i]);
@@ -190,6 +252,25 @@ bool IsRadialGraph(const TriangleMesh& mesh) {
   }
   // The total is 4π times the covering degree (an integer ≥ 1): test it against 4π ± 2π.
   return !mesh.faces.empty() && std::abs(solid_angle - 4 * std::numbers::pi) < 2 * std::numbers::pi;
+}
+
+bool IsRadialShMesh(const TriangleMesh& mesh, int level) {
+  CheckLevel(level);
+  const TriangleMesh& sphere = GetMeshBasis(level, 0).sphere;
+  if (mesh.vertices.size() != sphere.vertices.size() || mesh.faces != sphere.faces) return false;
+  for (size_t i = 0; i < mesh.vertices.size(); ++i) {
+    const Vec3& v = mesh.vertices[i];
+    const Vec3& u = sphere.vertices[i];
+    // v = r u exactly by construction; r > 0 is the sign of v·u.
+    if (!(v[0] * u[0] + v[1] * u[1] + v[2] * u[2] > 0)) return false;
+  }
+  for (const auto& f : mesh.faces) {
+    if (!(Det(mesh.vertices[static_cast<size_t>(f[0])], mesh.vertices[static_cast<size_t>(f[1])],
+              mesh.vertices[static_cast<size_t>(f[2])]) > 0)) {
+      return false;
+    }
+  }
+  return true;
 }
 
 MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection, bool topology) {
@@ -273,10 +354,19 @@ double ConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
   std::vector<Point> p;
   p.reserve(points.size());
   for (const Vec3& v : points) p.emplace_back(v[0], v[1], v[2]);
-  // The indexed-triangle-set output avoids building a halfedge structure for the hull.
-  std::vector<Point> hull_points;
-  std::vector<std::array<std::size_t, 3>> hull_faces;
-  CGAL::convex_hull_3(p.begin(), p.end(), hull_points, hull_faces);
+  // The indexed-triangle-set output avoids building a halfedge structure for the hull. Its
+  // overload without traits uses the bare kernel (CGAL 5.5: Kernel_traits<Point>::type), i.e.
+  // constructed Plane_3 objects and dynamically filtered side tests; the traits the other
+  // overloads default to for a filtered kernel (planes as point triples, tested by the
+  // statically filtered Orientation_3) give the same hull ~2x faster, so they are passed here.
+  // (The traits overload has an undeducible template parameter, hence the explicit arguments.)
+  using Traits = CGAL::Convex_hull_traits_3<Kernel, CGAL::Default, CGAL::Tag_true>;
+  using PointVector = std::vector<Point>;
+  using FaceVector = std::vector<std::array<std::size_t, 3>>;
+  PointVector hull_points;
+  FaceVector hull_faces;
+  CGAL::convex_hull_3<PointVector::iterator, void, PointVector, FaceVector, Traits>(
+      p.begin(), p.end(), hull_points, hull_faces, Traits());
   if (hull_faces.size() < 4) return 0.0;  // coplanar or collinear points
   double v = 0;
   for (const auto& f : hull_faces) {

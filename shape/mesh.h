@@ -67,6 +67,14 @@ MeshCheck CheckMesh(const TriangleMesh& mesh, bool self_intersection = true, boo
 /// a sample of meshes that pass, and that folded meshes fail.
 bool IsRadialGraph(const TriangleMesh& mesh);
 
+/// IsRadialGraph for a mesh of BuildShMesh(·, level), in O(V + F) without trigonometry: its
+/// faces must be the level's icosphere faces and every vertex r_i u_i must have r_i > 0 (u_i
+/// the icosphere direction) and every face det[v0 v1 v2] > 0. Then the radial projection of the
+/// mesh is the icosphere's own spherical triangulation, which covers the sphere exactly once, so
+/// the covering degree is 1 without summing solid angles; the same conclusion as IsRadialGraph
+/// (which tests/shape checks against it). False for any other mesh.
+bool IsRadialShMesh(const TriangleMesh& mesh, int level);
+
 /// Signed volume enclosed by a closed mesh (> 0 when outward).
 double MeshVolume(const TriangleMesh& mesh);
 

@@ -152,6 +152,8 @@ TEST(Mesh, RadialGraphTestCatchesFoldsAndAgreesWithCgal) {
     const auto c = testing::RandomGrainCoefficients(8, 1.0, amplitude, seed);
     const TriangleMesh m = BuildShMesh(c, 3);
     const bool radial = IsRadialGraph(m);
+    // The O(V + F) test FinishRecord uses for SH meshes gives the same answer.
+    EXPECT_EQ(IsRadialShMesh(m, 3), radial) << "seed " << seed;
     const MeshCheck cgal = CheckMesh(m, true, false);
     if (radial) {
       ++passed;
@@ -170,6 +172,7 @@ TEST(Mesh, RadialGraphTestCatchesFoldsAndAgreesWithCgal) {
   const auto far = dragged.vertices[40];
   dragged.vertices[0] = {1.3 * far[0], 1.3 * far[1], 1.3 * far[2]};
   EXPECT_FALSE(IsRadialGraph(dragged));
+  EXPECT_FALSE(IsRadialShMesh(dragged, 2));  // not r·u on the icosphere's directions
   EXPECT_TRUE(CheckMesh(dragged, true).self_intersecting);
 
   // A deep radial dent is no fold: both tests accept it.
