@@ -208,32 +208,46 @@ void ClassifyCells(const Field& f, std::vector<int8_t>& cls, std::vector<float>&
 // after the first step beyond `far`, with the same result as taking every step.
 void SignBounds(const std::vector<int8_t>& cls, int64_t nx, int64_t ny, int64_t nz,
                 const double q[3], double& safe, double& far) {
-  double safe2 = INFINITY, far2 = 0;
+  // Per-column squared x distances, then per row: the nearest non-+1 cell (rows already farther
+  // than the best are skipped) and the farthest non-−1 cell (rows that cannot beat it skipped).
+  // Float suffices: the march adds a slack far above float rounding of these distances.
+  const auto cx = static_cast<size_t>(nx - 1);
+  std::vector<float> near_x(cx), far_x(cx);
+  for (size_t x = 0; x < cx; ++x) {
+    const double xd = static_cast<double>(x);
+    const double dn = std::max({0.0, xd - q[0], q[0] - (xd + 1)});
+    const double df = std::max(std::abs(xd - q[0]), std::abs(xd + 1 - q[0]));
+    near_x[x] = static_cast<float>(dn * dn);
+    far_x[x] = static_cast<float>(df * df);
+  }
+  const float far_x_max = std::max(far_x.front(), far_x.back());
+  float safe2 = INFINITY, far2 = 0;
   for (int64_t z = 0; z + 1 < nz; ++z) {
     const double dz_near = std::max({0.0, z - q[2], q[2] - (z + 1)});
     const double dz_far = std::max(std::abs(z - q[2]), std::abs(z + 1 - q[2]));
     for (int64_t y = 0; y + 1 < ny; ++y) {
       const double dy_near = std::max({0.0, y - q[1], q[1] - (y + 1)});
       const double dy_far = std::max(std::abs(y - q[1]), std::abs(y + 1 - q[1]));
+      const auto row_near = static_cast<float>(dy_near * dy_near + dz_near * dz_near);
+      const auto row_far = static_cast<float>(dy_far * dy_far + dz_far * dz_far);
       const int8_t* row = cls.data() + static_cast<size_t>((z * ny + y) * nx);
-      for (int64_t x = 0; x + 1 < nx; ++x) {
-        const int8_t c = row[x];
-        if (c != 1) {
-          const double dx = std::max({0.0, x - q[0], q[0] - (x + 1)});
-          safe2 = std::min(safe2, dx * dx + dy_near * dy_near + dz_near * dz_near);
-        }
-        if (c != -1) {
-          const double dx = std::max(std::abs(x - q[0]), std::abs(x + 1 - q[0]));
-          far2 = std::max(far2, dx * dx + dy_far * dy_far + dz_far * dz_far);
-        }
+      if (row_near < safe2) {
+        float m = INFINITY;
+        for (size_t x = 0; x < cx; ++x) m = std::min(m, row[x] != 1 ? near_x[x] : INFINITY);
+        safe2 = std::min(safe2, row_near + m);
+      }
+      if (row_far + far_x_max > far2) {
+        float m = -INFINITY;
+        for (size_t x = 0; x < cx; ++x) m = std::max(m, row[x] != -1 ? far_x[x] : -INFINITY);
+        far2 = std::max(far2, row_far + m);
       }
     }
   }
   // Beyond the box Sample is kOutside, so `safe` must not reach past its faces either.
-  safe = std::isfinite(safe2) ? std::sqrt(safe2) : INFINITY;
+  safe = std::isfinite(safe2) ? std::sqrt(static_cast<double>(safe2)) : INFINITY;
   safe = std::min({safe, q[0], q[1], q[2], nx - 1 - q[0], ny - 1 - q[1], nz - 1 - q[2]});
   safe = std::max(safe, 0.0);
-  far = std::sqrt(far2);
+  far = std::sqrt(static_cast<double>(far2));
 }
 
 // Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
@@ -632,11 +646,12 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       double t_in = 0, t_out = 0;
       int steps = static_cast<int>(std::ceil(t_max / dt)) + 1;
       // Steps closer than `safe` are inside; after the first step beyond `far` all are outside
-      // (SignBounds), so neither can add a crossing. The 1e-6-voxel slack covers rounding.
+      // (SignBounds), so neither can add a crossing. The 1e-3-voxel slack covers rounding
+      // (SignBounds works in float: ≲ 1e-5 voxel at these distances).
       const double step_len = dt * len;
-      const int k_first = std::max(1, static_cast<int>(std::floor((safe - 1e-6) / step_len)));
+      const int k_first = std::max(1, static_cast<int>(std::floor((safe - 1e-3) / step_len)));
       if (std::isfinite(far)) {
-        steps = std::min(steps, static_cast<int>(std::floor((far + 1e-6) / step_len)) + 1);
+        steps = std::min(steps, static_cast<int>(std::floor((far + 1e-3) / step_len)) + 1);
       }
       for (int k = k_first; k <= steps; ++k) {
         const double t = k * dt;
@@ -655,18 +670,31 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
             id));
       }
       if (crossings > 1 || centre_outside) ++multi;
-      // Bisection, then a linear (regula falsi) step between the bracketing values.
+      // Root in the half-voxel bracket by the Illinois variant of regula falsi (superlinear on
+      // the smooth blurred field, never leaves the bracket, and fa > 0 ≥ fb keeps fa − fb > 0),
+      // then a last secant step: 8 samples per ray to ~1e-5 voxel, where 10 bisections and a
+      // secant step took 12 samples to ~1e-4 voxel.
       double a = t_in, b = t_out;
-      for (int it = 0; it < 10; ++it) {
-        const double m = 0.5 * (a + b);
-        if (f_at(m) > 0) {
+      double fa = f_at(a), fb = f_at(b);
+      if (!(fa > 0)) fa = 1e-30;  // the class test said inside; guard against fa ≤ 0
+      if (fb > 0) fb = 0;
+      int side = 0;
+      for (int it = 0; it < 6; ++it) {
+        const double m = (fa * b - fb * a) / (fa - fb);
+        const double fm = f_at(m);
+        if (fm > 0) {
           a = m;
+          fa = fm;
+          if (side == -1) fb *= 0.5;
+          side = -1;
         } else {
           b = m;
+          fb = fm;
+          if (side == 1) fa *= 0.5;
+          side = 1;
         }
       }
-      const double fa = f_at(a), fb = f_at(b);
-      const double t_s = fa - fb > 0 ? a + (b - a) * fa / (fa - fb) : 0.5 * (a + b);
+      const double t_s = (fa * b - fb * a) / (fa - fb);
       samples[static_cast<size_t>(i) * static_cast<size_t>(grid.n_phi()) + static_cast<size_t>(j)] =
           t_s;
     }
