@@ -384,6 +384,7 @@ void Engine::Initialize(uint64_t seed) {
   pkey_.clear();
   pshear_.clear();
   pfn_.clear();
+  row_.clear();
   BuildNeighbors();
 
   dt_crit_ = ComputeCriticalTimeStep();
@@ -464,15 +465,20 @@ void Engine::BuildBondGather() {
 void Engine::BuildNeighbors() {
   const size_t n = x_.size();
   ++rebuilds_;
-  // Shear history of the old list, by stable key, for carrying over.
-  std::vector<std::pair<uint64_t, Vec3>> old;
-  for (size_t p = 0; p < pkey_.size(); ++p) {
-    if (pfn_[p] != 0 || Norm2(pshear_[p]) != 0) old.emplace_back(pkey_[p], pshear_[p]);
-  }
-  std::sort(old.begin(), old.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  // Shear history of the old list, for carrying over: the old rows (ball i's pairs, sorted by
+  // j). Ball storage is never permuted between rebuilds, so (i, j) names the same pair of
+  // stable ids (pkey_) in the old and the new list; a search in i's old row replaces a search
+  // over all old pairs (a future re-ordering or migration would go through pkey_).
+  std::vector<uint32_t> old_row = std::move(row_), old_row_of = std::move(row_of_),
+                        old_pj = std::move(pj_);
+  std::vector<Vec3> old_shear = std::move(pshear_);
+  const bool have_old = old_row.size() == n + 1 && old_row_of.size() == n &&
+                        old_row[n] == old_pj.size() && old_shear.size() == old_pj.size() &&
+                        !old_pj.empty();
 
   pi_.clear();
   pj_.clear();
+  pshear_.clear();
   // One slab and one row per ball until the cell sort below (n ≤ 1).
   order_.resize(n);
   std::iota(order_.begin(), order_.end(), 0u);
@@ -606,10 +612,11 @@ void Engine::BuildNeighbors() {
     const uint32_t i = pi_[p], j = pj_[p];
     const uint64_t a = id_[i], b = id_[j];
     pkey_[p] = a < b ? (a << 32) | b : (b << 32) | a;
-    if (!old.empty()) {
-      auto it = std::lower_bound(old.begin(), old.end(), pkey_[p],
-                                 [](const auto& e, uint64_t k) { return e.first < k; });
-      if (it != old.end() && it->first == pkey_[p]) pshear_[p] = it->second;
+    if (have_old) {
+      const auto first = old_pj.begin() + old_row[old_row_of[i]];
+      const auto last = old_pj.begin() + old_row[old_row_of[i] + 1];
+      const auto it = std::lower_bound(first, last, j);
+      if (it != last && *it == j) pshear_[p] = old_shear[it - old_pj.begin()];
     }
     // The contact constants of the pair (the same expressions the pass used to evaluate).
     const double rs = r_[i] + r_[j];

@@ -194,6 +194,12 @@ int Agg(int target, int64_t steps, int threads) {
   return 0;
 }
 
+// Verlet skin of the bed (fraction of r): CT2DEM_BENCH_SKIN overrides the default.
+double BedSkin() {
+  const char* e = std::getenv("CT2DEM_BENCH_SKIN");
+  return e ? std::atof(e) : 0.4;
+}
+
 int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
         const std::string& lid_file = "") {
   const int nx = 20, ny = 20, nz = 50;
@@ -202,7 +208,7 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
   o.time_step = kDt;
   o.allow_supercritical = true;  // the peers' step; our √(m/Σk) bound is conservative
   o.local_damping = 0;
-  o.skin = 0.4;
+  o.skin = BedSkin();
   o.gravity = {0, 0, -9.81};
   o.allow_wall_overlap = !data.empty();  // the peers' dense state has balls overlapping walls
   Engine e(PeerContact(0.5), BondParams{}, o);

@@ -1,30 +1,38 @@
 #!/usr/bin/env bash
 # ct2dem against LAMMPS, LIGGGHTS and YADE on the peers' scenes, in ONE run, back to back, on
-# 1 thread / 1 rank, timed in CPU seconds (user + sys of the whole process, /usr/bin/time), as
-# the machine is shared and wall time measures the other users. Writes the peers CSV of
-# bench/TRADEOFF.md and the raw logs.
+# N threads / N MPI ranks (default 1), timed in CPU seconds (user + sys of the whole process,
+# /usr/bin/time; with mpirun, of all ranks), as the machine is shared and wall time measures the
+# other users; the wall time is recorded too. Writes the peers CSV of bench/TRADEOFF.md and the
+# raw logs.
 #
-#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick] [--peers-csv FILE]
+#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick] [--threads N] [--peers-csv FILE]
 #
 # PEERS_COPY: a scratch copy of /work/shared/peers (never committed) in which gen_scenes.py and
 # the dense bed start have been made (run_peers.sh's first lines; see RESULTS.md).
 # BENCH_DEM: the bench_dem executable. OUT_DIR gets runs/*.log|*.time, peers.csv, load.txt.
 # --quick: agglomerate 500 steps, bed 500 steps, no YADE (about 2 minutes).
+# --threads N: ct2dem with N OpenMP threads, LAMMPS/LIGGGHTS with mpirun -np N, YADE -jN. Tags
+# and the CSV's threads column carry N; run once per N into the same OUT_DIR to compare.
 set -euo pipefail
 peers="$(cd "${1:?usage: $0 PEERS_COPY BENCH_DEM OUT_DIR [--quick]}" && pwd)"
 bench="$(readlink -f "${2:?bench_dem}")"
 out="$(mkdir -p "${3:?OUT_DIR}" && cd "$3" && pwd)"
 shift 3
-quick="" peers_csv=""
+quick="" peers_csv="" nt=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) quick=--quick ;;
+    --threads) nt="${2:?--threads N}"; shift ;;
     --peers-csv) peers_csv="$(readlink -f "${2:?--peers-csv FILE}")"; shift ;;
     *) echo "compare_peers: unknown argument '$1'" >&2; exit 2 ;;
   esac
   shift
 done
-export OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive
+case "$nt" in 1|2|3|4|5|6|7|8) ;; *) echo "compare_peers: --threads '$nt': must be 1..8" >&2; exit 2 ;; esac
+export OMP_NUM_THREADS=$nt OMP_WAIT_POLICY=passive
+if [ "$(id -u)" = 0 ]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
+mpi=()
+if [ "$nt" -gt 1 ]; then mpi=(mpirun --bind-to none -np "$nt" -x OMP_NUM_THREADS=1); fi
 AS=2000 BS=2500 YADE=1
 if [ "$quick" = "--quick" ]; then AS=500 BS=500 YADE=0; fi
 mkdir -p "$out/runs"
@@ -35,18 +43,21 @@ one() {  # one TAG cmd...
   local tag=$1
   shift
   echo "$(date -u +%T) $tag load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$out/load.txt" >&2
-  /usr/bin/time -v -o "$out/runs/$tag.time" "$@" > "$out/runs/$tag.log" 2>&1 || echo "$tag failed" >&2
+  rm -f "$out/runs/$tag.failed"
+  /usr/bin/time -v -o "$out/runs/$tag.time" "$@" > "$out/runs/$tag.log" 2>&1 ||
+    { echo "$tag failed" >&2; touch "$out/runs/$tag.failed"; }
 }
-one ct2dem_agg10000 "$bench" agg 10000 "$AS" 1
-one lammps_agg10000 lmp -in lammps/in.agg -var N 10000 -var vpl 0.2 -var steps "$AS" -var data data -log none
+T=_t$nt
+one ct2dem_agg10000$T "$bench" agg 10000 "$AS" "$nt"
+one lammps_agg10000$T "${mpi[@]}" lmp -in lammps/in.agg -var N 10000 -var vpl 0.2 -var steps "$AS" -var data data -log none
 if [ "$YADE" = 1 ] && command -v yade > /dev/null; then
-  one yade_agg10000 env PEER_N=10000 PEER_STEPS="$AS" PEER_DATA=data PEER_OUT="$out/runs/yade_agg.hist" yade -j1 -n -x yade/agg.py
+  one yade_agg10000$T env PEER_N=10000 PEER_STEPS="$AS" PEER_DATA=data PEER_OUT="$out/runs/yade_agg$T.hist" yade -j"$nt" -n -x yade/agg.py
 fi
-one ct2dem_bed "$bench" bedfile data/bed_dense.lmp data/bed_dense.lid "$BS" 1
-one lammps_bed lmp -in lammps/in.bed -var steps "$BS" -var data data -log none
-one liggghts_bed liggghts -in liggghts/in.bed -var steps "$BS" -var data data -log none
+one ct2dem_bed$T "$bench" bedfile data/bed_dense.lmp data/bed_dense.lid "$BS" "$nt"
+one lammps_bed$T "${mpi[@]}" lmp -in lammps/in.bed -var steps "$BS" -var data data -log none
+one liggghts_bed$T "${mpi[@]}" liggghts -in liggghts/in.bed -var steps "$BS" -var data data -log none
 if [ "$YADE" = 1 ] && command -v yade > /dev/null; then
-  one yade_bed env PEER_STEPS="$BS" PEER_DATA=data yade -j1 -n -x yade/bed.py
+  one yade_bed$T env PEER_STEPS="$BS" PEER_DATA=data yade -j"$nt" -n -x yade/bed.py
 fi
 echo "$(date -u +%T) end load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
 
@@ -64,18 +75,26 @@ for f in sorted(os.listdir(os.path.join(out, "runs"))):
         continue
     tag = f[:-4]
     code, scene = tag.split("_")[0], ("agg10000" if "agg" in tag else "bed20k")
+    threads = int(tag.rsplit("_t", 1)[1]) if "_t" in tag else 1
     t = os.path.join(out, "runs", tag + ".time")
     if not os.path.exists(t):
         continue
+    if os.path.exists(os.path.join(out, "runs", tag + ".failed")):
+        rows.append(f"dem,{scene},{code},{threads},failed,1,1")  # no figures from a failed run
+        continue
     cpu = float(tv(t, "User time")) + float(tv(t, "System time"))
+    hms = [float(x) for x in tv(t, "Elapsed (wall clock)").split(":")]
+    wall = sum(v * 60 ** (len(hms) - 1 - k) for k, v in enumerate(hms))
     rss = float(tv(t, "Maximum resident set size")) / 1024
     txt = open(os.path.join(out, "runs", f), errors="replace").read()
     n, steps = (10005, AS) if scene == "agg10000" else (20000, BS)
     m = {"cpu_s_whole_run": (cpu, "s"), "ball_steps_per_cpu_s": (n * steps / cpu, "1/s"),
+         "wall_s_whole_run": (wall, "s"), "ball_steps_per_wall_s": (n * steps / wall, "1/s"),
          "peak_rss": (rss, "MB")}
     if code == "ct2dem":
         j = json.loads([l for l in txt.splitlines() if l.startswith("{")][-1])
         m["ball_steps_per_cpu_s_loop"] = (j["ball_steps_per_cpu_s"], "1/s")
+        m["ball_steps_per_wall_s_loop"] = (j["ball_steps_per_s"], "1/s")
         m["contacts"] = (j["contacts"], "1")
         if scene == "agg10000":
             m["peak_platen_force"] = (j["peak_force_top"], "N")
@@ -118,7 +137,7 @@ for f in sorted(os.listdir(os.path.join(out, "runs"))):
                 m["lid_force"] = (abs(lig[-2][3]), "N")
                 m["contacts"] = (int(lig[-1][2]), "1")
     for k, (v, u) in m.items():
-        rows.append(f"dem,{scene},{code},1,{k},{v:.6g},{u}")
+        rows.append(f"dem,{scene},{code},{threads},{k},{v:.6g},{u}")
 with open(os.path.join(out, "peers.csv"), "w") as fh:
     fh.write("stage,scene,code,threads,metric,value,unit\n" + "\n".join(rows) + "\n")
 print("\n".join(rows))
