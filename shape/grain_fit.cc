@@ -9,6 +9,7 @@
 #include <malloc.h>
 #endif
 #include <cmath>
+#include <memory>
 #include <numbers>
 
 #include "core/error.h"
@@ -166,8 +167,7 @@ struct Field {
 // Field::Sample anywhere in it is known without interpolating: the ray march samples only cells
 // that straddle the surface, and returns the same answers as sampling every step. Empty when a
 // side of the box is shorter than two voxels.
-void ClassifyCells(const Field& f, std::vector<int8_t>& cls, std::vector<float>& lo,
-                   std::vector<float>& hi) {
+void ClassifyCells(const Field& f, std::vector<int8_t>& cls) {
   cls.clear();
   const int64_t nx = f.nx, ny = f.ny, nz = f.nz;
   if (nx < 2 || ny < 2 || nz < 2) return;
@@ -175,9 +175,11 @@ void ClassifyCells(const Field& f, std::vector<int8_t>& cls, std::vector<float>&
   float max_abs = 0;
   for (float x : f.v) max_abs = std::max(max_abs, std::abs(x));
   const float eps = 1e-5f * max_abs + 1e-30f;
-  lo.resize(n);
-  hi.resize(n);
+  // Uninitialised scratch: every entry read is written first (zero-filling two box-sized
+  // vectors per grain was ~60 % of this function's time).
+  std::unique_ptr<float[]> lo(new float[n]), hi(new float[n]);
   const float* v = f.v.data();
+  lo[n - 1] = hi[n - 1] = v[n - 1];
   // Pairwise min/max along x, then y, then z, in place; the entries of the last row/plane
   // (never a cell's first corner) are left as they are.
   for (size_t k = 0; k + 1 < n; ++k) {
@@ -583,10 +585,7 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
     fit.info.origin_moved = true;
   }
   std::vector<int8_t> cls;
-  {
-    std::vector<float> lo, hi;
-    ClassifyCells(field, cls, lo, hi);
-  }
+  ClassifyCells(field, cls);
   const auto& R = rec.rotation;
   int multi = 0;
   const bool centre_outside = field.Sample(q0[0], q0[1], q0[2]) <= 0;
