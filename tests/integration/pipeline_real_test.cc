@@ -25,7 +25,10 @@
 #include "core/error.h"
 #include "core/h5.h"
 #include "core/hash.h"
+#include "core/labels_schema.h"
+#include "core/provenance.h"
 #include "core/results_schema.h"
+#include "core/shapes_schema.h"
 #include "pipeline/config.h"
 #include "pipeline/driver.h"
 #include "pipeline/graph.h"
@@ -401,6 +404,56 @@ TEST_F(PipelineRealTest, ExportedShardedMakefileGivesTheUnshardedResult) {
   ASSERT_TRUE(again.ok) << Describe(again);
   Outcome c = ReadOutcome(shard / "out");
   EXPECT_EQ(c.peak_force, a.peak_force);
+}
+
+TEST_F(PipelineRealTest, ExportCommandMakefileRunsWithMakeFAndMatchesTheDriver) {
+  UpToDate();
+  // The main pipeline, unsharded, reading the main phantom's slices, exported by the `ct2dem
+  // export` command itself (not the library call) into a file outside the pipeline's folder and
+  // run by `make -f FILE -C DIR`: the real stages run as make runs them (imaging, shape and
+  // packing for the crushed grains only, then the crush), with no driver and no fingerprints.
+  fs::path dir = WorkDir() / "make_f";
+  fs::path mk = WorkDir() / "make_f.mk";
+  fs::remove_all(dir);
+  WriteTextFile(dir / "scene.toml", Scene(0.15));
+  WriteTextFile(dir / "pipeline.toml",
+                PipelineText(4, (Out("phantom") / "slices").string(), 0, false));
+  testing::CommandResult exported = testing::RunCommand(fmt::format(
+      "'{}' export '{}' --bin-dir '{}' -o '{}' 2>&1", (testing::BinDir() / "ct2dem").string(),
+      (dir / "pipeline.toml").string(), testing::BinDir().string(), mk.string()));
+  ASSERT_EQ(exported.exit_code, 0) << exported.output;
+  const std::string makefile = ReadText(mk);
+  testing::CommandResult make =
+      testing::RunCommand(fmt::format("make -f '{}' -C '{}' -j2 2>&1", mk.string(), dir.string()));
+  ASSERT_EQ(make.exit_code, 0) << make.output << "\n" << makefile;
+  // Every output exists and opens with its schema reader (which checks schema and version).
+  EXPECT_NO_THROW(OpenLabelsFile(dir / "out" / "labels.h5"));
+  EXPECT_NO_THROW(OpenShapesFile(dir / "out" / "shapes.h5"));
+  EXPECT_NO_THROW(OpenAgglomeratesFile(dir / "out" / "agglomerates.h5"));
+  EXPECT_NO_THROW(OpenResultsFile(dir / "out" / "crush.h5"));
+  EXPECT_EQ(
+      ReadProvenance(h5::File::Open(dir / "out" / "crush.h5")).producer.rfind("ct2dem-dem ", 0),
+      0u);
+  // make itself sees everything up to date: `make -q` exits 0 and `make -n` would run nothing.
+  testing::CommandResult q =
+      testing::RunCommand(fmt::format("make -q -f '{}' -C '{}' 2>&1", mk.string(), dir.string()));
+  EXPECT_EQ(q.exit_code, 0) << "make -q: still out of date\n" << q.output;
+  testing::CommandResult n =
+      testing::RunCommand(fmt::format("make -n -f '{}' -C '{}' 2>&1", mk.string(), dir.string()));
+  EXPECT_EQ(n.output.find("ct2dem-"), std::string::npos) << n.output;
+  // Same stages, options, seeds and thread counts as the driver's run of the main pipeline: the
+  // same agglomerates and the same crush, bit for bit.
+  Outcome a = ReadOutcome(Main() / "out"), b = ReadOutcome(dir / "out");
+  ASSERT_EQ(a.agglomerates.size(), 3u);
+  ASSERT_EQ(b.agglomerates.size(), a.agglomerates.size());
+  for (size_t g = 0; g < a.agglomerates.size(); ++g) {
+    EXPECT_EQ(a.agglomerates[g].id, b.agglomerates[g].id);
+    EXPECT_EQ(a.agglomerates[g].radii, b.agglomerates[g].radii) << "grain " << a.agglomerates[g].id;
+    EXPECT_EQ(a.agglomerates[g].positions, b.agglomerates[g].positions);
+    EXPECT_EQ(a.agglomerates[g].bonds, b.agglomerates[g].bonds);
+  }
+  EXPECT_EQ(a.crushed_ids, b.crushed_ids);
+  EXPECT_EQ(a.peak_force, b.peak_force);
 }
 
 }  // namespace
