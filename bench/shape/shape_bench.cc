@@ -16,15 +16,20 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <numbers>
 #include <random>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "core/cli.h"
+#include "core/error.h"
 #include "core/log.h"
 #include "core/plot.h"
 #include "core/sh_basis.h"
+#include "core/shapes_schema.h"
+#include "core/table.h"
 #include "shape/cli.h"
 #include "shape/grain_fit.h"
 #include "shape/mesh.h"
@@ -615,12 +620,391 @@ void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axi
   }
 }
 
+// ---- Numerical stress (issue 9), larger versions of tests/shape/stress_test.cc ----------------
+
+// One row of stress.csv: a case, its parameter, what happened and the error against its bound.
+struct StressRow {
+  std::string test, param, outcome;  // outcome: ok | refused | FAIL (…)
+  double error = NAN, bound = NAN;
+  std::string note;
+};
+
+void WriteStress(const fs::path& out, const std::vector<StressRow>& rows) {
+  std::ofstream csv(out / "stress.csv");
+  csv << "test,param,outcome,error,bound,note\n";
+  int fails = 0;
+  for (const StressRow& r : rows) {
+    csv << fmt::format("{},{},{},{:.4g},{:.4g},{}\n", r.test, r.param, r.outcome, r.error, r.bound,
+                       r.note);
+    if (r.outcome.rfind("FAIL", 0) == 0) ++fails;
+  }
+  fmt::print(stderr, "stress: {} rows, {} failures\n", rows.size(), fails);
+}
+
+double CoefficientRms(const std::vector<double>& a, const std::vector<double>& b) {
+  double e = 0;
+  for (size_t k = 0; k < std::max(a.size(), b.size()); ++k) {
+    const double d = (k < a.size() ? a[k] : 0.0) - (k < b.size() ? b[k] : 0.0);
+    e += d * d;
+  }
+  return std::sqrt(e / (4 * std::numbers::pi));
+}
+
+// Runs the whole command on `labels` and reads shapes.h5 back; every number of every record
+// must be finite (RequireFinite on what was written, not on what was in memory). Returns the
+// records by grain id; `rc` receives the exit code.
+std::map<uint32_t, ShapeRecord> RunAndReadBack(const fs::path& labels, const fs::path& shapes,
+                                               std::vector<std::string> extra, int& rc,
+                                               std::string& problem) {
+  std::vector<std::string> args = {
+      "ct2dem-shape", labels.string(), "-o",         shapes.string(), "--progress=none",
+      "-q",           "--keep-border", "--skip-bad", "--threads",     "2"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  rc = RunMain("shape", static_cast<int>(args.size()), argv.data(), RunShape);
+  std::map<uint32_t, ShapeRecord> by_id;
+  if (rc != 0) return by_id;
+  h5::File f = OpenShapesFile(shapes);
+  for (ShapeRecord& r : ReadShapes(f)) {
+    try {
+      RequireFinite(r);
+    } catch (const Error& e) {
+      problem = e.what();
+    }
+    by_id[r.id] = std::move(r);
+  }
+  const auto vv = table::Read<double>(f.OpenGroup("grains"), "volume_vs_voxels");
+  for (double v : vv) {
+    if (!std::isfinite(v)) problem = "non-finite /grains/volume_vs_voxels in the file";
+  }
+  return by_id;
+}
+
+void StressNoisyTransform(std::vector<StressRow>& rows) {
+  // Predicted error of a transform fit of white noise σ: ≈ σ/√4.5 ≈ 0.47 σ (see the CI test);
+  // bound 0.3–0.7 σ for every realisation. Unweighted least squares on the same samples weighs
+  // the noise differently from the quadrature, so its error differs by a few per cent from one
+  // realisation to the next (2 % for the CI test's seed; 3.5 % seen here at L = 10, where only
+  // 121 coefficients average the noise): bound 5 % (L ≤ 30).
+  std::mt19937_64 rng(91);
+  for (int degree : {10, 30, 60, 100, 150}) {
+    FitOptions opt;
+    const ShTransform t(degree, opt.RingsFor(degree));
+    for (double sigma : {1e-3, 1e-2, 1e-1}) {
+      std::vector<double> ratios;
+      bool finite = true;
+      double ls_dev = 0;
+      for (int rep = 0; rep < 10; ++rep) {
+        const auto truth = testing::RandomGrainCoefficients(degree, 1.0, 0.1, rng());
+        std::vector<double> r = t.Synthesize(truth);
+        std::normal_distribution<double> noise(0, sigma);
+        for (double& v : r) v += noise(rng);
+        const auto c = t.Analyze(r);
+        for (double v : c) finite = finite && std::isfinite(v);
+        const double err = CoefficientRms(c, truth);
+        ratios.push_back(err / sigma);
+        if (degree <= 30 && rep < 2) {
+          std::vector<double> th, ph;
+          for (int i = 0; i < t.n_theta(); ++i)
+            for (int j = 0; j < t.n_phi(); ++j) {
+              th.push_back(t.theta(i));
+              ph.push_back(t.phi(j));
+            }
+          const auto cl = FitLeastSquares(degree, th, ph, r, 0.0);
+          ls_dev = std::max(ls_dev, std::abs(CoefficientRms(cl, truth) / err - 1.0));
+        }
+      }
+      const double lo = *std::min_element(ratios.begin(), ratios.end());
+      const double hi = *std::max_element(ratios.begin(), ratios.end());
+      const bool ok = finite && lo > 0.3 && hi < 0.7 && ls_dev < 0.05;
+      rows.push_back({"noisy_transform", fmt::format("L={} sigma={:g}", degree, sigma),
+                      ok ? "ok" : "FAIL", hi, 0.7,
+                      fmt::format("error/sigma {:.3f}..{:.3f} (10 runs){}", lo, hi,
+                                  degree <= 30 ? fmt::format("; LS deviation {:.4f}", ls_dev)
+                                               : std::string())});
+      fmt::print(stderr, "noisy transform L={} σ={:g}: {:.3f}..{:.3f}\n", degree, sigma, lo, hi);
+    }
+  }
+}
+
+// 27 sand-like grains (30 voxels across) in a grey volume with Gaussian noise of σ_n (contrast
+// 1, so SNR = 1/σ_n), labels exact: the sub-voxel surface comes from noisy grey values.
+void StressNoisyGrains(const fs::path& out, std::vector<StressRow>& rows) {
+  std::mt19937_64 rng(5);
+  // Cells wide enough for the long semi-axis: ≈ 15 / (b c)^(1/3) · 1.08, at most ≈ 23 voxels
+  // for the flattest truth (b = 0.7, c = 0.49).
+  const int cell = 50, per = 3;
+  const std::array<uint64_t, 3> shape{per * cell, per * cell, per * cell};
+  std::vector<testing::SyntheticGrain> grains;
+  std::map<uint32_t, std::pair<double, double>> truth;  // volume m³, sphericity
+  uint32_t id = 1;
+  for (int z = 0; z < per; ++z)
+    for (int y = 0; y < per; ++y)
+      for (int x = 0; x < per; ++x) {
+        testing::SyntheticGrain g;
+        g.id = id++;
+        g.coefficients = TruthCoefficients(15.0, rng);
+        std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+        g.centre = {x * cell + 24.5 + jitter(rng), y * cell + 24.5 + jitter(rng),
+                    z * cell + 24.5 + jitter(rng)};
+        g.rotation = RandomRotation(rng);
+        const auto m = sh::MeasureSurface(30, g.coefficients);
+        truth[g.id] = {m.volume * std::pow(kVoxel, 3),
+                       std::cbrt(36 * std::numbers::pi * m.volume * m.volume) / m.area};
+        grains.push_back(std::move(g));
+      }
+  std::vector<float> clean;
+  const auto labels = testing::Rasterize(shape, grains, &clean);
+  struct Level {
+    double sigma_n, vol_bound, sph_bound;
+    std::vector<std::string> args;
+  };
+  // Bounds: the issue's 1 % / 0.02 down to SNR 5; looser below (stated, not tuned to pass).
+  const std::vector<Level> levels = {{0.0, 0.01, 0.02, {}},
+                                     {0.05, 0.01, 0.02, {}},
+                                     {0.1, 0.01, 0.02, {}},
+                                     {0.2, 0.01, 0.02, {}},
+                                     {0.35, 0.03, 0.05, {}},
+                                     {0.5, 0.05, 0.1, {}},
+                                     {0.5, 0.03, 0.05, {"--smoothing", "1.5"}}};
+  for (const Level& lv : levels) {
+    std::vector<float> gray = clean;
+    std::normal_distribution<double> noise(0, lv.sigma_n);
+    if (lv.sigma_n > 0)
+      for (float& v : gray) v += static_cast<float>(noise(rng));
+    const fs::path lp = out / "stress_noise_labels.h5", sp = out / "stress_noise_shapes.h5";
+    testing::WriteLabels(lp, shape, labels, kVoxel, &gray);
+    int rc = 0;
+    std::string problem;
+    const auto got = RunAndReadBack(lp, sp, lv.args, rc, problem);
+    double worst_v = 0, worst_s = 0;
+    int non_star = 0;
+    for (const auto& [gid, rec] : got) {
+      worst_v = std::max(worst_v, std::abs(rec.volume / truth[gid].first - 1));
+      worst_s = std::max(worst_s, std::abs(rec.sphericity - truth[gid].second));
+      non_star += rec.star_shaped ? 0 : 1;
+    }
+    const int refused = static_cast<int>(grains.size() - got.size());
+    const bool ok =
+        rc == 0 && problem.empty() && worst_v <= lv.vol_bound && worst_s <= lv.sph_bound;
+    std::string param = fmt::format(
+        "SNR={}", lv.sigma_n > 0 ? fmt::format("{:.1f}", 1 / lv.sigma_n) : std::string("inf"));
+    for (const auto& a : lv.args) param += " " + a;
+    rows.push_back({"noisy_grey_grains", param,
+                    ok ? "ok" : fmt::format("FAIL (rc {} {})", rc, problem), worst_v, lv.vol_bound,
+                    fmt::format("worst |volume err| {:.4f} (bound {}); worst |sphericity err| "
+                                "{:.4f} (bound {}); {} of {} fitted; {} flagged non-star",
+                                worst_v, lv.vol_bound, worst_s, lv.sph_bound, got.size(),
+                                grains.size(), non_star)});
+    fmt::print(stderr, "noisy grains {}: vol {:.4f} sph {:.4f} fitted {} non-star {} refused {}\n",
+               param, worst_v, worst_s, got.size(), non_star, refused);
+    fs::remove(lp);
+    fs::remove(sp);
+  }
+}
+
+// Degree-100 surfaces from mild to wild (60 of them), straight through FinishRecord at mesh
+// level 5; and 8 grains of 64 voxels across fitted at --degree 100 by the whole command.
+void StressDegree100(const fs::path& out, std::vector<StressRow>& rows) {
+  int ok = 0, refused = 0, bad = 0;
+  double worst_mesh = 0;
+  for (int k = 0; k < 10; ++k) {
+    const double amplitude = 0.05 * std::pow(2.0, k);  // 0.05 … 25.6
+    int k_ok = 0, k_ref = 0;
+    for (uint64_t seed = 1; seed <= 6; ++seed) {
+      ShapeRecord rec;
+      rec.id = static_cast<uint32_t>(100 * k + seed);
+      rec.degree = 100;
+      rec.coefficients = testing::RandomGrainCoefficients(100, 1e-4, amplitude, 1000 * k + seed);
+      FitOptions opt;
+      opt.mesh_level = 5;
+      TransformCache cache;
+      try {
+        FinishRecord(rec, opt, cache);
+        ++k_ok;
+        const double dm = std::abs(MeshVolume(rec.mesh) / rec.volume - 1);
+        if (amplitude <= 0.2) worst_mesh = std::max(worst_mesh, dm);
+        if (!(rec.sphericity > 0 && rec.sphericity <= 1 + 1e-9) || (amplitude <= 0.2 && dm > 0.01))
+          ++bad;
+      } catch (const NumericalError& e) {
+        ++k_ref;
+        if (std::string(e.what()).find("grain " + std::to_string(rec.id)) == std::string::npos)
+          ++bad;
+      }
+    }
+    ok += k_ok;
+    refused += k_ref;
+    rows.push_back({"degree100_surface", fmt::format("amplitude={:g}", amplitude),
+                    fmt::format("ok {} / refused {}", k_ok, k_ref), NAN, NAN, ""});
+  }
+  rows.push_back({"degree100_surface", "all 60", bad == 0 ? "ok" : "FAIL", worst_mesh, 0.01,
+                  fmt::format("{} fitted, {} refused with a NumericalError naming the grain; worst "
+                              "mesh-vs-quadrature volume {:.5f} for amplitude <= 0.2",
+                              ok, refused, worst_mesh)});
+  fmt::print(stderr, "degree 100 surfaces: {} ok, {} refused, {} bad\n", ok, refused, bad);
+
+  std::mt19937_64 rng(12);
+  // R = 32 voxels (degree 100 needs R ≥ 101/√(4π) ≈ 28.5); the long semi-axis reaches
+  // ≈ 32 / 0.8 · 1.08 ≈ 43 voxels (up to 49 for the flattest truth), hence cells of 104.
+  const int cell = 104, per = 2;
+  const std::array<uint64_t, 3> shape{per * cell, per * cell, per * cell};
+  std::vector<testing::SyntheticGrain> grains;
+  std::map<uint32_t, std::pair<double, double>> truth;
+  uint32_t id = 1;
+  for (int z = 0; z < per; ++z)
+    for (int y = 0; y < per; ++y)
+      for (int x = 0; x < per; ++x) {
+        testing::SyntheticGrain g;
+        g.id = id++;
+        g.coefficients = TruthCoefficients(32.0, rng);
+        g.centre = {x * cell + 51.5, y * cell + 51.5, z * cell + 51.5};
+        g.rotation = RandomRotation(rng);
+        const auto m = sh::MeasureSurface(30, g.coefficients);
+        truth[g.id] = {m.volume * std::pow(kVoxel, 3),
+                       std::cbrt(36 * std::numbers::pi * m.volume * m.volume) / m.area};
+        grains.push_back(std::move(g));
+      }
+  std::vector<float> gray;
+  const auto labels = testing::Rasterize(shape, grains, &gray);
+  const fs::path lp = out / "stress_l100_labels.h5", sp = out / "stress_l100_shapes.h5";
+  testing::WriteLabels(lp, shape, labels, kVoxel, &gray);
+  struct Variant {
+    std::string name;
+    std::vector<std::string> args;
+    double vol_bound, sph_bound;
+  };
+  for (const Variant& v :
+       {Variant{"--degree 100", {"--degree", "100"}, 0.01, 0.05},
+        Variant{
+            "--degree 100 --mesh-level 5", {"--degree", "100", "--mesh-level", "5"}, 0.01, 0.05},
+        Variant{"--target-error 0.1 --max-degree 100",
+                {"--target-error", "0.1", "--max-degree", "100"},
+                0.01,
+                0.02}}) {
+    int rc = 0;
+    std::string problem;
+    const auto got = RunAndReadBack(lp, sp, v.args, rc, problem);
+    double worst_v = 0, worst_s = 0;
+    int max_degree = 0;
+    for (const auto& [gid, rec] : got) {
+      worst_v = std::max(worst_v, std::abs(rec.volume / truth[gid].first - 1));
+      worst_s = std::max(worst_s, std::abs(rec.sphericity - truth[gid].second));
+      max_degree = std::max(max_degree, rec.degree);
+    }
+    const bool good =
+        rc == 0 && problem.empty() && worst_v <= v.vol_bound && worst_s <= v.sph_bound;
+    rows.push_back({"degree100_grains", v.name,
+                    good ? "ok" : fmt::format("FAIL (rc {} {})", rc, problem), worst_v, v.vol_bound,
+                    fmt::format("8 grains 64 voxels across (grey): {} fitted (largest degree {}), "
+                                "worst |volume err| {:.4f}, worst |sphericity err| {:.4f} (bound "
+                                "{})",
+                                got.size(), max_degree, worst_v, worst_s, v.sph_bound)});
+    fmt::print(stderr, "degree 100 grains {}: fitted {} vol {:.4f} sph {:.4f}\n", v.name,
+               got.size(), worst_v, worst_s);
+  }
+  fs::remove(lp);
+  fs::remove(sp);
+}
+
+// Balls of radius R with an undercut slot (narrow mouth, wide pocket) of growing depth, as in the
+// CI test but for three sizes and two mouth widths, 42 grains: each is fitted with finite numbers
+// (star-shaped without a resolved overhang, flagged non-star once the pocket hides from the
+// centre, SH volume within 5 % of the voxels) or refused with a NumericalError naming it; the
+// whole command on all of them with --skip-bad writes a file without a non-finite number.
+void StressNearNonStar(const fs::path& out, std::vector<StressRow>& rows) {
+  int fitted = 0, refused = 0, flagged = 0, bad = 0;
+  const int cell_pad = 6;
+  // All grains side by side in one volume for the whole-command run.
+  std::vector<std::tuple<double, double, int>> cases;
+  for (double radius : {12.0, 18.0, 24.0})
+    for (double mouth : {1.5, 2.5})
+      for (int depth = 0; depth <= 6; ++depth) cases.emplace_back(radius, mouth, depth);
+  const int cell = 2 * 24 + 2 * cell_pad;
+  const int nx = 7, ny = 6;
+  const std::array<uint64_t, 3> shape{static_cast<uint64_t>(cell), static_cast<uint64_t>(ny * cell),
+                                      static_cast<uint64_t>(nx * cell)};
+  std::vector<uint32_t> all(shape[0] * shape[1] * shape[2], 0);
+  for (size_t ci = 0; ci < cases.size(); ++ci) {
+    const auto [radius, mouth, depth] = cases[ci];
+    const auto id = static_cast<uint32_t>(ci + 1);
+    const int n = static_cast<int>(2 * radius) + 2 * cell_pad;
+    const double c0 = 0.5 * (n - 1);
+    const double tip = radius - 1 - 0.5 * radius / 6.0 * depth;  // depth 6 reaches half-way in
+    std::vector<uint32_t> labels(static_cast<size_t>(n) * n * n, 0);
+    for (int z = 0; z < n; ++z)
+      for (int y = 0; y < n; ++y)
+        for (int x = 0; x < n; ++x) {
+          const double dx = x - c0, dy = y - c0, dz = z - c0;
+          const bool ball = dx * dx + dy * dy + dz * dz <= radius * radius;
+          const double half = 0.45 * radius;
+          const bool mouth_cut = dx > tip + 3 && std::abs(dy) < mouth && std::abs(dz) < half;
+          const bool pocket =
+              dx > tip && dx <= tip + 3 && std::abs(dy) < mouth + 3 && std::abs(dz) < half;
+          if (ball && !(depth > 0 && (mouth_cut || pocket))) {
+            labels[(static_cast<size_t>(z) * n + y) * n + x] = id;
+            const size_t gx = static_cast<size_t>(ci % nx) * cell + x,
+                         gy = static_cast<size_t>(ci / nx) * cell + y, gz = static_cast<size_t>(z);
+            all[(gz * shape[1] + gy) * shape[2] + gx] = id;
+          }
+        }
+    GrainBox box;
+    box.id = id;
+    box.size = {n, n, n};
+    box.labels = std::move(labels);
+    box.voxel_size = {kVoxel, kVoxel, kVoxel};
+    TransformCache cache;
+    const std::string param = fmt::format("R={} mouth={} depth={}", radius, mouth, depth);
+    try {
+      const GrainFit f = FitGrain(box, FitOptions{}, cache);
+      RequireFinite(f.record);
+      ++fitted;
+      flagged += f.record.star_shaped ? 0 : 1;
+      const bool good =
+          std::abs(f.info.volume_vs_voxels) < 0.05 &&
+          (depth > 0 || (f.record.star_shaped && std::abs(f.info.volume_vs_voxels) < 0.01));
+      if (!good) ++bad;
+      rows.push_back({"near_non_star", param, good ? "ok" : "FAIL",
+                      std::abs(f.info.volume_vs_voxels), depth > 0 ? 0.05 : 0.01,
+                      fmt::format("{}; {} rays with > 1 crossing; SH vs voxel volume {:+.4f}",
+                                  f.record.star_shaped ? "star-shaped" : "flagged non-star",
+                                  f.info.multi_crossing_rays, f.info.volume_vs_voxels)});
+    } catch (const NumericalError& e) {
+      ++refused;
+      const bool named =
+          std::string(e.what()).find("grain " + std::to_string(id)) != std::string::npos;
+      if (!named || depth == 0) ++bad;
+      std::string msg = e.what();
+      std::replace(msg.begin(), msg.end(), ',', ';');
+      rows.push_back(
+          {"near_non_star", param, named && depth > 0 ? "refused" : "FAIL", NAN, NAN, msg});
+    }
+  }
+  const fs::path lp = out / "stress_slot_labels.h5", sp = out / "stress_slot_shapes.h5";
+  testing::WriteLabels(lp, shape, all, kVoxel);
+  int rc = 0;
+  std::string problem;
+  const auto got = RunAndReadBack(lp, sp, {}, rc, problem);
+  const bool file_ok = rc == 0 && problem.empty() && static_cast<int>(got.size()) == fitted;
+  rows.push_back({"near_non_star", "whole command --skip-bad", file_ok ? "ok" : "FAIL", NAN, NAN,
+                  fmt::format("{} of {} grains written (FitGrain alone fitted {}; {} refused; {} "
+                              "flagged non-star); every number in shapes.h5 finite: {}",
+                              got.size(), cases.size(), fitted, refused, flagged,
+                              problem.empty() ? "yes" : problem)});
+  fmt::print(stderr, "near-non-star: fitted {} refused {} flagged {} bad {}; file {}\n", fitted,
+             refused, flagged, bad, file_ok ? "ok" : "FAIL");
+  fs::remove(lp);
+  fs::remove(sp);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   const char* usage =
       "usage: shape_bench OUT_DIR [--quick] [--tradeoff-csv FILE]\n"
-      "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput|--throughput-full\n";
+      "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput|--throughput-full|"
+      "--stress\n";
   if (argc < 2 || argv[1][0] == '-') {
     fmt::print(stderr, "{}", usage);
     return 2;
@@ -636,7 +1020,7 @@ int main(int argc, char** argv) {
     } else if (a == "--tradeoff-csv" && i + 1 < argc) {
       tradeoff_csv = argv[++i];
     } else if (a == "--profile" || a == "--evaluator" || a == "--hull" || a == "--throughput" ||
-               a == "--throughput-full") {
+               a == "--throughput-full" || a == "--stress") {
       mode = a;
     } else {
       fmt::print(stderr, "shape_bench: unknown or incomplete option '{}'\n{}", a, usage);
@@ -650,6 +1034,15 @@ int main(int argc, char** argv) {
   if (mode == "--profile") {
     FitOptions opt;
     Profile(out, 12, opt, "default");
+    return 0;
+  }
+  if (mode == "--stress") {
+    std::vector<StressRow> rows;
+    StressNoisyTransform(rows);
+    StressNoisyGrains(out, rows);
+    StressDegree100(out, rows);
+    StressNearNonStar(out, rows);
+    WriteStress(out, rows);
     return 0;
   }
   if (mode == "--evaluator") {
