@@ -9,7 +9,10 @@
 #
 # Environment: REPORT_TIMEOUT (s per stage, default 900 quick / 7200 full), REPORT_CMD_<STAGE>
 # (replace a stage's command; the words TRADEOFF, PEERS and WORK in it are replaced by the CSV
-# paths and the stage's scratch directory), REPORT_OUT (default bench/REPORT.md).
+# paths and the stage's scratch directory), REPORT_OUT (default bench/REPORT.md),
+# REPORT_DEM_PEERS_DIR (a prepared copy of the peers for dem; by default the script makes one,
+# see prepare_dem_peers; REPORT_PEERS_PREP_TIMEOUT, default 3600 s), REPORT_OEDOMETER_AGGLOMERATES
+# (see bench/report/oedometer_quick.sh).
 set -uo pipefail
 
 src="$(cd "$(dirname "$0")/.." && pwd)"
@@ -22,7 +25,7 @@ while [ $# -gt 0 ]; do
     --full) mode="" ;;
     --only) only="$2"; shift ;;
     --threads) threads="$2"; shift ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
     -*) echo "report.sh: unknown option $1" >&2; exit 2 ;;
     *) build="$1" ;;
   esac
@@ -69,19 +72,64 @@ default_command() {
     shape) echo "$bin/shape_bench WORK $mode --tradeoff-csv TRADEOFF" ;;
     packing) echo "$bin/packing_bench --out WORK $mode --tradeoff-csv TRADEOFF" ;;
     dem) echo "$bin/bench_dem tradeoff $mode --tradeoff-csv TRADEOFF" ;;
-    oedometer) echo "" ;;
+    # Makes its own small sample with the real stages, then bench/dem/oedometer_tradeoff.sh.
+    oedometer) [ -x "$bin/ct2dem-dem" ] &&
+      echo "$src/bench/report/oedometer_quick.sh $bin WORK --tradeoff-csv TRADEOFF $mode --threads $threads" ;;
   esac
 }
 
 # Peer side-by-side runs (--peers-csv; a peer needs its own install, see the stage's page). PEERS
-# and WORK are substituted; empty = none. dem's needs the prepared peer scratch directory of
-# bench/dem/RESULTS.md, given as REPORT_DEM_PEERS_DIR.
+# and WORK are substituted; empty = none. dem's runs in the prepared peer copy (DEMPEERS, made by
+# prepare_dem_peers just before).
 default_peer_command() {
   case "$1" in
     imaging) echo "$src/bench/imaging/run_peer.sh $build --peers-csv PEERS $mode" ;;
-    dem) [ -n "${REPORT_DEM_PEERS_DIR:-}" ] &&
-      echo "$src/bench/dem/compare_peers.sh $REPORT_DEM_PEERS_DIR $bin/bench_dem WORK $mode" ;;
+    dem) echo "$src/bench/dem/compare_peers.sh DEMPEERS $bin/bench_dem WORK $mode" ;;
   esac
+}
+
+# The scratch copy of the DEM peers that bench/dem/compare_peers.sh runs in (bench/dem/RESULTS.md,
+# "How to run": the peers' scenes from gen_scenes.py and the dense bed start from a 27,000-step
+# LAMMPS run, ~10 min of one core once). REPORT_DEM_PEERS_DIR is used as given; otherwise the copy
+# is made from /work/shared/peers or ../shared/peers (next to the repository) in
+# BUILD_DIR/bench_peers_dem (never committed) and kept for later reports, remade only when the
+# peers' files change. Prints the directory; on failure prints why to stderr and returns 1.
+prepare_dem_peers() {
+  if [ -n "${REPORT_DEM_PEERS_DIR:-}" ]; then
+    echo "$REPORT_DEM_PEERS_DIR"
+    return 0
+  fi
+  local from="" d
+  for d in /work/shared/peers "$src/../shared/peers"; do
+    if [ -f "$d/gen_scenes.py" ] && [ -f "$d/lammps/in.bed" ]; then from="$(cd "$d" && pwd)"; break; fi
+  done
+  if [ -z "$from" ]; then
+    echo "no peers folder (/work/shared/peers or ../shared/peers) and no REPORT_DEM_PEERS_DIR" >&2
+    return 1
+  fi
+  command -v lmp > /dev/null || { echo "lmp (LAMMPS) is not installed (apt-get install lammps)" >&2; return 1; }
+  local copy="$build/bench_peers_dem" stamp
+  stamp="$(cd "$from" && find . -type f -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)"
+  if [ -s "$copy/data/bed_dense.lmp" ] && [ "$(cat "$copy/.prepared" 2> /dev/null)" = "$stamp" ]; then
+    echo "$copy"
+    return 0
+  fi
+  echo "report.sh: dem peers: preparing $copy from $from (LAMMPS dense-bed start, ~10 min)" >&2
+  rm -rf "$copy"
+  mkdir -p "$copy"
+  cp -r "$from/." "$copy/"
+  chmod -R u+w "$copy"
+  mkdir -p "$copy/runs" "$copy/data"
+  if ! (cd "$copy" && python3 gen_scenes.py data > runs/gen_scenes.log 2>&1 &&
+    python3 -c "import json;print('variable zlid0 equal %.12g'%json.load(open('data/scenes.json'))['bed']['z_lid0'])" > data/bed.lid &&
+    OMP_NUM_THREADS=1 timeout "${REPORT_PEERS_PREP_TIMEOUT:-3600}" lmp -in lammps/in.bed -var start bed -var steps 27000 \
+      -var vlid 2.0 -var write bed_dense -var data data -log none -screen runs/prep.log > /dev/null 2>&1 &&
+    [ -s data/bed_dense.lmp ]); then
+    echo "preparing the peer copy $copy failed (logs in $copy/runs)" >&2
+    return 1
+  fi
+  echo "$stamp" > "$copy/.prepared"
+  echo "$copy"
 }
 
 stages="imaging shape packing dem oedometer"
@@ -130,6 +178,14 @@ for stage in $stages; do
     st=ok; detail="$shown"
   fi
   pcmd="$(default_peer_command "$stage")"
+  if [[ $pcmd == *DEMPEERS* ]] && [ -z "${!var:-}" ]; then
+    if peers_dir="$(prepare_dem_peers 2> "$dir/peers_prep.log")"; then
+      pcmd="${pcmd//DEMPEERS/$peers_dir}"
+    else
+      detail="$detail; peers not run ($(tail -n 1 "$dir/peers_prep.log" | cut -c1-160))"
+      pcmd=""
+    fi
+  fi
   if [ -n "$pcmd" ] && [ -z "${!var:-}" ]; then
     pcmd="${pcmd//PEERS/$dir/peers.csv}"
     pcmd="${pcmd//WORK/$dir/work}"
