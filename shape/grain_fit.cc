@@ -191,16 +191,16 @@ void ClassifyCells(const Field& f, std::vector<int8_t>& cls) {
     lo[k] = std::min(lo[k], lo[k + sy]);
     hi[k] = std::max(hi[k], hi[k + sy]);
   }
+  // The z step and the classes in one pass, branch-free (vectorises); the last plane, which
+  // holds no cell, is classed 0.
+  cls.assign(n, 0);
+  int8_t* c = cls.data();
   for (size_t k = 0; k + sz < n; ++k) {
-    lo[k] = std::min(lo[k], lo[k + sz]);
-    hi[k] = std::max(hi[k], hi[k + sz]);
+    const float l = std::min(lo[k], lo[k + sz]), h = std::max(hi[k], hi[k + sz]);
+    c[k] = static_cast<int8_t>(static_cast<int>(l > eps) - static_cast<int>(h < -eps));
   }
-  cls.resize(n);
-  for (size_t k = 0; k < n; ++k) {
-    cls[k] = static_cast<int8_t>(lo[k] > eps ? 1 : (hi[k] < -eps ? -1 : 0));
-  }
-  // Cells of the last x column, y row and z plane do not exist: the march never asks for them
-  // (Sample's corner is clamped to n − 2), so nothing to fix here.
+  // Cells of the last x column and y row do not exist either: the march never asks for them
+  // (Sample's corner is clamped to n − 2), so their classes do not matter.
 }
 
 // Distances (voxels) from q to the nearest cell not of class +1 (every point closer than

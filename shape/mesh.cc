@@ -368,15 +368,27 @@ double ConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
   CGAL::convex_hull_3<PointVector::iterator, void, PointVector, FaceVector, Traits>(
       p.begin(), p.end(), hull_points, hull_faces, Traits());
   if (hull_faces.size() < 4) return 0.0;  // coplanar or collinear points
-  double v = 0;
+  // CGAL returns the same hull in an order that depends on the heap's state (its containers
+  // follow allocation addresses), i.e. on which grains the thread fitted before. Summing in a
+  // canonical order makes the volume bit-identical across runs and thread counts: each face
+  // starts at its lexicographically smallest corner (a rotation keeps its orientation), and the
+  // determinants are added in sorted order.
+  std::vector<double> dets;
+  dets.reserve(hull_faces.size());
   for (const auto& f : hull_faces) {
     std::array<Vec3, 3> tri{};
     for (size_t k = 0; k < 3; ++k) {
       const Point& q = hull_points[f[k]];
       tri[k] = {q.x(), q.y(), q.z()};
     }
-    v += Det(tri[0], tri[1], tri[2]);
+    const size_t first =
+        static_cast<size_t>(std::min_element(tri.begin(), tri.end()) - tri.begin());
+    std::rotate(tri.begin(), tri.begin() + static_cast<std::ptrdiff_t>(first), tri.end());
+    dets.push_back(Det(tri[0], tri[1], tri[2]));
   }
+  std::sort(dets.begin(), dets.end());
+  double v = 0;
+  for (double d : dets) v += d;
   return std::abs(v) / 6.0;
 }
 

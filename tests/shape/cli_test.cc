@@ -171,6 +171,8 @@ TEST(ShapeCli, DeterministicAcrossThreadCounts) {
     EXPECT_EQ(sa[i].coefficients, sb[i].coefficients);
     EXPECT_EQ(sa[i].mesh.vertices, sb[i].mesh.vertices);
     EXPECT_EQ(sa[i].roundness, sb[i].roundness);
+    // CGAL's hull comes out in a heap-dependent order; ConvexHullVolume sums it canonically.
+    EXPECT_EQ(sa[i].convexity, sb[i].convexity);
   }
 }
 
