@@ -12,7 +12,11 @@
 /// smoothing² + gray_blur² for grey values).
 /// Each ray marches from the centroid in steps of ≤ 0.5 voxel to the edge of the grain's box or
 /// to the blur's reach beyond the farthest voxel of the grain, whichever comes first;
-/// every inside→outside change is a crossing; the last one is refined by bisection.
+/// every inside→outside change is a crossing; the last one is refined by the Illinois variant
+/// of regula falsi (six steps and a secant, ~1e-5 voxel). Steps that provably cannot add a
+/// crossing (nearer than the nearest cell not wholly inside, or past the first step beyond the
+/// farthest cell not wholly outside) are skipped, and cells wholly inside or outside are not
+/// interpolated; the crossings are those of taking and interpolating every step.
 ///
 /// Ray origin. Rays start at the voxel centroid, unless it lies outside the grain (shell
 /// fragments, crescents, bent grains): then they start at the grain's most interior voxel, the
