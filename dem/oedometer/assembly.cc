@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <numeric>
 #include <unordered_map>
@@ -86,6 +87,12 @@ class SphereGrid {
 
 }  // namespace
 
+Placement ParsePlacement(const std::string& text) {
+  if (text == "rsa") return Placement::kRsa;
+  if (text == "drop") return Placement::kDrop;
+  Bad(fmt::format("sample.placement = \"{}\": expected rsa or drop", text));
+}
+
 Pick ParsePick(const std::string& text, const std::string& key) {
   if (text == "all") return Pick::kAll;
   if (text == "list") return Pick::kList;
@@ -112,6 +119,9 @@ void AssemblyOptions::Validate() const {
   if (!(initial_fraction > 0 && initial_fraction < 0.6)) {
     Bad(fmt::format("sample.initial_fraction = {}: must be in (0, 0.6)", initial_fraction));
   }
+  if (drop_candidates <= 0) {
+    Bad(fmt::format("sample.drop_candidates = {}: must be > 0", drop_candidates));
+  }
   if (max_attempts <= 0) Bad(fmt::format("sample.max_attempts = {}: must be > 0", max_attempts));
   if (!(growth > 0)) Bad(fmt::format("sample.growth = {}: must be > 0", growth));
   if (!(clearance >= 0)) Bad(fmt::format("sample.clearance = {}: must be >= 0", clearance));
@@ -130,6 +140,8 @@ Json AssemblyOptions::ToJson() const {
   j["target_cu"] = target_cu;
   j["cylinder_diameter"] = cylinder_diameter;
   j["diameter_ratio"] = diameter_ratio;
+  j["placement"] = placement == Placement::kDrop ? "drop" : "rsa";
+  j["drop_candidates"] = drop_candidates;
   j["initial_fraction"] = initial_fraction;
   j["max_attempts"] = max_attempts;
   j["growth"] = growth;
@@ -170,6 +182,101 @@ std::array<double, 9> RandomRotation(std::mt19937_64& rng) {
   return {1 - 2 * (y * y + z * z), 2 * (x * y - z * w),     2 * (x * z + y * w),
           2 * (x * y + z * w),     1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
           2 * (x * z - y * w),     2 * (y * z + x * w),     1 - 2 * (x * x + y * y)};
+}
+
+// Placement::kDrop. Grains in random order; each is tried at `drop_candidates` random horizontal
+// positions, lowered until one of its balls meets the floor or a ball of a grain already placed
+// (keeping a gap of clearance × the smaller radius), and left at the lowest candidate. Placed
+// balls are kept in a 2-D grid of columns (cell = the largest ball diameter with its gap), so a
+// ball's possible supports are in the 3×3 columns around it. Returns the top of the balls.
+template <typename LocalOf>
+double DropGrains(const std::vector<Agglomerate>& library, const std::vector<uint32_t>& picks,
+                  const std::vector<double>& scale, const AssemblyOptions& options,
+                  double cylinder_radius, std::mt19937_64& rng, LocalOf&& local_of,
+                  std::vector<V3>& centers, std::vector<std::array<double, 9>>& rotation) {
+  const size_t n = picks.size();
+  double r_ball_max = 0;
+  for (size_t k = 0; k < n; ++k)
+    for (double r : library[picks[k]].radii) r_ball_max = std::max(r_ball_max, r * scale[k]);
+  const double cell = 2 * r_ball_max * (1 + options.clearance);
+  const int nc = static_cast<int>(std::ceil(2 * cylinder_radius / cell)) + 1;
+  auto cell_of = [&](double v) {
+    return std::clamp(static_cast<int>(std::floor((v + cylinder_radius) / cell)), 0, nc - 1);
+  };
+  std::vector<std::vector<uint32_t>> columns(static_cast<size_t>(nc) * nc);
+  std::vector<V3> placed;  // ball centres of the grains placed so far
+  std::vector<double> placed_r;
+
+  std::vector<size_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  for (size_t k = n; k > 1; --k) {  // Fisher-Yates with our portable uniform
+    const size_t j = std::min(k - 1, static_cast<size_t>(Uniform01(rng) * static_cast<double>(k)));
+    std::swap(order[k - 1], order[j]);
+  }
+  double top = 0;
+  std::vector<V3> rel;
+  std::vector<double> rad;
+  for (size_t k : order) {
+    if (options.rotate) rotation[k] = RandomRotation(rng);
+    const Agglomerate& a = library[picks[k]];
+    const V3& c0 = local_of(k).center;
+    rel.resize(a.radii.size());
+    rad.resize(a.radii.size());
+    double rho = 0, z_floor = 0;
+    for (size_t b = 0; b < a.radii.size(); ++b) {
+      const V3 p{a.positions[b][0] * scale[k] - c0[0], a.positions[b][1] * scale[k] - c0[1],
+                 a.positions[b][2] * scale[k] - c0[2]};
+      rel[b] = Rotate(rotation[k], p);
+      rad[b] = a.radii[b] * scale[k];
+      rho = std::max(rho, std::hypot(rel[b][0], rel[b][1]) + rad[b]);
+      z_floor = std::max(z_floor, rad[b] * (1 + options.clearance) - rel[b][2]);
+    }
+    const double reach = cylinder_radius - rho * (1 + 1e-9) - 1e-12;
+    if (reach < 0) {
+      Bad(
+          fmt::format("sample.cylinder_diameter = {:.6g} m is too small for grain {} ({:.6g} m "
+                      "across in its rotation)",
+                      2 * cylinder_radius, a.id, 2 * rho));
+    }
+    double best_z = std::numeric_limits<double>::infinity();
+    V3 best{};
+    for (int cand = 0; cand < options.drop_candidates; ++cand) {
+      double cx, cy;
+      do {
+        cx = (2 * Uniform01(rng) - 1) * reach;
+        cy = (2 * Uniform01(rng) - 1) * reach;
+      } while (cx * cx + cy * cy > reach * reach);
+      double z = z_floor;
+      for (size_t b = 0; b < rel.size() && z < best_z; ++b) {
+        const double bx = cx + rel[b][0], by = cy + rel[b][1];
+        const int ix = cell_of(bx), iy = cell_of(by);
+        for (int gx = std::max(0, ix - 1); gx <= std::min(nc - 1, ix + 1); ++gx)
+          for (int gy = std::max(0, iy - 1); gy <= std::min(nc - 1, iy + 1); ++gy)
+            for (uint32_t j : columns[static_cast<size_t>(gx) * nc + gy]) {
+              const double dx = bx - placed[j][0], dy = by - placed[j][1];
+              const double lim =
+                  rad[b] + placed_r[j] + options.clearance * std::min(rad[b], placed_r[j]);
+              const double d2 = dx * dx + dy * dy;
+              if (d2 >= lim * lim) continue;
+              z = std::max(z, placed[j][2] + std::sqrt(lim * lim - d2) - rel[b][2]);
+            }
+      }
+      if (z < best_z) {
+        best_z = z;
+        best = {cx, cy, z};
+      }
+    }
+    centers[k] = best;
+    for (size_t b = 0; b < rel.size(); ++b) {
+      const V3 w{best[0] + rel[b][0], best[1] + rel[b][1], best[2] + rel[b][2]};
+      columns[static_cast<size_t>(cell_of(w[0])) * nc + cell_of(w[1])].push_back(
+          static_cast<uint32_t>(placed.size()));
+      placed.push_back(w);
+      placed_r.push_back(rad[b]);
+      top = std::max(top, w[2] + rad[b]);
+    }
+  }
+  return top;
 }
 
 Sample AssembleSample(const std::vector<Agglomerate>& library, const AssemblyOptions& options,
@@ -304,49 +411,55 @@ Sample AssembleSample(const std::vector<Agglomerate>& library, const AssemblyOpt
     LogWarning("{}", sample.warnings.back());
   }
 
-  // --- random sequential placement, largest first (small grains fill the gaps later)
-  std::vector<size_t> order(n);
-  std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](size_t a, size_t b) { return local[a].radius > local[b].radius; });
-  const double area = kPi * sample.cylinder_radius * sample.cylinder_radius;
-  double height =
-      std::max(2 * r_max * (1 + options.clearance), bs_volume / (options.initial_fraction * area));
-  SphereGrid grid(2 * r_max * (1 + options.clearance));
   std::vector<V3> centers(n);
   std::vector<std::array<double, 9>> rotation(n, {1, 0, 0, 0, 1, 0, 0, 0, 1});
-  int growths = 0;
-  for (size_t k : order) {
-    if (options.rotate) rotation[k] = RandomRotation(rng);
-    const double rk = local[k].radius;
-    const double reach = sample.cylinder_radius - rk * (1 + options.clearance);
-    for (int attempt = 0;; ++attempt) {
-      if (attempt == options.max_attempts) {
-        height *= 1 + options.growth;
-        attempt = 0;
-        if (++growths > 1000) Bad("sample placement failed: the column kept growing");
+  if (options.placement == Placement::kDrop) {
+    sample.height = DropGrains(
+        library, picks, scale, options, sample.cylinder_radius, rng,
+        [&](size_t k) -> const Local& { return local[k]; }, centers, rotation);
+  } else {
+    // --- random sequential placement, largest first (small grains fill the gaps later)
+    std::vector<size_t> order(n);
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](size_t a, size_t b) { return local[a].radius > local[b].radius; });
+    const double area = kPi * sample.cylinder_radius * sample.cylinder_radius;
+    double height = std::max(2 * r_max * (1 + options.clearance),
+                             bs_volume / (options.initial_fraction * area));
+    SphereGrid grid(2 * r_max * (1 + options.clearance));
+    int growths = 0;
+    for (size_t k : order) {
+      if (options.rotate) rotation[k] = RandomRotation(rng);
+      const double rk = local[k].radius;
+      const double reach = sample.cylinder_radius - rk * (1 + options.clearance);
+      for (int attempt = 0;; ++attempt) {
+        if (attempt == options.max_attempts) {
+          height *= 1 + options.growth;
+          attempt = 0;
+          if (++growths > 1000) Bad("sample placement failed: the column kept growing");
+        }
+        const double px = (2 * Uniform01(rng) - 1) * reach, py = (2 * Uniform01(rng) - 1) * reach;
+        if (px * px + py * py > reach * reach) continue;
+        const double pz = rk + Uniform01(rng) * std::max(0.0, height - 2 * rk);
+        const V3 c{px, py, pz};
+        const bool hit = grid.AnyNear(c, [&](uint32_t j) {
+          const double gap = options.clearance * std::min(rk, local[j].radius);
+          const double dx = c[0] - centers[j][0], dy = c[1] - centers[j][1],
+                       dz = c[2] - centers[j][2];
+          const double lim = rk + local[j].radius + gap;
+          return dx * dx + dy * dy + dz * dz < lim * lim;
+        });
+        if (hit) continue;
+        centers[k] = c;
+        grid.Insert(c, static_cast<uint32_t>(k));
+        break;
       }
-      const double px = (2 * Uniform01(rng) - 1) * reach, py = (2 * Uniform01(rng) - 1) * reach;
-      if (px * px + py * py > reach * reach) continue;
-      const double pz = rk + Uniform01(rng) * std::max(0.0, height - 2 * rk);
-      const V3 c{px, py, pz};
-      const bool hit = grid.AnyNear(c, [&](uint32_t j) {
-        const double gap = options.clearance * std::min(rk, local[j].radius);
-        const double dx = c[0] - centers[j][0], dy = c[1] - centers[j][1],
-                     dz = c[2] - centers[j][2];
-        const double lim = rk + local[j].radius + gap;
-        return dx * dx + dy * dy + dz * dz < lim * lim;
-      });
-      if (hit) continue;
-      centers[k] = c;
-      grid.Insert(c, static_cast<uint32_t>(k));
-      break;
     }
+    double top = 0;
+    for (size_t k = 0; k < n; ++k) top = std::max(top, centers[k][2] + local[k].radius);
+    sample.height = std::max(height, top);
+    if (growths > 0) LogInfo("sample column grew {} times to {:.6g} m", growths, sample.height);
   }
-  double top = 0;
-  for (size_t k = 0; k < n; ++k) top = std::max(top, centers[k][2] + local[k].radius);
-  sample.height = std::max(height, top);
-  if (growths > 0) LogInfo("sample column grew {} times to {:.6g} m", growths, sample.height);
 
   // --- balls and bonds in world coordinates, in pick order
   for (size_t k = 0; k < n; ++k) {

@@ -1,8 +1,9 @@
 #pragma once
 /// @file Geometry of an oedometer sample: pick N agglomerates from an agglomerates.h5 library,
 /// rotate each uniformly at random, optionally scale them to a target grading, and place them
-/// without overlap in a cylinder by random sequential placement of their bounding spheres. No
-/// DEM engine is needed; the scene settles the result under gravity afterwards.
+/// without overlap in a cylinder by random sequential placement of their bounding spheres, or by
+/// a sequential geometric drop of the grains themselves (Placement). No DEM engine is needed;
+/// the scene settles the result under gravity afterwards.
 ///
 /// Frame: the cylinder axis is the z axis through the origin, the floor is z = 0, and the sample
 /// occupies 0 ≤ z ≤ height. SI units.
@@ -25,6 +26,25 @@ enum class Pick {
   kList,    ///< the grain ids in `grains`, in order, repeats allowed
   kRandom,  ///< `count` picks with replacement, uniform over the library (seeded)
 };
+
+/// How the picked agglomerates are put into the cylinder before settling.
+enum class Placement {
+  /// Random sequential placement of the grains' bounding spheres in a column sized for
+  /// `initial_fraction`: no two bounding spheres overlap. Loose (bounding-sphere fraction ≤ ~0.35,
+  /// a solid fraction of ~0.1–0.2), so settling starts with a long fall.
+  kRsa,
+  /// Sequential geometric drop of the grains themselves (their balls, in their random rotation):
+  /// each grain in turn, in random order, is tried at `drop_candidates` random horizontal
+  /// positions; at each it is lowered vertically until its first ball meets the floor or a ball
+  /// already placed (a gap of `clearance` × the smaller radius is kept), and the lowest of the
+  /// candidates is kept. No rolling, so each grain rests on one point and settling only has to
+  /// let it tip over into a stable position: a column close to its settled height (solid
+  /// fraction ~0.35–0.45), and far fewer settling steps than kRsa.
+  kDrop,
+};
+
+/// Parses "rsa|drop"; throws InvalidArgument naming sample.placement.
+Placement ParsePlacement(const std::string& text);
 
 /// Parses "all|list|random"; throws InvalidArgument naming `key`.
 Pick ParsePick(const std::string& text, const std::string& key = "sample.pick");
@@ -50,12 +70,16 @@ struct AssemblyOptions {
   /// The scene warns when the cylinder diameter is below this multiple of the largest grain
   /// (wall effects on the void ratio and K0 grow quickly below 5).
   double diameter_ratio = 5;
-  /// Bounding-sphere volume fraction the first column height is sized for; the column grows
-  /// when a grain cannot be placed (0 < f < 0.6).
+  Placement placement = Placement::kRsa;
+  /// Random horizontal positions tried per grain by Placement::kDrop (the lowest is kept; > 0).
+  int drop_candidates = 32;
+  /// Placement::kRsa: bounding-sphere volume fraction the first column height is sized for; the
+  /// column grows when a grain cannot be placed (0 < f < 0.6).
   double initial_fraction = 0.2;
-  int max_attempts = 2000;  ///< random trials per grain before the column grows (> 0)
-  double growth = 0.1;      ///< relative growth of the column height when it must grow (> 0)
-  /// Clearance between bounding spheres, as a fraction of the smaller bounding radius (≥ 0).
+  int max_attempts = 2000;  ///< kRsa: random trials per grain before the column grows (> 0)
+  double growth = 0.1;      ///< kRsa: relative growth of the column height when it must grow
+  /// Clearance between bounding spheres (kRsa) or between balls of different grains (kDrop), as
+  /// a fraction of the smaller radius (≥ 0).
   double clearance = 0.01;
 
   /// Throws InvalidArgument naming the scene key (`sample.<name>`) and the value.

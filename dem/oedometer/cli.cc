@@ -292,17 +292,33 @@ int RunOedometer(int argc, char** argv) {
   std::vector<Agglomerate> library = ReadLibrary(input);
   if (!grains.empty()) library = SelectGrains(library, grains, input);
 
+  // Two tasks: settling, measured by the unbalanced force ratio falling (in decades) from its
+  // first value to deposition.equilibrium_ratio, then compression, by log stress up to the target.
   Progress progress(common.progress_mode());
-  progress.Start("oedometer", 0);
+  progress.Start("oedometer settling", 0);
   const double target = options.target_stress;
-  OedometerResult result =
-      RunOedometerScene(library, options, common.seed, [&](const OutputRow& row) {
+  double first_ratio = 0;
+  bool compressing = false;
+  OedometerResult result = RunOedometerScene(
+      library, options, common.seed,
+      [&](const OutputRow& row) {
+        if (!compressing) {
+          progress.Start("oedometer compression", 0);
+          compressing = true;
+        }
         const double f =
             row.stress_top > 0 && target > 0
                 ? std::clamp(std::log10(std::max(row.stress_top, 1.0)) / std::log10(target), 0.0,
                              1.0)
                 : 0.0;
         return progress.Update(f);
+      },
+      [&](int64_t /*step*/, double ratio) {
+        if (!std::isfinite(ratio)) return progress.Update(0);
+        if (first_ratio == 0) first_ratio = std::max(ratio, options.equilibrium_ratio * 10);
+        const double f = std::log(first_ratio / std::max(ratio, options.equilibrium_ratio)) /
+                         std::log(first_ratio / options.equilibrium_ratio);
+        return progress.Update(std::clamp(f, 0.0, 1.0));
       });
   progress.End();
 

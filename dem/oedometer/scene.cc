@@ -15,6 +15,7 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "core/progress.h"
+#include "dem/oedometer/rigid_settle.h"
 
 namespace ct2dem::oedometer {
 namespace {
@@ -143,8 +144,8 @@ uint64_t PairKey(uint32_t a, uint32_t b) {
 class Scene {
  public:
   Scene(const std::vector<Agglomerate>& library, const SceneOptions& o, uint64_t seed,
-        const RowCallback& on_row)
-      : o_(o), seed_(seed), on_row_(on_row) {
+        const RowCallback& on_row, const SettleCallback& on_settle)
+      : o_(o), seed_(seed), on_row_(on_row), on_settle_(on_settle) {
     o_.Validate();
     res_.sample = AssembleSample(library, o_.sample, seed);
     const Sample& s = res_.sample;
@@ -191,6 +192,14 @@ class Scene {
     res_.summary["run_cpu_s"] = cpu;
     res_.summary["settle_steps"] = res_.settle_steps;
     res_.summary["settle_unbalanced_ratio"] = settle_ratio_;
+    if (o_.rigid_settling) {
+      // The rigid-clump phase (included in settle_*_s; settle_steps counts the bonded phase).
+      res_.summary["rigid_settle_steps"] = rigid_.steps;
+      res_.summary["rigid_settle_time_step"] = rigid_.time_step;
+      res_.summary["rigid_settle_unbalanced_ratio"] = rigid_.ratio;
+      res_.summary["rigid_settle_cpu_s"] = rigid_.cpu;
+      res_.summary["rigid_settle_wall_s"] = rigid_.wall;
+    }
     res_.summary["balls"] = static_cast<int64_t>(res_.sample.radii.size());
     res_.summary["bonds"] = static_cast<int64_t>(res_.sample.bonds.size());
     res_.summary["grains"] = static_cast<int64_t>(res_.sample.grains.size());
@@ -375,8 +384,63 @@ class Scene {
     const Sample& s = res_.sample;
     const double friction =
         o_.deposition_friction >= 0 ? o_.deposition_friction : o_.contact.friction;
-    engine_ = BuildEngine(o_, s, Positions(), friction, o_.wall_friction, o_.gravity, false,
-                          s.height * (1 + 1e-6) + 1e-9, walls_, 0, 0, o_.deposition_damping);
+    std::vector<Vec3> start = Positions();
+    double top_z = s.height * (1 + 1e-6) + 1e-9;
+    if (o_.rigid_settling && (o_.gravity > 0 || o_.seat_stress > 0)) {
+      RigidSettleOptions ro;
+      ro.modulus = o_.contact.modulus;
+      ro.stiffness_ratio = o_.contact.stiffness_ratio;
+      ro.friction = friction;
+      ro.density = o_.density;
+      ro.density_scale = o_.engine.density_scale;
+      ro.gravity = o_.gravity;
+      ro.local_damping =
+          o_.deposition_damping >= 0 ? o_.deposition_damping : o_.engine.local_damping;
+      ro.safety_factor = o_.engine.safety_factor;
+      ro.equilibrium_ratio = o_.equilibrium_ratio;
+      ro.kinetic_ratio = o_.kinetic_ratio;
+      ro.max_steps = o_.max_settle_steps;
+      ro.check_every = static_cast<int>(o_.check_every);
+      ro.seat_stress = o_.seat_stress;
+      LogInfo("settling {} agglomerates as rigid clumps under g = {} m/s^2", s.grains.size(),
+              o_.gravity);
+      const auto c0 = std::clock();
+      const auto t0 = std::chrono::steady_clock::now();
+      const RigidSettleResult rr = SettleRigid(s, o_.box, ro, [&](int64_t step, double ratio) {
+        LogDebug("rigid settling: step {}, unbalanced force ratio {:.3g}", step, ratio);
+        return !on_settle_ || on_settle_(step, ratio);
+      });
+      rigid_.steps = rr.steps;
+      rigid_.time_step = rr.time_step;
+      rigid_.ratio = rr.unbalanced_ratio;
+      rigid_.cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+      rigid_.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      if (!rr.settled) {
+        throw RunFailure{
+            fmt::format("oedometer: the rigid grains did not settle in "
+                        "deposition.max_steps = {} steps (unbalanced force ratio "
+                        "{:.3g}, criterion {:.3g})",
+                        o_.max_settle_steps, rr.unbalanced_ratio, o_.equilibrium_ratio),
+            1};
+      }
+      for (size_t i = 0; i < start.size(); ++i) {
+        start[i] = {rr.positions[i][0], rr.positions[i][1], rr.positions[i][2]};
+      }
+      if (o_.seat_stress > 0) {
+        top_z = rr.platen_z;
+        LogInfo("seating platen at {:.6g} m, {:.4g} Pa", rr.platen_z, rr.platen_stress);
+      }
+      LogInfo(
+          "rigid clumps settled after {} steps (step {:.4g} s); the bonded agglomerates "
+          "take over",
+          rr.steps, rr.time_step);
+    }
+    // Rigid clumps at rest press into the floor and the cylinder by their elastic overlaps: the
+    // bonded engine starts from those contacts (the walls stay where they are).
+    SceneOptions eo = o_;
+    if (o_.rigid_settling) eo.engine.allow_wall_overlap = true;
+    engine_ = BuildEngine(eo, s, start, friction, o_.wall_friction, o_.gravity, false, top_z,
+                          walls_, 0, 0, o_.deposition_damping);
     Initialize();
     LogInfo("settling {} agglomerates ({} balls, {} bonds) under g = {} m/s^2; time step {:.4g} s",
             s.grains.size(), s.radii.size(), s.bonds.size(), o_.gravity, res_.time_step);
@@ -387,6 +451,9 @@ class Scene {
         const double ratio = UnbalancedRatio();
         LogDebug("settling: step {}, unbalanced force ratio {:.3g}, top of the balls {:.4g} m",
                  engine_->step(), ratio, TopOfBalls());
+        if (on_settle_ && !on_settle_(engine_->step(), ratio)) {
+          throw RunFailure{"oedometer: cancelled while settling", 1};
+        }
         if (ratio <= o_.equilibrium_ratio && KineticSettled()) {
           settle_ratio_ = ratio;
           break;
@@ -788,6 +855,7 @@ class Scene {
   SceneOptions o_;
   uint64_t seed_;
   RowCallback on_row_;
+  SettleCallback on_settle_;
   OedometerResult res_;
   std::unique_ptr<dem::Engine> engine_;
   Walls walls_;
@@ -800,6 +868,10 @@ class Scene {
   bool compressing_ = false;
   bool warned_surface_ = false;
   double settle_wall_ = 0, settle_cpu_ = 0;
+  struct {
+    int64_t steps = 0;
+    double time_step = 0, ratio = 0, cpu = 0, wall = 0;
+  } rigid_;
 };
 
 }  // namespace
@@ -869,8 +941,8 @@ Json AnalyseCurve(const std::vector<OutputRow>& rows) {
 
 OedometerResult RunOedometerScene(const std::vector<Agglomerate>& library,
                                   const SceneOptions& options, uint64_t seed,
-                                  const RowCallback& on_row) {
-  Scene scene(library, options, seed, on_row);
+                                  const RowCallback& on_row, const SettleCallback& on_settle) {
+  Scene scene(library, options, seed, on_row, on_settle);
   return scene.Run();
 }
 

@@ -72,6 +72,15 @@ struct SceneOptions {
   /// force along the velocity, so α = 0.7 lets a falling ball accelerate at only 0.3 g: a lower
   /// value shortens the fall (equilibrium is still judged by the same criterion).
   double deposition_damping = -1;
+  /// Settle with every agglomerate as a rigid clump first (dem/oedometer/rigid_settle.h: no
+  /// bond pass, the step of a grain rather than of a ball, only contacts between grains), then
+  /// hand the rest positions to the bonded engine for the final settling under the same
+  /// criterion, which then takes few steps [false].
+  bool rigid_settling = false;
+  /// Pa; with rigid_settling, a top platen servo-controlled to this stress flattens the column's
+  /// top while the clumps settle (a seating load), and stays fixed where it ended while the
+  /// bonded agglomerates settle; compression starts with it lifted off. 0 = none [0].
+  double seat_stress = 0;
   double equilibrium_ratio = 1e-3;     ///< mean unbalanced force ratio to stop settling [1e-3]
   double kinetic_ratio = 1e-4;         ///< kinetic energy criterion (see the file comment)
   int64_t max_settle_steps = 2000000;  ///< settling that does not reach equilibrium fails
@@ -171,6 +180,9 @@ struct OedometerResult {
 
 /// Called after every output row (for progress); return false to cancel.
 using RowCallback = std::function<bool(const OutputRow&)>;
+/// Called at every settling check (deposition.check_every steps) with the step and the mean
+/// unbalanced force ratio (for progress); return false to cancel.
+using SettleCallback = std::function<bool(int64_t step, double unbalanced_ratio)>;
 
 /// Assembles, settles and compresses. Never throws for a failure during the run (target
 /// unreachable, unstable step, cancel): it stops, keeps the last good state, and sets `failed`,
@@ -179,7 +191,8 @@ using RowCallback = std::function<bool(const OutputRow&)>;
 /// that cannot be assembled.
 OedometerResult RunOedometerScene(const std::vector<Agglomerate>& library,
                                   const SceneOptions& options, uint64_t seed,
-                                  const RowCallback& on_row = {});
+                                  const RowCallback& on_row = {},
+                                  const SettleCallback& on_settle = {});
 
 /// Fragments: union-find over the intact bonds of `engine`. Returns the fragment index of each
 /// ball, numbered in order of their smallest ball.

@@ -150,6 +150,9 @@ void SceneOptions::Validate() const {
   check(deposition_damping < 1, "deposition.local_damping", deposition_damping,
         "must be < 1 (< 0: time.local_damping)");
   check(equilibrium_ratio > 0, "deposition.equilibrium_ratio", equilibrium_ratio, "must be > 0");
+  check(seat_stress >= 0, "deposition.seat_stress", seat_stress, "must be >= 0 (Pa)");
+  check(seat_stress == 0 || rigid_settling, "deposition.seat_stress", seat_stress,
+        "needs deposition.rigid = true");
   check(kinetic_ratio > 0, "deposition.kinetic_ratio", kinetic_ratio, "must be > 0");
   check(max_settle_steps > 0, "deposition.max_steps", static_cast<double>(max_settle_steps),
         "must be > 0");
@@ -192,6 +195,8 @@ Json SceneOptions::ToJson() const {
   d["gravity"] = gravity;
   d["friction"] = deposition_friction;
   d["local_damping"] = deposition_damping;
+  d["rigid"] = rigid_settling;
+  d["seat_stress"] = seat_stress;
   d["equilibrium_ratio"] = equilibrium_ratio;
   d["kinetic_ratio"] = kinetic_ratio;
   d["max_steps"] = max_settle_steps;
@@ -310,6 +315,9 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Double("target_cu", o.sample.target_cu);
     r.Double("cylinder_diameter", o.sample.cylinder_diameter);
     r.Double("diameter_ratio", o.sample.diameter_ratio);
+    std::string placement;
+    if (r.String("placement", placement)) o.sample.placement = ParsePlacement(placement);
+    r.Int("drop_candidates", o.sample.drop_candidates);
     r.Double("initial_fraction", o.sample.initial_fraction);
     r.Int("max_attempts", o.sample.max_attempts);
     r.Double("growth", o.sample.growth);
@@ -328,6 +336,8 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     TableReader r(table("deposition"), "deposition.", origin);
     r.Double("gravity", o.gravity);
     r.Double("friction", o.deposition_friction);
+    r.Bool("rigid", o.rigid_settling);
+    r.Double("seat_stress", o.seat_stress);
     r.Double("local_damping", o.deposition_damping);
     r.Double("equilibrium_ratio", o.equilibrium_ratio);
     r.Double("kinetic_ratio", o.kinetic_ratio);

@@ -2,7 +2,7 @@
 set(oedometer_test_sources analysis_test.cc assembly_test.cc)
 # The scene tests need the DEM engine (see dem/oedometer/CMakeLists.txt).
 if(EXISTS ${CMAKE_SOURCE_DIR}/dem/engine.h AND EXISTS ${CMAKE_SOURCE_DIR}/core/results_schema.h)
-  list(APPEND oedometer_test_sources scene_test.cc)
+  list(APPEND oedometer_test_sources rigid_settle_test.cc scene_test.cc)
 endif()
 ct2dem_add_test(NAME oedometer_tests
   SOURCES ${oedometer_test_sources}

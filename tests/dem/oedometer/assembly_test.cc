@@ -232,5 +232,79 @@ TEST(AssemblyTest, EmptyAgglomerateFileIsRefused) {
   }
 }
 
+// Placement::kDrop: balls of different grains keep their gap, everything is inside the cylinder
+// and above the floor, and every grain was lowered until it met a support (the floor or a ball
+// of another grain) to rounding: its smallest clearance to a support is zero.
+TEST(AssemblyTest, DropPlacementRestsEveryGrainOnASupport) {
+  AssemblyOptions o;
+  o.pick = Pick::kRandom;
+  o.count = 40;
+  o.placement = Placement::kDrop;
+  o.drop_candidates = 16;
+  const Sample s = AssembleSample(Library(), o, 9);
+  ASSERT_EQ(s.grains.size(), 40u);
+  const double tol = 1e-12;
+  std::vector<double> support(s.grains.size(), 1e300);  // smallest clearance to a support
+  double top = 0;
+  for (size_t b = 0; b < s.radii.size(); ++b) {
+    const auto& p = s.positions[b];
+    const double r = s.radii[b];
+    EXPECT_LE(std::hypot(p[0], p[1]) + r, s.cylinder_radius + tol) << b;
+    const double floor_gap = p[2] - r * (1 + o.clearance);
+    EXPECT_GE(floor_gap, -tol) << b;
+    auto& g = support[s.ball_grain[b]];
+    g = std::min(g, floor_gap);
+    top = std::max(top, p[2] + r);
+    for (size_t c = b + 1; c < s.radii.size(); ++c) {
+      if (s.ball_grain[c] == s.ball_grain[b]) continue;
+      const auto& q = s.positions[c];
+      const double lim = r + s.radii[c] + o.clearance * std::min(r, s.radii[c]);
+      const double d = std::hypot(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+      EXPECT_GE(d, lim * (1 - 1e-9)) << b << " " << c;
+      // A support lies below: the higher grain was lowered onto it.
+      const uint32_t upper = p[2] > q[2] ? s.ball_grain[b] : s.ball_grain[c];
+      support[upper] = std::min(support[upper], d - lim);
+    }
+  }
+  for (size_t k = 0; k < s.grains.size(); ++k) EXPECT_LT(support[k], 1e-9 * 1e-3) << k;
+  EXPECT_NEAR(s.height, top, 1e-15);
+  // Rigid: bond lengths kept (bonded balls touch).
+  for (size_t p = 0; p < s.bonds.size(); ++p) {
+    const auto& a = s.positions[s.bonds[p][0]];
+    const auto& b = s.positions[s.bonds[p][1]];
+    EXPECT_NEAR(std::hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]),
+                s.radii[s.bonds[p][0]] + s.radii[s.bonds[p][1]], 1e-15);
+  }
+}
+
+// The point of kDrop: a column much closer to its settled height than random sequential
+// placement of bounding spheres gives (the fall the settling run must simulate).
+TEST(AssemblyTest, DropPlacementIsDenserThanRsa) {
+  AssemblyOptions o;
+  o.pick = Pick::kRandom;
+  o.count = 60;
+  o.initial_fraction = 0.3;
+  const Sample rsa = AssembleSample(Library(), o, 4);
+  o.placement = Placement::kDrop;
+  const Sample drop = AssembleSample(Library(), o, 4);
+  const double f_rsa = rsa.BallVolume() / CylinderVolume(rsa.cylinder_radius, rsa.height);
+  const double f_drop = drop.BallVolume() / CylinderVolume(drop.cylinder_radius, drop.height);
+  EXPECT_NEAR(rsa.BallVolume(), drop.BallVolume(), 1e-12 * rsa.BallVolume());
+  // Bounding spheres at 0.3 hold balls at ~0.3 × (ball / bounding-sphere volume) ≈ 0.1; a
+  // dropped column of these ellipsoids holds ≥ 0.25 (measured ~0.3). 2× is a safe margin.
+  EXPECT_GT(f_drop, 2 * f_rsa) << f_drop << " " << f_rsa;
+  const Sample again = AssembleSample(Library(), o, 4);
+  EXPECT_EQ(again.positions, drop.positions);
+}
+
+TEST(AssemblyTest, PlacementOptionsValidated) {
+  EXPECT_EQ(ParsePlacement("drop"), Placement::kDrop);
+  EXPECT_EQ(ParsePlacement("rsa"), Placement::kRsa);
+  EXPECT_THROW(ParsePlacement("pour"), InvalidArgument);
+  AssemblyOptions o;
+  o.drop_candidates = 0;
+  EXPECT_THROW(o.Validate(), InvalidArgument);
+}
+
 }  // namespace
 }  // namespace ct2dem::oedometer

@@ -190,6 +190,30 @@ TEST(SceneTest, SettlesUnderGravityToEquilibrium) {
   EXPECT_LE(ratio->as_double(), 1e-3);
 }
 
+TEST(SceneTest, RigidSettlingHandsARestingSampleToTheBondedEngine) {
+  // The same deposition as above, with the grains dropped onto the column and settled as rigid
+  // clumps first: the bonded engine then starts at rest and meets the same criterion within a
+  // few checks (its own settling only takes up the bonds' elastic give under the weights).
+  SceneOptions o = SmallScene();
+  o.gravity = 1e5;
+  o.deposition_friction = 0.1;
+  o.check_every = 200;
+  o.max_settle_steps = 400000;
+  o.target_stress = 0.05e6;
+  o.sample.placement = Placement::kDrop;
+  o.rigid_settling = true;
+  const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_FALSE(r.failed) << r.failure;
+  const Json* rigid = r.summary.Find("rigid_settle_steps");
+  ASSERT_NE(rigid, nullptr);
+  EXPECT_GT(rigid->as_int(), 0);
+  EXPECT_LE(r.settle_steps, 20 * o.check_every);
+  const Json* ratio = r.summary.Find("settle_unbalanced_ratio");
+  ASSERT_NE(ratio, nullptr);
+  EXPECT_LE(ratio->as_double(), 1e-3);
+  EXPECT_LE(r.summary.Find("rigid_settle_unbalanced_ratio")->as_double(), 1e-3);
+}
+
 TEST(SceneFileTest, ParsesAndRefusesTypos) {
   const SceneOptions o = ParseScene(R"(
 [contact]
