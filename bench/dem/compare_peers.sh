@@ -13,16 +13,18 @@
 # --quick: agglomerate 500 steps, bed 500 steps, no YADE (about 2 minutes).
 # --threads N: ct2dem with N OpenMP threads, LAMMPS/LIGGGHTS with mpirun -np N, YADE -jN. Tags
 # and the CSV's threads column carry N; run once per N into the same OUT_DIR to compare.
+# --report-only: no runs, rebuild OUT_DIR/peers.csv from the logs already in OUT_DIR/runs.
 set -euo pipefail
 peers="$(cd "${1:?usage: $0 PEERS_COPY BENCH_DEM OUT_DIR [--quick]}" && pwd)"
 bench="$(readlink -f "${2:?bench_dem}")"
 out="$(mkdir -p "${3:?OUT_DIR}" && cd "$3" && pwd)"
 shift 3
-quick="" peers_csv="" nt=1
+quick="" peers_csv="" nt=1 report_only=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) quick=--quick ;;
     --threads) nt="${2:?--threads N}"; shift ;;
+    --report-only) report_only=1 ;;
     --peers-csv) peers_csv="$(readlink -f "${2:?--peers-csv FILE}")"; shift ;;
     *) echo "compare_peers: unknown argument '$1'" >&2; exit 2 ;;
   esac
@@ -48,6 +50,7 @@ one() {  # one TAG cmd...
     { echo "$tag failed" >&2; touch "$out/runs/$tag.failed"; }
 }
 T=_t$nt
+if [ "$report_only" = 0 ]; then
 one ct2dem_agg10000$T "$bench" agg 10000 "$AS" "$nt"
 one lammps_agg10000$T "${mpi[@]}" lmp -in lammps/in.agg -var N 10000 -var vpl 0.2 -var steps "$AS" -var data data -log none
 if [ "$YADE" = 1 ] && command -v yade > /dev/null; then
@@ -60,6 +63,7 @@ if [ "$YADE" = 1 ] && command -v yade > /dev/null; then
   one yade_bed$T env PEER_STEPS="$BS" PEER_DATA=data yade -j"$nt" -n -x yade/bed.py
 fi
 echo "$(date -u +%T) end load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/load.txt"
+fi
 
 python3 - "$out" "$AS" "$BS" <<'EOF'
 import json, os, re, sys
@@ -83,7 +87,8 @@ for f in sorted(os.listdir(os.path.join(out, "runs"))):
         rows.append(f"dem,{scene},{code},{threads},failed,1,1")  # no figures from a failed run
         continue
     cpu = float(tv(t, "User time")) + float(tv(t, "System time"))
-    hms = [float(x) for x in tv(t, "Elapsed (wall clock)").split(":")]
+    el = [l for l in open(t, errors="replace") if "Elapsed (wall clock)" in l][0]
+    hms = [float(x) for x in el.rsplit(" ", 1)[1].strip().split(":")]  # [h:]m:ss
     wall = sum(v * 60 ** (len(hms) - 1 - k) for k, v in enumerate(hms))
     rss = float(tv(t, "Maximum resident set size")) / 1024
     txt = open(os.path.join(out, "runs", f), errors="replace").read()
