@@ -169,13 +169,16 @@ class RigidSystem {
         res.steps = step;
         const bool held = !platen_on_ || std::abs(platen_stress_ - o_.seat_stress) <=
                                              o_.seat_tolerance * o_.seat_stress;
-        const bool at_rest =
-            ratio <= o_.equilibrium_ratio && Kinetic() <= o_.kinetic_ratio * kinetic_scale && held;
+        const double kinetic = Kinetic() / kinetic_scale;
+        const bool at_rest = ratio <= o_.equilibrium_ratio && kinetic <= o_.kinetic_ratio && held;
         if (at_rest) {
           res.settled = true;
           break;
         }
-        if ((on_check && !on_check(step, ratio)) || step >= o_.max_steps) break;
+        if ((on_check && !on_check({step, ratio, kinetic, platen_stress_})) ||
+            step >= o_.max_steps) {
+          break;
+        }
       }
       Integrate(f, t);
       res.time_step = std::min(res.time_step, dt_);
@@ -464,10 +467,13 @@ class RigidSystem {
       const double k_layer = o_.modulus * kPi * r_mean_ * area_ / (4 * r_mean_ * r_mean_);
       const double gain =
           std::min(platen_vmax_ / (0.1 * o_.seat_stress), 0.5 * area_ / (k_layer * dt));
-      // Out of contact it approaches at full speed (the gain bound is for a platen on a layer).
-      const double v = platen_stress_ > 0 ? std::clamp(gain * (o_.seat_stress - platen_stress_),
-                                                       -platen_vmax_, platen_vmax_)
-                                          : platen_vmax_;
+      // Until it first touches the column it approaches at full speed (the gain bound is for a
+      // platen on a layer); after that the servo alone moves it, so that a platen that lifts off
+      // for an instant while grains rearrange does not hammer back at the approach speed.
+      platen_touched_ = platen_touched_ || platen_stress_ > 0;
+      const double v = platen_touched_ ? std::clamp(gain * (o_.seat_stress - platen_stress_),
+                                                    -platen_vmax_, platen_vmax_)
+                                       : platen_vmax_;
       platen_z_ -= v * dt;
     }
     double moved = 0;
@@ -488,7 +494,7 @@ class RigidSystem {
   std::vector<Vec3> shear_, pf_, pti_, ptj_;
   std::vector<uint32_t> gather_off_, gather_;
   double r_mean_ = 0, r_max_ = 0, skin_ = 0, dt_ = 0, area_ = 0;
-  bool platen_on_ = false;
+  bool platen_on_ = false, platen_touched_ = false;
   double platen_z_ = 0, platen_vmax_ = 0, platen_stress_ = 0;
   std::vector<double> platen_force_;
   int64_t rebuilds_ = 0;

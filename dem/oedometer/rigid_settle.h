@@ -82,9 +82,14 @@ struct RigidSettleResult {
   bool settled = false;         ///< false: max_steps reached first
 };
 
-/// Called at every check with the step and the unbalanced force ratio; false cancels (the
-/// result is returned as it is, settled = false).
-using RigidCheckCallback = std::function<bool(int64_t step, double unbalanced_ratio)>;
+/// The state at a check: step, unbalanced force ratio, kinetic energy over its criterion's
+/// scale, seating platen stress (Pa; 0 without a platen).
+struct RigidCheck {
+  int64_t step = 0;
+  double unbalanced_ratio = 0, kinetic = 0, platen_stress = 0;
+};
+/// Called at every check; false cancels (the result is returned as it is, settled = false).
+using RigidCheckCallback = std::function<bool(const RigidCheck&)>;
 
 /// Settles `sample` (balls grouped by Sample::grains) with rigid grains on the floor z = 0
 /// inside the cylinder of radius sample.cylinder_radius (or the square box around it). Throws

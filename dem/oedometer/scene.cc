@@ -406,9 +406,12 @@ class Scene {
               o_.gravity);
       const auto c0 = std::clock();
       const auto t0 = std::chrono::steady_clock::now();
-      const RigidSettleResult rr = SettleRigid(s, o_.box, ro, [&](int64_t step, double ratio) {
-        LogDebug("rigid settling: step {}, unbalanced force ratio {:.3g}", step, ratio);
-        return !on_settle_ || on_settle_(step, ratio);
+      const RigidSettleResult rr = SettleRigid(s, o_.box, ro, [&](const RigidCheck& c) {
+        LogDebug(
+            "rigid settling: step {}, unbalanced force ratio {:.3g}, kinetic {:.3g} of the "
+            "scale, seating stress {:.4g} Pa",
+            c.step, c.unbalanced_ratio, c.kinetic, c.platen_stress);
+        return !on_settle_ || on_settle_(c.step, c.unbalanced_ratio);
       });
       rigid_.steps = rr.steps;
       rigid_.time_step = rr.time_step;
