@@ -411,13 +411,11 @@ class RigidSystem {
     return (fsum / static_cast<double>(ng_)) / (csum / static_cast<double>(count));
   }
 
+  // Translational only, as the bonded settling's criterion (scene.cc KineticSettled): a grain
+  // resting on one point may spin about the contact normal with nothing to resist it.
   double Kinetic() const {
     double e = 0;
-    for (size_t g = 0; g < ng_; ++g) {
-      const auto r = Matrix(q_[g]);
-      const Vec3 iw = Mul(Conjugate(r, inertia0_[g]), w_[g]);
-      e += 0.5 * o_.density_scale * (mass_[g] * dem::Norm2(v_[g]) + dem::Dot(w_[g], iw));
-    }
+    for (size_t g = 0; g < ng_; ++g) e += 0.5 * o_.density_scale * mass_[g] * dem::Norm2(v_[g]);
     return e;
   }
 

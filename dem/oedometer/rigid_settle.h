@@ -36,10 +36,10 @@
 ///     speed capped by seat_inertial_number). It flattens the column's rough top while the grains
 ///     are cheap to move, instead of at the start of compression.
 ///   - stops when the mean unbalanced force ratio over grains, mean |F_k + M_k g| / mean contact
-///     force, is ≤ `equilibrium_ratio` and the kinetic energy is ≤ `kinetic_ratio` × (Σ m g r
-///     over the balls + σ_seat·A·r̄, the seating load's work over a mean radius) (the bonded
-///     settling's two criteria, dem/oedometer/scene.h), and the
-///     seating platen holds its stress within seat_tolerance, checked every `check_every` steps.
+///     force, is ≤ `equilibrium_ratio` and the translational kinetic energy is ≤ `kinetic_ratio` ×
+///     (Σ m g r over the balls + σ_seat·A·r̄, the seating load's work over a mean radius) (the
+///     bonded settling's two criteria, dem/oedometer/scene.h), and the seating platen holds its
+///     stress within seat_tolerance, checked every `check_every` steps.
 
 #include <array>
 #include <cstdint>

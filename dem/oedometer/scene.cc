@@ -372,12 +372,20 @@ class Scene {
     return (fsum / static_cast<double>(n)) / (csum / static_cast<double>(count));
   }
 
+  // Translational kinetic energy (inertial mass) against Σ m g r. Rotation is left out: a ball
+  // can spin about its contact normal with nothing to stop it (neither contact law has twisting
+  // resistance, and an unbonded ball has no bond to twist), so a sample at rest may keep a
+  // constant rotational energy forever (seen: 1e-3 of the scale, unbalanced ratio 1e-13).
   bool KineticSettled() const {
     const auto& r = engine_->radii();
     const auto& m = engine_->masses();
-    double scale = 0;
-    for (size_t i = 0; i < engine_->num_owned(); ++i) scale += m[i] * o_.gravity * r[i];
-    return engine_->ComputeEnergy().kinetic <= o_.kinetic_ratio * scale;
+    const auto& v = engine_->velocities();
+    double scale = 0, kinetic = 0;
+    for (size_t i = 0; i < engine_->num_owned(); ++i) {
+      scale += m[i] * o_.gravity * r[i];
+      kinetic += 0.5 * m[i] * o_.engine.density_scale * dem::Norm2(v[i]);
+    }
+    return kinetic <= o_.kinetic_ratio * scale;
   }
 
   void Settle() {

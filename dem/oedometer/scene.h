@@ -34,9 +34,10 @@
 ///    R_f = mean |F_ball| / mean contact force ≤ `equilibrium_ratio` (contacts: unbonded
 ///    overlapping pairs by their elastic normal force, intact bonds by |F̄n| + |F̄s|, each only
 ///    when it carries more than 1e-9 of the largest), and kinetic energy
-///    ≤ `kinetic_ratio` × Σ m |g| r (the energy that lifts every ball by its radius). The contact
-///    forces are the elastic normal forces from the overlaps; F_ball is the engine's net force
-///    (after local damping, within a factor 1 ± α of the undamped one).
+///    ≤ `kinetic_ratio` × Σ m |g| r (the energy that lifts every ball by its radius), counting
+///    translation only (a ball may spin about its contact normal forever: nothing resists it). The
+///    contact forces are the elastic normal forces from the overlaps; F_ball is the engine's net
+///    force (after local damping, within a factor 1 ± α of the undamped one).
 
 #include <array>
 #include <cstdint>
