@@ -344,6 +344,8 @@ class RigidSystem {
     const int64_t ng = static_cast<int64_t>(ng_);
     std::vector<double>& platen_force = platen_force_;
     platen_force.assign(ng_, 0);
+    std::vector<double>& platen_k = platen_k_;
+    platen_k.assign(ng_, 0);
 #pragma omp parallel for schedule(dynamic, 4) if (nb_ > kParallelBalls)
     for (int64_t g = 0; g < ng; ++g) {
       Vec3 fg{0, 0, -mass_[g] * o_.gravity}, tg{};
@@ -357,6 +359,7 @@ class RigidSystem {
           const double fp = k * (x.z + r - platen_z_);
           fb.z -= fp;
           platen_force[g] += fp;
+          platen_k[g] += k;
         }
         if (box_) {
           if (x.x + r > R) fb.x -= k * (x.x + r - R);
@@ -393,6 +396,8 @@ class RigidSystem {
       double fp = 0;
       for (double v : platen_force) fp += v;
       platen_stress_ = fp / area_;
+      platen_k_sum_ = 0;
+      for (double v : platen_k) platen_k_sum_ += v;
     }
   }
 
@@ -461,13 +466,14 @@ class RigidSystem {
           "for the contact stiffness?)");
     }
     if (platen_on_) {
-      // Proportional servo (as the compression's, scene.cc): G·k_layer·Δt ≤ 0.5 A.
-      const double k_layer = o_.modulus * kPi * r_mean_ * area_ / (4 * r_mean_ * r_mean_);
-      const double gain =
-          std::min(platen_vmax_ / (0.1 * o_.seat_stress), 0.5 * area_ / (k_layer * dt));
-      // Until it first touches the column it approaches at full speed (the gain bound is for a
-      // platen on a layer); after that the servo alone moves it, so that a platen that lifts off
-      // for an instant while grains rearrange does not hammer back at the approach speed.
+      // Proportional servo, PFC style: G = 0.5·A/(k_c·Δt) with k_c the normal stiffness of the
+      // balls touching the platen now (at least one ball's), so that one step closes at most half
+      // the stress error; speed capped at the approach speed.
+      const double k_one = o_.modulus * kPi * r_mean_;
+      const double gain = 0.5 * area_ / (std::max(platen_k_sum_, k_one) * dt);
+      // Until it first touches the column it approaches at full speed; after that the servo
+      // alone moves it, so that a platen that lifts off for an instant while grains rearrange
+      // does not hammer back at the approach speed.
       platen_touched_ = platen_touched_ || platen_stress_ > 0;
       const double v = platen_touched_ ? std::clamp(gain * (o_.seat_stress - platen_stress_),
                                                     -platen_vmax_, platen_vmax_)
@@ -493,8 +499,8 @@ class RigidSystem {
   std::vector<uint32_t> gather_off_, gather_;
   double r_mean_ = 0, r_max_ = 0, skin_ = 0, dt_ = 0, area_ = 0;
   bool platen_on_ = false, platen_touched_ = false;
-  double platen_z_ = 0, platen_vmax_ = 0, platen_stress_ = 0;
-  std::vector<double> platen_force_;
+  double platen_z_ = 0, platen_vmax_ = 0, platen_stress_ = 0, platen_k_sum_ = 0;
+  std::vector<double> platen_force_, platen_k_;
   int64_t rebuilds_ = 0;
 };
 

@@ -31,9 +31,9 @@
 ///     k (an upper bound of its contacts until the next list rebuild; ρ_k the largest distance
 ///     of its balls from X_k). Recomputed at each rebuild.
 ///   - optional seating platen (seat_stress > 0): a frictionless plane above the column, moved by
-///     a proportional servo towards the seating stress (PFC style: speed = G·(σ − σ_seat), G
-///     bounded so that G·k_layer·Δt ≤ 0.5 A with k_layer a layer of balls under it, and the
-///     speed capped by seat_inertial_number). It flattens the column's rough top while the grains
+///     a proportional servo towards the seating stress (PFC style: speed = G·(σ_seat − σ) with
+///     G = 0.5·A/(k_c·Δt), k_c the stiffness of the balls touching it, and the speed capped by
+///     seat_inertial_number). It flattens the column's rough top while the grains
 ///     are cheap to move, instead of at the start of compression.
 ///   - stops when the mean unbalanced force ratio over grains, mean |F_k + M_k g| / mean contact
 ///     force, is ≤ `equilibrium_ratio` and the translational kinetic energy is ≤ `kinetic_ratio` ×
