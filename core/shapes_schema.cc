@@ -80,7 +80,7 @@ void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
       s.Write<double>("coefficients", coef, {n, ncoef}, table::ColumnOptions(n * ncoef));
   cds.SetAttribute("degree", static_cast<int32_t>(max_degree));
   h5::Group m = root.RequireGroup("meshes");
-  table::Write(m, "vertices", vertices);
+  table::Write(m, "vertices", vertices, /*compress=*/false);
   table::Write(m, "faces", faces);
   table::Write(m, "vertex_offset", voff);
   table::Write(m, "face_offset", foff);

@@ -25,11 +25,15 @@ void Write(h5::Group& group, std::string_view name, const std::vector<T>& values
   group.Write<T>(name, std::span<const T>(values), {values.size()}, ColumnOptions(values.size()));
 }
 
-/// Writes a vector column [N][K].
+/// Writes a vector column [N][K]. `compress = false` stores it uncompressed whatever its size:
+/// for full-precision coordinates, which deflate only ~1.2:1 at a high CPU cost (mesh vertices:
+/// 16 % of the shape stage's CPU time, bench/shape/RESULTS.md).
 template <typename T, size_t K>
-void Write(h5::Group& group, std::string_view name, const std::vector<std::array<T, K>>& values) {
+void Write(h5::Group& group, std::string_view name, const std::vector<std::array<T, K>>& values,
+           bool compress = true) {
   std::span<const T> flat(values.empty() ? nullptr : values.front().data(), values.size() * K);
-  group.Write<T>(name, flat, {values.size(), K}, ColumnOptions(values.size()));
+  group.Write<T>(name, flat, {values.size(), K},
+                 compress ? ColumnOptions(values.size()) : h5::DatasetOptions{});
 }
 
 /// Reads a scalar column and checks it has `rows` rows (0 = any).
