@@ -134,8 +134,12 @@ TEST(ShapeStress, NearNonStarGrainsAreFlaggedOrRefused) {
       RequireFinite(f.record);
       // Depth 1's overhang is under a voxel and smoothed away (measured: star-shaped, 0 rays
       // with several crossings): either flag is right there.
-      if (depth == 0) EXPECT_TRUE(f.record.star_shaped);
-      if (depth >= 2) EXPECT_FALSE(f.record.star_shaped) << f.info.multi_crossing_rays;
+      if (depth == 0) {
+        EXPECT_TRUE(f.record.star_shaped);
+      }
+      if (depth >= 2) {
+        EXPECT_FALSE(f.record.star_shaped) << f.info.multi_crossing_rays;
+      }
       EXPECT_LT(std::abs(f.info.volume_vs_voxels), 0.05);
     } catch (const NumericalError& e) {
       EXPECT_GE(depth, 2) << e.what();  // the ball and the shallow slot must fit
