@@ -15,7 +15,8 @@
 #
 # Sample: the first 20 agglomerates of the file (--quick: 10), cylinder 3 x the largest grain
 # (the scene warns: a bench sample, not a test of wall effects), scene
-# samples/oedometer_scene.toml with no unloading, gradings, plots or VTK.
+# samples/oedometer_scene.toml with no unloading, gradings, plots or VTK, and the void ratio from
+# the balls' volume (output.void_ratio_solid = "balls").
 # Knob values: 0.04 0.02 0.01 0.005 (--quick: 0.04 0.02 0.01).
 set -eu
 quick=0
@@ -46,6 +47,7 @@ for k in $knobs; do
   sed -e "s/^inertial_number = .*/inertial_number = $k/" -e 's/^unload_to = .*/unload_to = 0.0/' \
       -e 's/^diameter_ratio = .*/diameter_ratio = 3.0/' -e 's/^plots = .*/plots = false/' \
       -e 's/^vtk = .*/vtk = false/' -e 's/^grading_at = .*/grading_at = []/' \
+      -e 's/^void_ratio_solid = .*/void_ratio_solid = "balls"/' \
       "$here/samples/oedometer_scene.toml" > "$work/s_$k.toml"
   "$bin" oedometer "$agg" --scene "$work/s_$k.toml" --grains "$ids" -o "$work/r_$k.h5" \
     --threads "$threads" --progress none -q --json > "$work/r_$k.json"
@@ -75,14 +77,17 @@ rows = []
 for k in knobs:
     s, z = runs[k]
     case = f"oedometer_{count}grains_20MPa"
-    e_err = abs(s["final_void_ratio"] - s0["final_void_ratio"]) / s0["final_void_ratio"]
+    # Void ratio from the balls' volume: the SH-surface one tends to 0 once grains are
+    # pulverised (their balls pack denser than they filled the grains), which made this a
+    # division by zero (bench/dem/oedometer_RESULTS.md 3e).
+    e_err = abs(s["final_void_ratio"] - s0["final_void_ratio"]) / max(abs(s0["final_void_ratio"]), 1e-12)
     t = s["run_cpu_s"]
     rows.append((case, k, "void_ratio_at_target", e_err, "1", t))
     y, y0 = s.get("yield_stress_max_curvature"), s0.get("yield_stress_max_curvature")
     if y and y0:
         rows.append((case, k, "yield_stress", abs(y - y0) / y0, "1", t))
     top, bot = z["stress_top"][-1], z["stress_bottom"][-1]
-    rows.append((case, k, "platen_mismatch", abs(top - bot) / top, "1", t))
+    rows.append((case, k, "platen_mismatch", abs(top - bot) / max(abs(top), 1e-300), "1", t))
 with open(csv, "w") as f:
     f.write("stage,case,knob,knob_value,error_name,error,error_unit,time_s,time_kind,threads,repeats\n")
     for case, k, name, err, unit, t in rows:
