@@ -76,11 +76,7 @@ class SphereGrid {
             static_cast<int64_t>(std::floor(c[1] / cell_)),
             static_cast<int64_t>(std::floor(c[2] / cell_))};
   }
-  static uint64_t Key(const std::array<int64_t, 3>& k) {
-    constexpr int64_t kOff = 1 << 20;
-    return (static_cast<uint64_t>(k[0] + kOff) << 42) | (static_cast<uint64_t>(k[1] + kOff) << 21) |
-           static_cast<uint64_t>(k[2] + kOff);
-  }
+  static uint64_t Key(const std::array<int64_t, 3>& k) { return GridCellKey(k[0], k[1], k[2]); }
   double cell_;
   std::unordered_map<uint64_t, std::vector<uint32_t>> cells_;
 };

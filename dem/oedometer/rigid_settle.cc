@@ -196,11 +196,6 @@ class RigidSystem {
   // Verlet list of ball pairs of different grains within the skin, and the time step.
   void Rebuild() {
     const double cell = 2 * r_max_ + skin_;
-    auto key = [](int64_t a, int64_t b, int64_t c) {
-      constexpr int64_t kOff = 1 << 20;
-      return (static_cast<uint64_t>(a + kOff) << 42) | (static_cast<uint64_t>(b + kOff) << 21) |
-             static_cast<uint64_t>(c + kOff);
-    };
     std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
     grid.reserve(nb_);
     std::vector<std::array<int64_t, 3>> cells(nb_);
@@ -208,7 +203,7 @@ class RigidSystem {
       cells[i] = {static_cast<int64_t>(std::floor(x_[i].x / cell)),
                   static_cast<int64_t>(std::floor(x_[i].y / cell)),
                   static_cast<int64_t>(std::floor(x_[i].z / cell))};
-      grid[key(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
+      grid[GridCellKey(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
     }
     std::vector<Pair> pairs;
     std::vector<Vec3> shear;
@@ -218,7 +213,7 @@ class RigidSystem {
       for (int dx = -1; dx <= 1; ++dx)
         for (int dy = -1; dy <= 1; ++dy)
           for (int dz = -1; dz <= 1; ++dz) {
-            auto it = grid.find(key(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
+            auto it = grid.find(GridCellKey(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
             if (it == grid.end()) continue;
             for (uint32_t j : it->second) {
               if (j <= i || grain_of_[j] == grain_of_[i]) continue;
@@ -301,7 +296,6 @@ class RigidSystem {
       }
     }
     dt_ = o_.safety_factor * dt;
-    ++rebuilds_;
   }
 
   void Forces(std::vector<Vec3>& f, std::vector<Vec3>& t) {
@@ -501,7 +495,6 @@ class RigidSystem {
   bool platen_on_ = false, platen_touched_ = false;
   double platen_z_ = 0, platen_vmax_ = 0, platen_stress_ = 0, platen_k_sum_ = 0;
   std::vector<double> platen_force_, platen_k_;
-  int64_t rebuilds_ = 0;
 };
 
 }  // namespace

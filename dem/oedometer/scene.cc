@@ -94,25 +94,20 @@ std::vector<Overlap> FindOverlaps(const std::vector<Vec3>& x, const std::vector<
   double rmax = 0;
   for (double v : r) rmax = std::max(rmax, v);
   const double cell = 2 * rmax;
-  auto key = [](int64_t a, int64_t b, int64_t c) {
-    constexpr int64_t kOff = 1 << 20;
-    return (static_cast<uint64_t>(a + kOff) << 42) | (static_cast<uint64_t>(b + kOff) << 21) |
-           static_cast<uint64_t>(c + kOff);
-  };
   std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
   std::vector<std::array<int64_t, 3>> cells(x.size());
   for (uint32_t i = 0; i < x.size(); ++i) {
     cells[i] = {static_cast<int64_t>(std::floor(x[i].x / cell)),
                 static_cast<int64_t>(std::floor(x[i].y / cell)),
                 static_cast<int64_t>(std::floor(x[i].z / cell))};
-    grid[key(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
+    grid[GridCellKey(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
   }
   std::vector<Overlap> out;
   for (uint32_t i = 0; i < x.size(); ++i) {
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy)
         for (int dz = -1; dz <= 1; ++dz) {
-          auto it = grid.find(key(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
+          auto it = grid.find(GridCellKey(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
           if (it == grid.end()) continue;
           for (uint32_t j : it->second) {
             if (j <= i) continue;

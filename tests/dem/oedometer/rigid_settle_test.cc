@@ -35,6 +35,25 @@ double Dist(const std::array<double, 3>& a, const std::array<double, 3>& b) {
   return std::hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
 }
 
+// `count` grains dropped into a cylinder `diameter` wide (seeded).
+Sample DroppedColumn(int count, double diameter, uint64_t seed) {
+  AssemblyOptions a;
+  a.pick = Pick::kRandom;
+  a.count = count;
+  a.placement = Placement::kDrop;
+  a.cylinder_diameter = diameter;
+  return AssembleSample(Library(), a, seed);
+}
+
+double BallWeight(const RigidSettleOptions& o, double r) {
+  return o.density * 4.0 / 3.0 * kPi * r * r * r * o.gravity;
+}
+
+// Normal force of the floor on a ball at rest (the wall law of rigid_settle.h, F = E*·π·r·δ).
+double FloorForce(const RigidSettleOptions& o, const std::array<double, 3>& p, double r) {
+  return p[2] < r ? o.modulus * kPi * r * (r - p[2]) : 0.0;
+}
+
 // A column of grains settles as rigid bodies. Checks:
 //  - rigid: every distance between two balls of one grain is kept (to rounding of the rotation
 //    updates, 1e-9 relative);
@@ -45,12 +64,7 @@ double Dist(const std::array<double, 3>& a, const std::array<double, 3>& b) {
 //    grains the relative residual is ≤ ~1.2e-2; 2e-2 leaves margin.
 //  - nothing leaves the cylinder by more than the elastic overlap, and the column got lower.
 TEST(RigidSettleTest, ColumnComesToRestAndTheFloorCarriesTheWeight) {
-  AssemblyOptions a;
-  a.pick = Pick::kRandom;
-  a.count = 12;
-  a.placement = Placement::kDrop;
-  a.cylinder_diameter = 2.5e-3;
-  const Sample s = AssembleSample(Library(), a, 2);
+  const Sample s = DroppedColumn(12, 2.5e-3, 2);
   const RigidSettleOptions o = Options();
   const RigidSettleResult r = SettleRigid(s, false, o);
   ASSERT_TRUE(r.settled) << r.unbalanced_ratio;
@@ -65,9 +79,9 @@ TEST(RigidSettleTest, ColumnComesToRestAndTheFloorCarriesTheWeight) {
   double weight = 0, floor = 0, top0 = 0, top = 0;
   for (size_t b = 0; b < s.radii.size(); ++b) {
     const double rad = s.radii[b];
-    weight += o.density * 4.0 / 3.0 * kPi * rad * rad * rad * o.gravity;
     const auto& p = r.positions[b];
-    if (p[2] < rad) floor += o.modulus * kPi * rad * (rad - p[2]);
+    weight += BallWeight(o, rad);
+    floor += FloorForce(o, p, rad);
     EXPECT_LE(std::hypot(p[0], p[1]) + rad, s.cylinder_radius + 0.01 * rad) << b;
     EXPECT_GE(p[2], 0.99 * rad) << b;  // overlaps under ~10 grains' weight are ≪ 1 % of r
     top0 = std::max(top0, s.positions[b][2] + rad);
@@ -82,12 +96,7 @@ TEST(RigidSettleTest, ColumnComesToRestAndTheFloorCarriesTheWeight) {
 // the platen holds its stress, and the column ends under it: no ball overlaps the platen by more
 // than the whole seating load could press it.
 TEST(RigidSettleTest, SeatingPlatenHoldsItsStress) {
-  AssemblyOptions a;
-  a.pick = Pick::kRandom;
-  a.count = 12;
-  a.placement = Placement::kDrop;
-  a.cylinder_diameter = 2.5e-3;
-  const Sample s = AssembleSample(Library(), a, 2);
+  const Sample s = DroppedColumn(12, 2.5e-3, 2);
   RigidSettleOptions o = Options();
   o.seat_stress = 2e3;
   const RigidSettleResult r = SettleRigid(s, false, o);
@@ -97,9 +106,9 @@ TEST(RigidSettleTest, SeatingPlatenHoldsItsStress) {
   double weight = 0, floor = 0;
   for (size_t b = 0; b < s.radii.size(); ++b) {
     const double rad = s.radii[b];
-    weight += o.density * 4.0 / 3.0 * kPi * rad * rad * rad * o.gravity;
     const auto& p = r.positions[b];
-    if (p[2] < rad) floor += o.modulus * kPi * rad * (rad - p[2]);
+    weight += BallWeight(o, rad);
+    floor += FloorForce(o, p, rad);
     // No ball presses into the platen deeper than the whole seating load would push it.
     const double delta_max = r.platen_stress * area / (o.modulus * kPi * rad);
     EXPECT_LE(p[2] + rad - r.platen_z, delta_max * (1 + 1e-6)) << b;
@@ -111,12 +120,7 @@ TEST(RigidSettleTest, SeatingPlatenHoldsItsStress) {
 }
 
 TEST(RigidSettleTest, DeterministicAndValidated) {
-  AssemblyOptions a;
-  a.pick = Pick::kRandom;
-  a.count = 5;
-  a.placement = Placement::kDrop;
-  a.cylinder_diameter = 2e-3;
-  const Sample s = AssembleSample(Library(), a, 5);
+  const Sample s = DroppedColumn(5, 2e-3, 5);
   RigidSettleOptions o = Options();
   o.max_steps = 3000;  // the state after a fixed number of steps, settled or not
   const RigidSettleResult r1 = SettleRigid(s, true, o), r2 = SettleRigid(s, true, o);

@@ -47,6 +47,17 @@ SceneOptions SmallScene() {
   return o;
 }
 
+// SmallScene with an accelerated deposition under gravity (see the settling tests below).
+SceneOptions DepositionScene() {
+  SceneOptions o = SmallScene();
+  o.gravity = 1e5;
+  o.deposition_friction = 0.1;
+  o.check_every = 200;
+  o.max_settle_steps = 400000;
+  o.target_stress = 0.05e6;
+  return o;
+}
+
 const OedometerResult& BaseRun() {
   static const OedometerResult r = RunOedometerScene(SmallLibrary(), SmallScene(), 3);
   return r;
@@ -174,12 +185,7 @@ TEST(SceneTest, SettlesUnderGravityToEquilibrium) {
   // so g = 1e5 m/s² accelerates the balls at 1e3 m/s²; the weights stay 4 orders of magnitude
   // below the bond strength. The criterion of scene.h must hold when settling ends, and the
   // settled sample is denser than the placed one.
-  SceneOptions o = SmallScene();
-  o.gravity = 1e5;
-  o.deposition_friction = 0.1;
-  o.check_every = 200;
-  o.max_settle_steps = 400000;
-  o.target_stress = 0.05e6;
+  SceneOptions o = DepositionScene();
   const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
   ASSERT_FALSE(r.failed) << r.failure;
   EXPECT_GT(r.settle_steps, 0);
@@ -194,12 +200,7 @@ TEST(SceneTest, RigidSettlingHandsARestingSampleToTheBondedEngine) {
   // The same deposition as above, with the grains dropped onto the column and settled as rigid
   // clumps first: the bonded engine then starts at rest and meets the same criterion within a
   // few checks (its own settling only takes up the bonds' elastic give under the weights).
-  SceneOptions o = SmallScene();
-  o.gravity = 1e5;
-  o.deposition_friction = 0.1;
-  o.check_every = 200;
-  o.max_settle_steps = 400000;
-  o.target_stress = 0.05e6;
+  SceneOptions o = DepositionScene();
   o.sample.placement = Placement::kDrop;
   o.rigid_settling = true;
   const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
