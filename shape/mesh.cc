@@ -392,6 +392,280 @@ double ConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
   return std::abs(v) / 6.0;
 }
 
+namespace {
+
+// One face of QuickHull's polytope: outward (counter-clockwise seen from outside), its plane
+// n·x = d with |n| = 1, the faces across its edges (v[k], v[k+1]) and the head of the list of
+// points above it that are not yet on the hull.
+struct HullFace {
+  std::array<int, 3> v{}, nb{};
+  Vec3 n{};
+  double d = 0;
+  int outside = -1;
+  int seen = 0, visible = 0;  // BFS stamps
+  bool alive = true;
+};
+
+struct HorizonEdge {
+  int a, b, across;  // edge a → b of a visible face; `across` is the non-visible face beyond it
+};
+
+// Per-thread scratch of QuickHull, so a grain allocates nothing once a thread is warmed up.
+struct HullScratch {
+  std::vector<Vec3> p;
+  std::vector<HullFace> faces;
+  std::vector<int> next;        // next point in the same outside list
+  std::vector<int> start_face;  // new face whose horizon edge starts at a vertex, or -1
+  std::vector<int> stack, visible, fresh;
+  std::vector<HorizonEdge> horizon;
+};
+
+double Dist(const HullFace& f, const Vec3& q) {
+  return f.n[0] * q[0] + f.n[1] * q[1] + f.n[2] * q[2] - f.d;
+}
+
+// Plane of (a, b, c); false if the triangle is degenerate at the scale `tiny`.
+bool SetPlane(HullFace& f, const std::vector<Vec3>& p, double tiny) {
+  const Vec3& a = p[static_cast<size_t>(f.v[0])];
+  const Vec3& b = p[static_cast<size_t>(f.v[1])];
+  const Vec3& c = p[static_cast<size_t>(f.v[2])];
+  const Vec3 u{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, w{c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+  Vec3 n{u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
+  const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+  if (!(len > tiny)) return false;
+  for (double& x : n) x /= len;
+  f.n = n;
+  f.d = n[0] * a[0] + n[1] * a[1] + n[2] * a[2];
+  return true;
+}
+
+// Incremental (quickhull-style) convex hull volume in double precision. Points closer than
+// eps = 1e-10 × the cloud's extent to a face count as on or below it: they change the volume by
+// at most eps × area, i.e. ~1e-10 relative. Returns false when the cloud is nearly degenerate
+// (no well-shaped initial tetrahedron) or when round-off makes the visible region inconsistent
+// (its horizon is not a simple cycle); the caller then uses CGAL's exact-predicate hull.
+// Deterministic: the result depends only on the points and their order.
+bool QuickHull(const std::vector<Vec3>& points, double& volume) {
+  thread_local HullScratch s;
+  const size_t n = points.size();
+  if (n < 4) return false;
+  Vec3 centre{0, 0, 0};
+  for (const Vec3& q : points)
+    for (size_t k = 0; k < 3; ++k) centre[k] += q[k];
+  for (double& c : centre) c /= static_cast<double>(n);
+  s.p.resize(n);
+  double scale = 0;
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t k = 0; k < 3; ++k) {
+      s.p[i][k] = points[i][k] - centre[k];
+      scale = std::max(scale, std::abs(s.p[i][k]));
+    }
+  }
+  if (!(scale > 0) || !std::isfinite(scale)) return false;
+  const double eps = 1e-10 * scale;
+  const std::vector<Vec3>& p = s.p;
+  auto sq = [](const Vec3& a, const Vec3& b) {
+    return (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
+           (a[2] - b[2]) * (a[2] - b[2]);
+  };
+  // Initial tetrahedron: the lowest x, the point farthest from it, the farthest from their
+  // line, the farthest from their plane; each must be well clear of degeneracy.
+  int i0 = 0;
+  for (size_t i = 1; i < n; ++i)
+    if (p[i][0] < p[static_cast<size_t>(i0)][0]) i0 = static_cast<int>(i);
+  int i1 = -1;
+  double best = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double d = sq(p[i], p[static_cast<size_t>(i0)]);
+    if (d > best) best = d, i1 = static_cast<int>(i);
+  }
+  if (i1 < 0 || std::sqrt(best) < 1e-3 * scale) return false;
+  const Vec3& a0 = p[static_cast<size_t>(i0)];
+  const Vec3 axis =
+      Normalized({p[static_cast<size_t>(i1)][0] - a0[0], p[static_cast<size_t>(i1)][1] - a0[1],
+                  p[static_cast<size_t>(i1)][2] - a0[2]});
+  int i2 = -1;
+  best = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const Vec3 r{p[i][0] - a0[0], p[i][1] - a0[1], p[i][2] - a0[2]};
+    const double t = r[0] * axis[0] + r[1] * axis[1] + r[2] * axis[2];
+    const double d = r[0] * r[0] + r[1] * r[1] + r[2] * r[2] - t * t;
+    if (d > best) best = d, i2 = static_cast<int>(i);
+  }
+  if (i2 < 0 || std::sqrt(best) < 1e-3 * scale) return false;
+  s.faces.clear();
+  HullFace base;
+  base.v = {i0, i1, i2};
+  if (!SetPlane(base, p, 1e-6 * scale * scale)) return false;
+  int i3 = -1;
+  best = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double d = std::abs(Dist(base, p[i]));
+    if (d > best) best = d, i3 = static_cast<int>(i);
+  }
+  if (i3 < 0 || best < 1e-3 * scale) return false;
+  if (Dist(base, p[static_cast<size_t>(i3)]) > 0) std::swap(base.v[1], base.v[2]);
+  const int a = base.v[0], b = base.v[1], c = base.v[2], d = i3;
+  const std::array<std::array<int, 3>, 4> tet{{{a, b, c}, {a, d, b}, {b, d, c}, {c, d, a}}};
+  for (const auto& t : tet) {
+    HullFace f;
+    f.v = t;
+    if (!SetPlane(f, p, 1e-6 * scale * scale)) return false;
+    s.faces.push_back(f);
+  }
+  Vec3 inner{0, 0, 0};
+  for (int i : {a, b, c, d})
+    for (size_t k = 0; k < 3; ++k) inner[k] += 0.25 * p[static_cast<size_t>(i)][k];
+  for (const HullFace& f : s.faces) {
+    if (!(Dist(f, inner) < 0)) return false;  // not outward: should not happen
+  }
+  for (size_t f = 0; f < 4; ++f) {
+    for (size_t k = 0; k < 3; ++k) {
+      const int u = s.faces[f].v[k], w = s.faces[f].v[(k + 1) % 3];
+      s.faces[f].nb[k] = -1;
+      for (size_t g = 0; g < 4; ++g) {
+        for (size_t m = 0; m < 3; ++m) {
+          if (s.faces[g].v[m] == w && s.faces[g].v[(m + 1) % 3] == u) {
+            s.faces[f].nb[k] = static_cast<int>(g);
+          }
+        }
+      }
+      if (s.faces[f].nb[k] < 0) return false;
+    }
+  }
+  s.next.assign(n, -1);
+  s.start_face.assign(n, -1);
+  auto assign = [&](int q, const int* cand, size_t count) {
+    for (size_t j = 0; j < count; ++j) {
+      HullFace& f = s.faces[static_cast<size_t>(cand[j])];
+      if (Dist(f, p[static_cast<size_t>(q)]) > eps) {
+        s.next[static_cast<size_t>(q)] = f.outside;
+        f.outside = q;
+        return;
+      }
+    }
+  };
+  const int first4[4] = {0, 1, 2, 3};
+  for (size_t i = 0; i < n; ++i) {
+    const int q = static_cast<int>(i);
+    if (q == a || q == b || q == c || q == d) continue;
+    assign(q, first4, 4);
+  }
+  int stamp = 0;
+  for (size_t fi = 0; fi < s.faces.size(); ++fi) {
+    if (!s.faces[fi].alive || s.faces[fi].outside < 0) continue;
+    // The point farthest above this face joins the hull.
+    int apex = -1;
+    double far = -1;
+    for (int q = s.faces[fi].outside; q >= 0; q = s.next[static_cast<size_t>(q)]) {
+      const double dq = Dist(s.faces[fi], p[static_cast<size_t>(q)]);
+      if (dq > far) far = dq, apex = q;
+    }
+    const Vec3& pa = p[static_cast<size_t>(apex)];
+    // Faces that see it: connected through edges, starting from this one.
+    ++stamp;
+    s.visible.clear();
+    s.stack.assign(1, static_cast<int>(fi));
+    s.faces[fi].seen = s.faces[fi].visible = stamp;
+    while (!s.stack.empty()) {
+      const int f = s.stack.back();
+      s.stack.pop_back();
+      s.visible.push_back(f);
+      for (int g : s.faces[static_cast<size_t>(f)].nb) {
+        HullFace& fg = s.faces[static_cast<size_t>(g)];
+        if (fg.seen == stamp) continue;
+        fg.seen = stamp;
+        if (Dist(fg, pa) > eps) {
+          fg.visible = stamp;
+          s.stack.push_back(g);
+        }
+      }
+    }
+    s.horizon.clear();
+    for (int f : s.visible) {
+      const HullFace& hf = s.faces[static_cast<size_t>(f)];
+      for (size_t k = 0; k < 3; ++k) {
+        if (s.faces[static_cast<size_t>(hf.nb[k])].visible != stamp) {
+          s.horizon.push_back({hf.v[k], hf.v[(k + 1) % 3], hf.nb[k]});
+        }
+      }
+    }
+    // A cone of new faces from the horizon to the apex.
+    s.fresh.clear();
+    bool ok = true;
+    for (const HorizonEdge& h : s.horizon) {
+      if (s.start_face[static_cast<size_t>(h.a)] >= 0) {
+        ok = false;  // the horizon passes a vertex twice: not a simple cycle
+        break;
+      }
+      HullFace f;
+      f.v = {h.a, h.b, apex};
+      f.nb = {h.across, -1, -1};
+      if (!SetPlane(f, p, 1e-14 * scale * scale)) {
+        ok = false;
+        break;
+      }
+      const int idx = static_cast<int>(s.faces.size());
+      HullFace& across = s.faces[static_cast<size_t>(h.across)];
+      bool linked = false;
+      for (size_t m = 0; m < 3; ++m) {
+        if (across.v[m] == h.b && across.v[(m + 1) % 3] == h.a) {
+          across.nb[m] = idx;
+          linked = true;
+        }
+      }
+      s.start_face[static_cast<size_t>(h.a)] = idx;
+      s.fresh.push_back(idx);
+      s.faces.push_back(f);
+      if (!linked) {
+        ok = false;
+        break;
+      }
+    }
+    if (ok) {
+      for (int idx : s.fresh) {
+        HullFace& f = s.faces[static_cast<size_t>(idx)];
+        const int g = s.start_face[static_cast<size_t>(f.v[1])];
+        if (g < 0) {
+          ok = false;
+          break;
+        }
+        f.nb[1] = g;  // edge b → apex borders the new face on edge (b, c), at its apex → b
+        s.faces[static_cast<size_t>(g)].nb[2] = idx;
+      }
+    }
+    for (const HorizonEdge& h : s.horizon) s.start_face[static_cast<size_t>(h.a)] = -1;
+    if (!ok) return false;
+    // The visible faces' other points go to the first new face they are above, or are inside.
+    for (int f : s.visible) {
+      HullFace& hf = s.faces[static_cast<size_t>(f)];
+      for (int q = hf.outside; q >= 0;) {
+        const int nq = s.next[static_cast<size_t>(q)];
+        if (q != apex) assign(q, s.fresh.data(), s.fresh.size());
+        q = nq;
+      }
+      hf.outside = -1;
+      hf.alive = false;
+    }
+  }
+  double v = 0;
+  for (const HullFace& f : s.faces) {
+    if (!f.alive) continue;
+    v += Det(p[static_cast<size_t>(f.v[0])], p[static_cast<size_t>(f.v[1])],
+             p[static_cast<size_t>(f.v[2])]);
+  }
+  volume = v / 6.0;
+  return std::isfinite(volume) && volume > 0;
+}
+
+}  // namespace
+
+double FastConvexHullVolume(const std::vector<std::array<double, 3>>& points) {
+  double v = 0;
+  if (QuickHull(points, v)) return v;
+  return ConvexHullVolume(points);
+}
+
 double ShMeshConvexity(const TriangleMesh& mesh, int mesh_level, int hull_level) {
   CheckLevel(mesh_level);
   CheckLevel(hull_level);
@@ -413,7 +687,7 @@ double ShMeshConvexity(const TriangleMesh& mesh, int mesh_level, int hull_level)
                   points[static_cast<size_t>(f[2])]);
   }
   volume /= 6.0;
-  const double hull = ConvexHullVolume(points);
+  const double hull = FastConvexHullVolume(points);
   return hull > 0 ? std::min(1.0, volume / hull) : 0.0;
 }
 

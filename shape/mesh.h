@@ -93,4 +93,12 @@ double ShMeshConvexity(const TriangleMesh& mesh, int mesh_level, int hull_level)
 /// coplanar points.
 double ConvexHullVolume(const std::vector<std::array<double, 3>>& points);
 
+/// Volume of the convex hull of `points` by an incremental (quickhull-style) hull in double
+/// precision, ~4-6x faster than ConvexHullVolume for the 642 points of a level-3 SH mesh. Points
+/// within 1e-10 × the cloud's extent of a face are taken as on it, so the volume agrees with
+/// ConvexHullVolume to ~1e-10 relative (tests/shape/descriptors_test.cc); nearly degenerate
+/// clouds and any round-off inconsistency fall back to ConvexHullVolume. Deterministic (depends
+/// on the points and their order only). Used by ShMeshConvexity.
+double FastConvexHullVolume(const std::vector<std::array<double, 3>>& points);
+
 }  // namespace ct2dem::shape

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <random>
 
 #include "core/error.h"
 #include "core/sh_basis.h"
@@ -218,6 +219,57 @@ TEST(Mesh, ShMeshOfSphereAndHull) {
   EXPECT_NEAR(ShMeshConvexity(m, 3, 3), 1.0, 1e-10);
   EXPECT_THROW(ShMeshConvexity(m, 3, 4), InvalidArgument);
   EXPECT_THROW(ShMeshConvexity(m, 4, 2), InvalidArgument);  // not a level-4 mesh
+}
+
+// FastConvexHullVolume (double-precision incremental hull) against CGAL's exact-predicate
+// hull. Tolerance 1e-9 relative: the fast hull takes points within 1e-10 × the cloud's extent
+// of a face as on it, which moves the volume by at most that times the area (~1e-10 relative
+// for these clouds); the rest is round-off.
+TEST(Mesh, FastHullAgreesWithCgal) {
+  auto check = [](const std::vector<std::array<double, 3>>& pts, const char* what) {
+    const double ref = ConvexHullVolume(pts);
+    const double fast = FastConvexHullVolume(pts);
+    EXPECT_NEAR(fast, ref, 1e-9 * std::abs(ref)) << what << ", " << pts.size() << " points";
+    EXPECT_EQ(fast, FastConvexHullVolume(pts)) << what << ": not deterministic";
+  };
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::normal_distribution<double> g(0, 1);
+  for (size_t n : {4, 10, 100, 1000}) {
+    std::vector<std::array<double, 3>> cube, ball, shell;
+    for (size_t i = 0; i < n; ++i) {
+      cube.push_back({u(rng), u(rng), u(rng)});
+      std::array<double, 3> d{g(rng), g(rng), g(rng)};
+      const double r = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+      shell.push_back({d[0] / r, d[1] / r, d[2] / r});
+      const double s = std::cbrt(0.5 + 0.5 * u(rng));
+      ball.push_back({s * d[0] / r + 3, s * d[1] / r - 7, s * d[2] / r + 1e3});  // off-centre
+    }
+    check(cube, "uniform in a cube");
+    check(shell, "on a sphere");
+    check(ball, "in a ball far from the origin");
+  }
+  // SH grains as ShMeshConvexity sees them: sand-like, lobed, and strongly non-convex.
+  for (double amplitude : {0.05, 0.3, 0.8}) {
+    for (uint64_t seed = 1; seed <= 5; ++seed) {
+      const auto c = testing::RandomGrainCoefficients(12, 15.0, amplitude, seed);
+      const TriangleMesh m = BuildShMesh(c, 3);
+      if (!IsRadialShMesh(m, 3)) continue;  // a folded surface is refused before the hull
+      check(m.vertices, "SH grain");
+    }
+  }
+  // Degenerate clouds: many coplanar and cospherical points (icosphere rings, a grid, a cube
+  // with points on its faces and edges) — exactly where a tolerance matters.
+  const std::vector<double> ball_c = {2 * 2 * std::sqrt(kPi)};
+  check(BuildShMesh(ball_c, 3).vertices, "icosphere");
+  std::vector<std::array<double, 3>> grid;
+  for (int x = 0; x < 5; ++x)
+    for (int y = 0; y < 5; ++y)
+      for (int z = 0; z < 5; ++z) grid.push_back({0.25 * x, 0.25 * y, 0.25 * z});
+  check(grid, "5x5x5 grid");
+  EXPECT_NEAR(FastConvexHullVolume(grid), 1.0, 1e-12);
+  EXPECT_EQ(FastConvexHullVolume({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}}), 0.0);
+  EXPECT_EQ(FastConvexHullVolume({{0, 0, 0}, {1, 1, 1}, {2, 2, 2}}), 0.0);
 }
 
 }  // namespace
