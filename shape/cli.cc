@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <omp.h>
+#include <sys/mman.h>
 
 #include <algorithm>
 #include <atomic>
@@ -13,6 +14,7 @@
 #include <mutex>
 #include <set>
 #include <unordered_map>
+#include <utility>
 
 #include "core/cli.h"
 #include "core/error.h"
@@ -115,14 +117,67 @@ Json ShapeOptions::ToJson() const {
 
 namespace {
 
+// Anonymous memory for a slab buffer, asking the kernel for transparent huge pages. A slab is up
+// to read_budget_voxels × 8 bytes (268 MB) written once by HDF5: with 4 kB pages that is one
+// page fault per 4 kB, and a fault costs ~10 µs on this kind of VM (paravirtualised interrupt
+// masking): 12 % of the whole command's CPU (bench/shape/RESULTS.md, session 4). With huge pages
+// (THP in "madvise" mode is Debian's default) it is one fault per 2 MB. If the kernel refuses,
+// the buffer still works with small pages.
+template <typename T>
+class PageBuffer {
+ public:
+  PageBuffer() = default;
+  explicit PageBuffer(size_t count) {
+    if (count == 0) return;
+    constexpr size_t kHuge = size_t{2} << 20;
+    bytes_ = ((count * sizeof(T) + kHuge - 1) / kHuge + 1) * kHuge;  // + 1 for the alignment
+    base_ = mmap(nullptr, bytes_, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (base_ == MAP_FAILED) {
+      base_ = nullptr;
+      throw IoError(fmt::format("shape: cannot map {} MB for a slab of the volume", bytes_ >> 20));
+    }
+    const auto a = (reinterpret_cast<uintptr_t>(base_) + kHuge - 1) & ~(kHuge - 1);
+    data_ = reinterpret_cast<T*>(a);
+    madvise(data_, bytes_ - kHuge, MADV_HUGEPAGE);  // advice only: failure is harmless
+  }
+  PageBuffer(PageBuffer&& o) noexcept
+      : base_(std::exchange(o.base_, nullptr)),
+        bytes_(std::exchange(o.bytes_, 0)),
+        data_(std::exchange(o.data_, nullptr)) {}
+  PageBuffer& operator=(PageBuffer&& o) noexcept {
+    if (this != &o) {
+      Release();
+      base_ = std::exchange(o.base_, nullptr);
+      bytes_ = std::exchange(o.bytes_, 0);
+      data_ = std::exchange(o.data_, nullptr);
+    }
+    return *this;
+  }
+  PageBuffer(const PageBuffer&) = delete;
+  PageBuffer& operator=(const PageBuffer&) = delete;
+  ~PageBuffer() { Release(); }
+  T* get() const { return data_; }
+  explicit operator bool() const { return data_ != nullptr; }
+
+ private:
+  void Release() {
+    if (base_) munmap(base_, bytes_);
+    base_ = nullptr;
+    data_ = nullptr;
+  }
+  void* base_ = nullptr;
+  size_t bytes_ = 0;
+  T* data_ = nullptr;
+};
+
 // One slab of the volume: the union of a batch's grain boxes (each its bbox plus the margin),
-// stored z-y-x with uninitialised buffers (HDF5 overwrites every element; zero-filling a slab
-// of up to read_budget_voxels values cost ~15 % of the whole command, bench/shape/RESULTS.md).
+// stored z-y-x with buffers HDF5 overwrites element by element (zero-filling a slab of up to
+// read_budget_voxels values cost ~15 % of the whole command, bench/shape/RESULTS.md).
 struct Slab {
   std::array<int64_t, 3> lo{}, hi{};  // voxel index (x, y, z), inclusive
   std::array<int64_t, 3> n{};         // voxels (x, y, z)
-  std::unique_ptr<uint32_t[]> labels;
-  std::unique_ptr<float[]> gray;
+  PageBuffer<uint32_t> labels;
+  PageBuffer<float> gray;
 };
 
 // The box of grain `g` (bbox plus margin, clamped to the volume), voxel indices x, y, z.
@@ -150,8 +205,8 @@ Slab AllocateSlab(const VolumeGeometry& geo, bool gray, const std::vector<Job>& 
   }
   for (size_t k = 0; k < 3; ++k) slab.n[k] = slab.hi[k] - slab.lo[k] + 1;
   const auto size = static_cast<size_t>(slab.n[0] * slab.n[1] * slab.n[2]);
-  slab.labels.reset(new uint32_t[size]);
-  if (gray) slab.gray.reset(new float[size]);
+  slab.labels = PageBuffer<uint32_t>(size);
+  if (gray) slab.gray = PageBuffer<float>(size);
   return slab;
 }
 
