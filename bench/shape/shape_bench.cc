@@ -3,7 +3,8 @@
 //      surfaces): RMS radial error of the fitted surface against the truth, volume and
 //      sphericity errors, time per grain;
 //   2. transform against regularised least squares on the same samples;
-//   3. throughput of the whole command (labels.h5 → shapes.h5) on the threads given.
+//   3. throughput of the whole command (labels.h5 → shapes.h5) on the threads given, and of
+//      the per-grain kernel alone (--kernel);
 // Usage: shape_bench OUT_DIR [--quick]. Writes CSV files and PNG plots into OUT_DIR.
 
 #include <fmt/format.h>
@@ -620,6 +621,59 @@ void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axi
   }
 }
 
+// The per-grain kernel alone — what the issue's goal names: ray casting + SH fit + mesh +
+// descriptors (FitGrain on a box already in memory; no HDF5, no box cut, no writing), over 384
+// sand-like grains 30 voxels across in 44³ grey + label boxes (96 distinct boxes, each fitted 4
+// times, so the boxes stay in memory), L = 20, on 1 and 2 threads, 3 repeats each.
+void Kernel(const fs::path& out) {
+  std::mt19937_64 rng(2027);
+  const std::array<uint64_t, 3> shape{44, 44, 44};
+  constexpr int kDistinct = 96, kGrains = 384, kRepeats = 3;
+  std::vector<GrainBox> boxes;
+  for (int k = 0; k < kDistinct; ++k) {
+    testing::SyntheticGrain g;
+    g.coefficients = TruthCoefficients(15.0, rng);
+    g.coefficients.resize(static_cast<size_t>(sh::CoefficientCount(16)));  // as Throughput
+    std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+    g.centre = {21.5 + jitter(rng), 21.5 + jitter(rng), 21.5 + jitter(rng)};
+    g.rotation = RandomRotation(rng);
+    std::vector<float> gray;
+    const auto labels = testing::Rasterize(shape, {g}, &gray);
+    boxes.push_back(MakeBox(shape, labels, &gray, 1));
+  }
+  const FitOptions opt;  // L = 20, mesh level 4, hull level 3
+  TransformCache cache;
+  FitGrain(boxes[0], opt, cache);  // builds the transforms and mesh tables once
+  const bool exists = fs::exists(out / "kernel.csv");
+  std::ofstream csv(out / "kernel.csv", std::ios::app);
+  if (!exists)
+    csv << "threads,repeat,grains,wall_s,cpu_s,grains_per_second,grains_per_cpu_second\n";
+  for (int threads : {1, 2}) {
+    std::vector<double> walls, cpus;
+    for (int rep = 0; rep < kRepeats; ++rep) {
+      std::vector<GrainFit> fits(kGrains);  // kept, as the command keeps every record
+      const double t0 = Now();
+      const std::clock_t c0 = std::clock();
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
+      for (int i = 0; i < kGrains; ++i) {
+        fits[static_cast<size_t>(i)] =
+            FitGrain(boxes[static_cast<size_t>(i % kDistinct)], opt, cache);
+      }
+      const double wall = Now() - t0;
+      const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+      walls.push_back(wall);
+      cpus.push_back(cpu);
+      csv << fmt::format("{},{},{},{:.3f},{:.3f},{:.1f},{:.1f}\n", threads, rep, kGrains, wall, cpu,
+                         kGrains / wall, kGrains / cpu);
+    }
+    fmt::print(stderr,
+               "kernel, {} thread(s): median {:.3f} s wall = {:.0f} grains/s; median {:.3f} CPU s "
+               "= {:.0f} grains per CPU-s\n",
+               threads, Median(walls), kGrains / Median(walls), Median(cpus),
+               kGrains / Median(cpus));
+  }
+}
+
 // ---- Numerical stress (issue 9), larger versions of tests/shape/stress_test.cc ----------------
 
 // One row of stress.csv: a case, its parameter, what happened and the error against its bound.
@@ -1004,7 +1058,7 @@ int main(int argc, char** argv) {
   const char* usage =
       "usage: shape_bench OUT_DIR [--quick] [--tradeoff-csv FILE]\n"
       "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput|--throughput-full|"
-      "--stress\n";
+      "--stress|--kernel\n";
   if (argc < 2 || argv[1][0] == '-') {
     fmt::print(stderr, "{}", usage);
     return 2;
@@ -1020,7 +1074,7 @@ int main(int argc, char** argv) {
     } else if (a == "--tradeoff-csv" && i + 1 < argc) {
       tradeoff_csv = argv[++i];
     } else if (a == "--profile" || a == "--evaluator" || a == "--hull" || a == "--throughput" ||
-               a == "--throughput-full" || a == "--stress") {
+               a == "--throughput-full" || a == "--stress" || a == "--kernel") {
       mode = a;
     } else {
       fmt::print(stderr, "shape_bench: unknown or incomplete option '{}'\n{}", a, usage);
@@ -1043,6 +1097,10 @@ int main(int argc, char** argv) {
     StressDegree100(out, rows);
     StressNearNonStar(out, rows);
     WriteStress(out, rows);
+    return 0;
+  }
+  if (mode == "--kernel") {
+    Kernel(out);
     return 0;
   }
   if (mode == "--evaluator") {
