@@ -9,13 +9,24 @@
 // denoise … 2), nlmeans_h_factor (h as a multiple of the estimated noise σ) and h_maxima (marker h,
 // voxels); errors matched_fraction_miss (1 − matched at IoU ≥ 0.8), over_segmentation,
 // under_segmentation.
+//
+// accuracy_table --stress [--quick] [--csv FILE] [--threads N]: the large (bench) version of issue
+// 9's numerical stress cases of tests/imaging/stress_test.cc: 256³ phantoms (~200 grains, d50 =
+// 20; --quick: 128³, 70 grains, one seed instead of three) at SNR 2 (Gaussian, non-local means,
+// no denoising), with strong ring artefacts (amplitude 1.0, the phantom's maximum, at SNR 5 and
+// at SNR 2) and rings 0.5. Each case must either meet its stated accuracy (matched fraction at IoU
+// >= 0.8, over-/under-segmentation) or stop with a clear ct2dem error; every number of the result
+// (grain table, summary) must be finite. Prints a Markdown table; exit 1 if a case breaks the
+// contract. See RESULTS.md, "Numerical stress, bench size".
 #include <fmt/format.h>
 #include <omp.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <string>
@@ -23,7 +34,10 @@
 
 #include "core/cli.h"
 #include "core/error.h"
+#include "core/h5.h"
+#include "core/labels_schema.h"
 #include "imaging/evaluate.h"
+#include "imaging/output.h"
 #include "imaging/passes.h"
 #include "imaging/phantom/phantom.h"
 #include "imaging/segment.h"
@@ -144,10 +158,161 @@ int Tradeoff(const std::string& path, bool quick) {
   return 0;
 }
 
+// --stress: one case of the large stress bench.
+struct StressCase {
+  std::string name;
+  double snr, rings;
+  std::string denoise;
+  double min_matched, max_over, max_under;  // stated accuracy
+  bool may_refuse;                          // a clear ct2dem::Error is an accepted outcome
+  std::string why;                          // where the stated bound comes from
+};
+
+// Every double the stage writes (grain table, summary): finite?
+bool AllFinite(const ct2dem::imaging::SegmentResult& r) {
+  for (const ct2dem::GrainRecord& g : r.grains) {
+    for (double c : g.centroid) {
+      if (!std::isfinite(c)) return false;
+    }
+    if (!std::isfinite(g.equivalent_diameter)) return false;
+  }
+  if (!std::isfinite(r.threshold) || !std::isfinite(r.separability) ||
+      !std::isfinite(r.solid_fraction)) {
+    return false;
+  }
+  const std::string summary = r.Summary().Dump();
+  for (const char* bad : {"nan", "NaN", "inf", "Infinity"}) {
+    if (summary.find(bad) != std::string::npos) return false;
+  }
+  return true;
+}
+
+// The result as the stage writes it (labels.h5: /labels and /grains), read back: every grain
+// record finite, the geometry readable. The file is removed afterwards.
+bool WrittenFileIsFinite(const ct2dem::imaging::SegmentResult& r) {
+  const std::filesystem::path path =
+      std::filesystem::temp_directory_path() / fmt::format("ct2dem-imaging-stress-{}.h5", getpid());
+  {
+    ct2dem::h5::File f = ct2dem::h5::File::Create(path);
+    ct2dem::imaging::WriteLabels(f, r);
+    f.Commit();
+  }
+  bool ok = true;
+  {
+    const ct2dem::h5::File f = ct2dem::h5::File::Open(path);
+    const ct2dem::VolumeGeometry g = ct2dem::ReadVolumeGeometry(f);
+    for (double v : g.voxel_size) ok = ok && std::isfinite(v) && v > 0;
+    for (const ct2dem::GrainRecord& rec : ct2dem::ReadGrainTable(f)) {
+      for (double c : rec.centroid) ok = ok && std::isfinite(c);
+      ok = ok && std::isfinite(rec.equivalent_diameter);
+    }
+  }
+  std::filesystem::remove(path);
+  return ok;
+}
+
+int Stress(bool quick, const std::string& csv_path) {
+  namespace im = ct2dem::imaging;
+  const int size = quick ? 128 : 256;
+  const std::vector<uint64_t> seeds =
+      quick ? std::vector<uint64_t>{3} : std::vector<uint64_t>{3, 4, 5};
+  // Bounds: SNR 2 and rings 1.0 at SNR 5 are the CI tests' bounds (tests/imaging/stress_test.cc,
+  // where they are derived); rings 0.5 keeps issue 3's 95 % bar; rings 1.0 at SNR 2 combines the
+  // two (the rings' grey offsets add to noise the Gaussian only partly removes): stated 80 %.
+  // Without denoising at SNR 2 the threshold mislabels ~16 % of the voxels (Φ(−1) of a
+  // one-sigma margin), so a clear refusal (histogram not bimodal) or the SNR 2 bar are accepted.
+  const std::vector<StressCase> cases{
+      {"snr2_gaussian", 2, 0, "gaussian", 0.90, 0.05, 0.05, false, "CI test bound"},
+      {"snr2_nlmeans", 2, 0, "nlmeans", 0.90, 0.05, 0.05, false, "CI test bound"},
+      {"snr2_no_denoise", 2, 0, "none", 0.90, 0.05, 0.05, true, "SNR 2 bound or a clear error"},
+      {"rings0.5_snr5", 5, 0.5, "gaussian", 0.95, 0.05, 0.05, false, "issue 3's 95 % bar"},
+      {"rings1.0_snr5", 5, 1.0, "gaussian", 0.85, 0.05, 0.05, false, "CI test bound"},
+      {"rings1.0_snr2", 2, 1.0, "gaussian", 0.80, 0.05, 0.05, false, "combined, stated 80 %"},
+  };
+  std::ofstream csv;
+  if (!csv_path.empty()) {
+    csv.open(csv_path);
+    if (!csv) throw ct2dem::IoError(fmt::format("accuracy_table: {}: cannot write", csv_path));
+    csv << "case,size,seed,snr,rings,denoise,outcome,truth_grains,found_grains,matched_fraction,"
+           "over_fraction,under_fraction,median_volume_error,cpu_s,threads,bound_min_matched,"
+           "verdict\n";
+  }
+  const int threads = omp_get_max_threads();
+  int failures = 0, runs = 0;
+  std::cout << fmt::format(
+      "| case | size | seed | outcome | grains true / found | matched @0.8 | over | under | "
+      "median abs dV/V | CPU s | stated | verdict "
+      "|\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const StressCase& c : cases) {
+    for (uint64_t seed : seeds) {
+      ct2dem::phantom::PhantomOptions po;
+      po.size = size;
+      po.grains = quick ? 70 : 200;
+      po.snr = c.snr;
+      po.ring_artifacts = c.rings;
+      po.blur = 1;
+      po.seed = seed;
+      const ct2dem::phantom::Phantom ph = ct2dem::phantom::GeneratePhantom(po);
+      im::SegmentOptions o;
+      o.denoise = c.denoise;
+      o.voxel_size = ph.geometry.voxel_size;
+      std::string outcome = "result";
+      std::string verdict = "ok";
+      im::MatchStats m;
+      const double t0 = CpuSeconds();
+      try {
+        const im::SegmentResult r = im::Segment(Input(ph), o, ct2dem::ProgressMode::kNone);
+        m = im::MatchLabels(ph.labels, r.labels, 0.8);
+        if (!AllFinite(r) || !WrittenFileIsFinite(r)) {
+          verdict = "FAIL: non-finite number in the result";
+        } else if (m.matched_fraction() < c.min_matched || m.over_fraction() > c.max_over ||
+                   m.under_fraction() > c.max_under) {
+          verdict = "FAIL: outside the stated accuracy";
+        }
+      } catch (const ct2dem::Error& e) {
+        const std::string msg = e.what();
+        outcome = "stopped (" + msg.substr(0, std::min<size_t>(msg.size(), 90)) + ")";
+        if (!c.may_refuse) verdict = "FAIL: refused";
+      }
+      const double cpu = CpuSeconds() - t0;
+      ++runs;
+      if (verdict != "ok") ++failures;
+      std::string shown = outcome;
+      for (char& ch : shown) {
+        if (ch == '|') ch = '/';
+      }
+      std::cout << fmt::format(
+                       "| {} | {}³ | {} | {} | {} / {} | {:.1f} % | {:.1f} % | {:.1f} % | {:.3f} | "
+                       "{:.1f} | ≥ {:.0f} %, ≤ {:.0f} % ({}) | {} |",
+                       c.name, size, seed, shown, m.truth_grains, m.found_grains,
+                       100 * m.matched_fraction(), 100 * m.over_fraction(),
+                       100 * m.under_fraction(), m.median_volume_error, cpu, 100 * c.min_matched,
+                       100 * c.max_over, c.why, verdict)
+                << std::endl;
+      if (csv) {
+        std::string quoted = outcome;
+        for (char& ch : quoted) {
+          if (ch == '"' || ch == ',') ch = ';';
+        }
+        csv << fmt::format(
+            "{},{},{},{},{},{},\"{}\",{},{},{:.6g},{:.6g},{:.6g},{:.6g},{:.4g},{},{},{}\n", c.name,
+            size, seed, c.snr, c.rings, c.denoise, quoted, m.truth_grains, m.found_grains,
+            m.matched_fraction(), m.over_fraction(), m.under_fraction(), m.median_volume_error, cpu,
+            threads, c.min_matched, verdict);
+      }
+    }
+  }
+  std::cout << fmt::format(
+      "\n{} runs, {} breaking the contract; {} thread(s); CPU s of the process.\n", runs, failures,
+      threads);
+  if (csv && !csv) throw ct2dem::IoError(fmt::format("accuracy_table: {}: write failed", csv_path));
+  return failures == 0 ? 0 : 1;
+}
+
 int Table(int argc, char** argv) {
   // --tradeoff-csv FILE [--quick] [--threads N]
-  std::string tradeoff;
-  bool quick = false;
+  std::string tradeoff, stress_csv;
+  bool quick = false, stress = false;
   std::vector<char*> positional{argv[0]};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -155,6 +320,10 @@ int Table(int argc, char** argv) {
       tradeoff = argv[++i];
     } else if (a == "--quick") {
       quick = true;
+    } else if (a == "--stress") {
+      stress = true;
+    } else if (a == "--csv" && i + 1 < argc) {
+      stress_csv = argv[++i];
     } else if (a == "--threads" && i + 1 < argc) {
       omp_set_num_threads(std::stoi(argv[++i]));
     } else {
@@ -162,6 +331,7 @@ int Table(int argc, char** argv) {
     }
   }
   if (!tradeoff.empty()) return Tradeoff(tradeoff, quick);
+  if (stress) return Stress(quick, stress_csv);
   argc = static_cast<int>(positional.size());
   argv = positional.data();
   const int size = argc > 1 ? std::stoi(argv[1]) : 256;
