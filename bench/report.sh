@@ -52,7 +52,10 @@ mkdir -p "$work" "$png_dir"
   echo "os=$(. /etc/os-release 2>/dev/null && echo "$PRETTY_NAME")"
   cxx="$(sed -n 's/^CMAKE_CXX_COMPILER:[A-Z]*=//p' "$build/CMakeCache.txt" 2>/dev/null)"
   echo "compiler=$("${cxx:-c++}" --version 2>/dev/null | head -n 1), $(sed -n 's/^CMAKE_BUILD_TYPE:[A-Z]*=//p' "$build/CMakeCache.txt" 2>/dev/null)"
-  echo "date=$(date -u '+%Y-%m-%d %H:%M UTC'), git $(git -C "$src" rev-parse --short HEAD 2>/dev/null)"
+  # The binaries are built from this tree: say so when it differs from the commit named.
+  dirty=""
+  git -C "$src" diff --quiet HEAD -- 2>/dev/null || dirty=" plus uncommitted changes"
+  echo "date=$(date -u '+%Y-%m-%d %H:%M UTC'), git $(git -C "$src" rev-parse --short HEAD 2>/dev/null)$dirty"
 } > "$work/machine.txt"
 
 echo "stage,status,seconds,threads,load_before,load_after,detail" > "$work/runs.csv"
