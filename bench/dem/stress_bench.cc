@@ -296,7 +296,10 @@ ct2dem::dem::CrushResult CrushStiff(double per_diameter, double factor) {
   s.bond.modulus = 1e4 * s.contact.modulus;
   s.bond.tensile.mean = 1e7;
   s.bond.shear.mean = 1e7;
-  s.platen_speed = 0.2;
+  // 10× the tradeoff bench's 0.2 m/s: the stiff bonds make the critical step 100× smaller, so
+  // at 0.2 m/s a crush would take 100× the steps. The inertial number is then ~5e-3 (not
+  // quasi-static); the case measures the step's effect at a fixed speed, not the strength.
+  s.platen_speed = 2.0;
   s.series_interval = 20;
   s.post_failure_strain = 0.01;
   s.vtk = false;
@@ -305,7 +308,7 @@ ct2dem::dem::CrushResult CrushStiff(double per_diameter, double factor) {
 }
 
 void CrushCases(bool quick) {
-  const double per_diameter = quick ? 6 : 10;
+  const double per_diameter = quick ? 6 : 8;
   const std::vector<double> factors =
       quick ? std::vector<double>{0.1, 0.9, 1.0} : std::vector<double>{0.1, 0.25, 0.5, 0.9, 1.0};
   double reference = 0;
