@@ -909,7 +909,7 @@ std::vector<uint32_t> FindFragments(const dem::Engine& engine) {
 
 Json AnalyseCurve(const std::vector<OutputRow>& rows) {
   Json j = Json::MakeObject();
-  std::vector<double> s, e;
+  std::vector<double> s, e, e_balls;
   double peak = 0;
   for (const auto& r : rows) peak = std::max(peak, r.stress_top);
   for (const auto& r : rows) {
@@ -920,6 +920,7 @@ Json AnalyseCurve(const std::vector<OutputRow>& rows) {
     if (!s.empty() && r.stress_top <= s.back()) continue;  // loading branch, increasing stress
     s.push_back(r.stress_top);
     e.push_back(r.void_ratio);
+    e_balls.push_back(r.void_ratio_balls);
   }
   j["curve_points"] = static_cast<int64_t>(s.size());
   if (s.size() < 5) return j;
@@ -930,15 +931,21 @@ Json AnalyseCurve(const std::vector<OutputRow>& rows) {
     j["compression_index"] = -y.ncl.slope;
     j["ncl_r2"] = y.ncl.r2;
     j["ncl_from"] = y.ncl_from;
-    std::vector<double> ep;
-    bool positive = true;
-    for (size_t i = 0; i < s.size(); ++i) positive = positive && (s[i] < y.ncl_from || e[i] > 0);
-    if (positive) {
-      const LineFit f = LogLogSlope(s, e, y.ncl_from);
-      j["loglog_slope"] = -f.slope;
-      j["loglog_r2"] = f.r2;
-      if (f.slope < 0) j["size_effect_b_from_slope"] = 1 / (2 * -f.slope);
-    }
+    // McDowell & de Bono's log e - log sigma slope over the same normal compression line, with
+    // the chosen void ratio and with the balls' one (the surface void ratio tends to 0 once
+    // grains are pulverised into balls that pack denser than they filled the grains, which bends
+    // log e down; the balls' one counts the agglomerates' inner pores as voids and does not).
+    const auto loglog = [&](const std::vector<double>& ev, const char* suffix) {
+      bool positive = true;
+      for (size_t i = 0; i < s.size(); ++i) positive = positive && (s[i] < y.ncl_from || ev[i] > 0);
+      if (!positive) return;
+      const LineFit f = LogLogSlope(s, ev, y.ncl_from);
+      j[fmt::format("loglog_slope{}", suffix)] = -f.slope;
+      j[fmt::format("loglog_r2{}", suffix)] = f.r2;
+      if (f.slope < 0) j[fmt::format("size_effect_b_from_slope{}", suffix)] = 1 / (2 * -f.slope);
+    };
+    loglog(e, "");
+    loglog(e_balls, "_balls");
   } catch (const InvalidArgument& err) {
     j["analysis_error"] = err.what();
   }

@@ -299,6 +299,38 @@ TEST(SceneTest, PlatenSpeedFollowsTheStress) {
   EXPECT_GE(r.rows.size(), 10u);
 }
 
+TEST(AnalyseCurveTest, LogLogSlopeFromBothVoidRatiosAndNoneWhereEReachesZero) {
+  // The balls' void ratio follows a bilinear curve in log e - log sigma: slope 0.02 before the
+  // knee at 3 MPa, 0.25 after it (McDowell & de Bono's NCL with b = 2). The surface void ratio
+  // of the same cell volume is e_s = phi (1 + e_b) - 1 with phi = V_balls / V_surface; phi = 0.54
+  // makes it reach 0 (clamped, as the scene does) at the highest stresses, as it does once the
+  // grains are pulverised. Both curves then have their knee at the same stress; the surface one
+  // has zeros on its NCL and must not be fitted in log.
+  constexpr double kPhi = 0.54;
+  std::vector<OutputRow> rows;
+  for (int i = 0; i <= 40; ++i) {
+    OutputRow r;
+    r.phase = 1;
+    r.stress_top = 1e5 * std::pow(10.0, i * 2.5 / 40);  // 0.1 to 31.6 MPa
+    const double x = std::log10(r.stress_top / 3e6);
+    r.void_ratio_balls = 1.5 * std::pow(10.0, (x < 0 ? -0.02 : -0.25) * x);
+    r.void_ratio_surface = std::max(0.0, kPhi * (1 + r.void_ratio_balls) - 1);
+    r.void_ratio = r.void_ratio_surface;
+    rows.push_back(r);
+  }
+  ASSERT_EQ(rows.back().void_ratio_surface, 0.0);
+  const Json j = AnalyseCurve(rows);
+  ASSERT_NE(j.Find("yield_stress_max_curvature"), nullptr);
+  EXPECT_EQ(j.Find("loglog_slope"), nullptr);  // surface e reaches 0 on the NCL
+  const Json* balls = j.Find("loglog_slope_balls");
+  ASSERT_NE(balls, nullptr);
+  // The NCL starts at the knee the yield analysis finds on the chosen (surface) curve; a start
+  // up to one 0.0625-decade point off the knee mixes in at most one point of the other branch
+  // among the ~16 fitted: 5 % of the slope.
+  EXPECT_NEAR(balls->as_double(), 0.25, 0.0125);
+  EXPECT_NEAR(j.Find("size_effect_b_from_slope_balls")->as_double(), 2.0, 0.1);
+}
+
 TEST(OedometerCliTest, SelectGrainsKeepsTheListedOnes) {
   const std::vector<Agglomerate> lib = SmallLibrary();
   const std::vector<Agglomerate> two = SelectGrains(lib, "2", "lib.h5");
