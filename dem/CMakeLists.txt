@@ -15,7 +15,9 @@ add_library(ct2dem::dem ALIAS ct2dem_dem)
 # sqrt of a negative number never happens in the force passes (arguments are squares or
 # overlaps > 0); without errno the compiler emits sqrtsd inline with no libm fallback branch.
 # Results are unchanged (IEEE sqrt either way).
-target_compile_options(ct2dem_dem PRIVATE -fno-math-errno)
+# No contraction of a*b + c into FMA: the AVX2 pair pass (engine.cc, chosen at run time) and
+# the scalar one must round identically, and results must not depend on the machine.
+target_compile_options(ct2dem_dem PRIVATE -fno-math-errno -ffp-contract=off)
 target_link_libraries(ct2dem_dem PUBLIC ct2dem_core PRIVATE ct2dem_vtkio tomlplusplus::tomlplusplus
                       ct2dem_warnings)
 if(TARGET ct2dem_plot)

@@ -2,6 +2,12 @@
 
 #include <fmt/format.h>
 #include <omp.h>
+#if defined(__x86_64__) && defined(__GNUC__)
+#define CT2DEM_DEM_X86 1
+#include <immintrin.h>
+#else
+#define CT2DEM_DEM_X86 0
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -181,6 +187,12 @@ Engine::Engine(const ContactParams& contact, const BondParams& bond, const Engin
   contact_.Validate();
   bond_.Validate();
   options_.Validate();
+#if CT2DEM_DEM_X86
+  // The AVX2 pair pass when the CPU has it (results are identical; CT2DEM_DEM_SIMD=0 forces the
+  // scalar one, for comparing the two).
+  const char* env = std::getenv("CT2DEM_DEM_SIMD");
+  simd_ = __builtin_cpu_supports("avx2") && !(env && std::string_view(env) == "0");
+#endif
 }
 
 uint32_t Engine::AddBall(const Vec3& position, double radius, double density) {
@@ -961,6 +973,19 @@ void Engine::PairPass() {
   const bool bonds = !pbond_.empty();
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
+#if CT2DEM_DEM_X86
+  if constexpr (kModel == ContactModel::kLinear && !kEnergy) {
+    if (simd_) {
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
+      for (size_t sl = 0; sl < ns; ++sl) {
+        newly_broken += bonds ? PairSlabAvx2<true>(sl, dt, mu, breakable)
+                              : PairSlabAvx2<false>(sl, dt, mu, breakable);
+      }
+      if (newly_broken > 0) FinishBreaks();
+      return;
+    }
+  }
+#endif
   // One slab per iteration: its thread adds into the accumulators of the slab's balls only;
   // pairs reaching into another slab write the j side into their output slot.
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
@@ -1082,6 +1107,372 @@ void Engine::PairPass() {
   }
   if (newly_broken > 0) FinishBreaks();
 }
+
+// --- AVX2 pair pass (linear model, no energy accounting) ---
+//
+// Four pairs per instruction: the inputs of four consecutive pairs of a slab's list are
+// gathered into vectors, the contact and bond laws run on all four lanes with the branches as
+// selects, and the outputs go to a small per-block buffer that a scalar loop then adds in list
+// order, exactly as PairPass does. Every lane performs the IEEE operations of PairPass in the
+// same order (no FMA: ct2dem_dem is compiled with -ffp-contract=off; vector add, multiply,
+// divide and sqrt round as the scalar ones), and a select picks the value the scalar branch
+// would have computed (never adds a zero the scalar code does not add), so the two kernels give
+// bit-identical results; the AVX2 one is chosen once per engine when the CPU has AVX2.
+#if CT2DEM_DEM_X86
+#pragma GCC push_options
+#pragma GCC target("avx2,fma")
+namespace {
+
+using D4 = __m256d;
+struct V4 {
+  D4 x, y, z;
+};
+
+inline D4 Splat(double v) { return _mm256_set1_pd(v); }
+inline V4 Add4(const V4& a, const V4& b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+inline V4 Sub4(const V4& a, const V4& b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+// a * s, componentwise (as Vec3 * double and double * Vec3: a.x * s).
+inline V4 Mul4(const V4& a, D4 s) { return {a.x * s, a.y * s, a.z * s}; }
+inline D4 Dot4(const V4& a, const V4& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline V4 Cross4(const V4& a, const V4& b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+// m ? a : b per lane (m all ones or all zeros).
+inline D4 Sel(D4 m, D4 a, D4 b) { return _mm256_blendv_pd(b, a, m); }
+inline V4 Sel4(D4 m, const V4& a, const V4& b) {
+  return {Sel(m, a.x, b.x), Sel(m, a.y, b.y), Sel(m, a.z, b.z)};
+}
+inline D4 Lt(D4 a, D4 b) { return _mm256_cmp_pd(a, b, _CMP_LT_OQ); }
+inline D4 Le(D4 a, D4 b) { return _mm256_cmp_pd(a, b, _CMP_LE_OQ); }
+inline D4 Gt(D4 a, D4 b) { return _mm256_cmp_pd(a, b, _CMP_GT_OQ); }
+inline D4 Ge(D4 a, D4 b) { return _mm256_cmp_pd(a, b, _CMP_GE_OQ); }
+inline D4 Eq(D4 a, D4 b) { return _mm256_cmp_pd(a, b, _CMP_EQ_OQ); }
+inline D4 Or(D4 a, D4 b) { return _mm256_or_pd(a, b); }
+inline D4 And(D4 a, D4 b) { return _mm256_and_pd(a, b); }
+inline D4 AndNot(D4 a, D4 b) { return _mm256_andnot_pd(a, b); }  // ~a & b
+inline D4 Abs(D4 a) { return _mm256_andnot_pd(Splat(-0.0), a); }
+// Element k of records of `stride` doubles at base: base[idx[l] + k] per lane l (idx already
+// multiplied by the stride).
+inline D4 Gather(const double* base, __m128i idx) {
+  // The masked form with a zero source (the unmasked one trips GCC 12's -Wmaybe-uninitialized).
+  return _mm256_mask_i32gather_pd(_mm256_setzero_pd(), base, idx,
+                                  _mm256_castsi256_pd(_mm256_set1_epi64x(-1)), 8);
+}
+
+// ToPlane (above) on four lanes: every branch computed, the scalar branch's result selected.
+inline V4 ToPlane4(const V4& s, const V4& n) {
+  const D4 zero = _mm256_setzero_pd();
+  const D4 s2 = Dot4(s, s);
+  const D4 c = Dot4(s, n);
+  const V4 p = Sub4(s, Mul4(n, c));
+  const D4 x = c * c / s2;
+  const V4 series = Mul4(p, Splat(1) + x * (Splat(0.5) + Splat(0.375) * x));
+  const D4 p2 = Dot4(p, p);
+  const V4 exact = Mul4(p, _mm256_sqrt_pd(s2 / p2));
+  V4 r = Sel4(Eq(p2, zero), V4{zero, zero, zero}, exact);
+  r = Sel4(Lt(x, Splat(1e-6)), series, r);
+  return Sel4(Eq(s2, zero), s, r);
+}
+
+inline void Store4(D4 v, double* out) { _mm256_storeu_pd(out, v); }
+
+// 4×4 transpose: rows r[l] (lane l's four consecutive doubles of a record) to columns (one
+// field of the four lanes), and back (it is its own inverse). Moves only, no arithmetic.
+inline void Transpose4(D4& a, D4& b, D4& c, D4& d) {
+  const D4 t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b);
+  const D4 t2 = _mm256_unpacklo_pd(c, d), t3 = _mm256_unpackhi_pd(c, d);
+  a = _mm256_permute2f128_pd(t0, t2, 0x20);
+  b = _mm256_permute2f128_pd(t1, t3, 0x20);
+  c = _mm256_permute2f128_pd(t0, t2, 0x31);
+  d = _mm256_permute2f128_pd(t1, t3, 0x31);
+}
+// The Vec3 records base[idx[l]..idx[l] + 3) of the four lanes (idx already × 3): a masked load
+// of each (the fourth double is not read: no access past the array) and a transpose.
+inline V4 LoadV4(const double* base, const int32_t idx[4]) {
+  const __m256i m = _mm256_setr_epi64x(-1, -1, -1, 0);
+  D4 a = _mm256_maskload_pd(base + idx[0], m), b = _mm256_maskload_pd(base + idx[1], m);
+  D4 c = _mm256_maskload_pd(base + idx[2], m), d = _mm256_maskload_pd(base + idx[3], m);
+  Transpose4(a, b, c, d);
+  return {a, b, c};
+}
+// The same record for all four lanes.
+inline V4 BroadcastV4(const double* rec) {
+  return {_mm256_broadcast_sd(rec), _mm256_broadcast_sd(rec + 1), _mm256_broadcast_sd(rec + 2)};
+}
+// Fields [k, k + 4) of the records at rec[0..3] (record l = lane l), as four vectors.
+inline void LoadFields4(const double* const rec[4], int k, D4& a, D4& b, D4& c, D4& d) {
+  a = _mm256_loadu_pd(rec[0] + k);
+  b = _mm256_loadu_pd(rec[1] + k);
+  c = _mm256_loadu_pd(rec[2] + k);
+  d = _mm256_loadu_pd(rec[3] + k);
+  Transpose4(a, b, c, d);
+}
+
+}  // namespace
+
+template <bool kBonds>
+int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
+  constexpr uint32_t kChunk = 32;  // pairs per buffer (a multiple of 4)
+  alignas(32) double out[9][kChunk];
+  uint8_t skip[kChunk];
+  int64_t newly_broken = 0;
+  uint32_t slot = slab_cross_[sl];
+  const uint32_t first = row_[slab_row_[sl]], last = row_[slab_row_[sl + 1]];
+  const double* X = &x_.data()->x;
+  const double* V = &v_.data()->x;
+  const double* W = &w_.data()->x;
+  const double* R = r_.data();
+  const double* SH = pshear_.empty() ? nullptr : &pshear_.data()->x;
+  const double* PC = pc_.empty() ? nullptr : &pc_.data()->a;
+  const double* BC = reinterpret_cast<const double*>(bc_.data());
+  double* BS = reinterpret_cast<double*>(bs_.data());
+  static_assert(sizeof(BondConst) == 9 * sizeof(double) && sizeof(BondForce) == 8 * sizeof(double));
+  static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
+  const D4 zero = _mm256_setzero_pd();
+  const D4 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
+  Vec3 scratch_shear;
+  double scratch_fn = 0;
+  constexpr uint32_t kNone = 0xffffffffu;
+  uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
+  Vec3 fi, ti_sum;
+  for (uint32_t c0 = first; c0 < last; c0 += kChunk) {
+    const uint32_t cn = std::min(kChunk, last - c0);
+    // The pairs that do anything (touching, or an intact bond), by the same test as the
+    // vector code below; the others get their history cleared and are skipped.
+    uint32_t act[kChunk];
+    uint32_t na = 0;
+    for (uint32_t o = 0; o < cn; ++o) {
+      const uint32_t p = c0 + o;
+      const uint32_t i = pi_[p], j = pj_[p];
+      bool on = false;
+      if constexpr (kBonds) {
+        // The bond records of the pair kAhead further on: a group of four is a long dependency
+        // chain and the out-of-order window does not reach the next group's loads (which miss
+        // L2: 8 MB of bond records in the 10k agglomerate), so they are fetched ahead.
+        constexpr uint32_t kAhead = 16;
+        if (p + kAhead < last) {
+          const uint32_t b = pbond_[p + kAhead];
+          if (b != kNoBond) {
+            const char* c = reinterpret_cast<const char*>(&bc_[b]);
+            const char* f = reinterpret_cast<const char*>(&bs_[b]);
+            _mm_prefetch(c, _MM_HINT_T0);
+            _mm_prefetch(c + sizeof(BondConst) - 1, _MM_HINT_T0);
+            _mm_prefetch(f, _MM_HINT_T0);
+            _mm_prefetch(f + sizeof(BondForce) - 1, _MM_HINT_T0);
+          }
+        }
+        const uint32_t b = pbond_[p];
+        on = b != kNoBond && bstate_[b] == 0;
+      }
+      const double rs = r_[i] + r_[j];
+      on = on | (Norm2(x_[j] - x_[i]) < rs * rs);
+      // Branch-free (whether a pair touches is not predictable): an active pair's history is
+      // read below, so its clearing goes to a scratch slot instead.
+      skip[o] = !on;
+      act[na] = o;
+      na += on;
+      Vec3* sh = on ? &scratch_shear : &pshear_[p];
+      double* fn = on ? &scratch_fn : &pfn_[p];
+      *fn = 0;
+      *sh = {};
+    }
+    for (uint32_t o = 0; o < na; o += 4) {
+      const uint32_t lanes = std::min(4u, na - o);
+      alignas(16) int32_t i1[4], j1[4], i3[4], j3[4], q3[4], q4[4], b8[4], b9[4];
+      alignas(32) int64_t valid[4], bonded[4];
+      uint32_t bond[4];
+      for (uint32_t l = 0; l < 4; ++l) {
+        const uint32_t q = c0 + act[o + std::min(l, lanes - 1)];  // padding: the last again
+        const uint32_t i = pi_[q], j = pj_[q];
+        i1[l] = static_cast<int32_t>(i);
+        j1[l] = static_cast<int32_t>(j);
+        i3[l] = static_cast<int32_t>(3 * i);
+        j3[l] = static_cast<int32_t>(3 * j);
+        q3[l] = static_cast<int32_t>(3 * q);
+        q4[l] = static_cast<int32_t>(4 * q);
+        valid[l] = l < lanes ? -1 : 0;
+        bond[l] = kNoBond;
+        bonded[l] = 0;
+        if constexpr (kBonds) {
+          const uint32_t b = pbond_[q];
+          const bool on = l < lanes && b != kNoBond && bstate_[b] == 0;
+          bond[l] = on ? b : kNoBond;
+          bonded[l] = on ? -1 : 0;
+          b8[l] = static_cast<int32_t>(8 * (on ? b : 0));
+          b9[l] = static_cast<int32_t>(9 * (on ? b : 0));
+        }
+      }
+      const __m128i vi1 = _mm_load_si128(reinterpret_cast<const __m128i*>(i1));
+      const __m128i vj1 = _mm_load_si128(reinterpret_cast<const __m128i*>(j1));
+      const D4 mvalid =
+          _mm256_castsi256_pd(_mm256_load_si256(reinterpret_cast<const __m256i*>(valid)));
+      // Ball i is often the same in all four lanes (one row).
+      const bool one_i = i1[0] == i1[3];
+      const V4 xi = one_i ? BroadcastV4(X + i3[0]) : LoadV4(X, i3), xj = LoadV4(X, j3);
+      const D4 ri = one_i ? _mm256_broadcast_sd(R + i1[0]) : Gather(R, vi1), rj = Gather(R, vj1);
+      const V4 d = Sub4(xj, xi);
+      const D4 rs = ri + rj;
+      const D4 dist2 = Dot4(d, d);
+      const D4 touching = And(mvalid, Lt(dist2, rs * rs));
+      const D4 dist = _mm256_sqrt_pd(dist2);
+      const V4 n = Mul4(d, Splat(1.0) / dist);
+      const D4 delta = rs - dist;
+      const D4 li = ri - half * delta, lj = rj - half * delta;
+      const V4 vi = one_i ? BroadcastV4(V + i3[0]) : LoadV4(V, i3), vj = LoadV4(V, j3);
+      const V4 wi = one_i ? BroadcastV4(W + i3[0]) : LoadV4(W, i3), wj = LoadV4(W, j3);
+      const V4 vrel = Sub4(Sub4(vj, Cross4(wj, Mul4(n, lj))), Add4(vi, Cross4(wi, Mul4(n, li))));
+      const D4 vn = Dot4(vrel, n);
+      const V4 vs = Sub4(vrel, Mul4(n, vn));
+      // Contact law (linear): k_n, k_s, c_n, c_s of the pair.
+      D4 kn, ks, cnv, csv;
+      {
+        const double* rec[4];
+        for (uint32_t l = 0; l < 4; ++l) rec[l] = PC + q4[l];
+        LoadFields4(rec, 0, kn, ks, cnv, csv);
+      }
+      const D4 fne = kn * delta;
+      V4 fs = Sub4(ToPlane4(LoadV4(SH, q3), n), Mul4(vs, ks * vdt));
+      const D4 lim = vmu * fne;
+      const D4 fs2 = Dot4(fs, fs);
+      const D4 sliding = Gt(fs2, lim * lim);
+      fs = Sel4(sliding, Mul4(fs, lim / _mm256_sqrt_pd(fs2)), fs);
+      const V4 fs_total = Sel4(sliding, fs, Sub4(fs, Mul4(vs, csv)));
+      const D4 fn_total = fne - cnv * vn;
+      const V4 nxf = Cross4(n, fs_total);
+      const V4 z3{zero, zero, zero};
+      V4 force = Sel4(touching, Add4(Mul4(n, fn_total), fs_total), z3);
+      V4 ti = Sel4(touching, Mul4(nxf, -li), z3);
+      V4 tj = Sel4(touching, Mul4(nxf, -lj), z3);
+      // History: the shear spring and elastic normal force, zero when not touching.
+      {
+        alignas(32) double sx[4], sy[4], sz[4], sn[4];
+        Store4(Sel(touching, fs.x, zero), sx);
+        Store4(Sel(touching, fs.y, zero), sy);
+        Store4(Sel(touching, fs.z, zero), sz);
+        Store4(Sel(touching, fne, zero), sn);
+        for (uint32_t l = 0; l < lanes; ++l) {
+          const uint32_t q = c0 + act[o + l];
+          pshear_[q] = {sx[l], sy[l], sz[l]};
+          pfn_[q] = sn[l];
+        }
+      }
+      D4 mbonded = zero;
+      if constexpr (kBonds) {
+        mbonded = _mm256_castsi256_pd(_mm256_load_si256(reinterpret_cast<const __m256i*>(bonded)));
+        if (_mm256_movemask_pd(mbonded) != 0) {
+          const double* crec[4];
+          double* frec[4];
+          for (uint32_t l = 0; l < 4; ++l) {
+            crec[l] = BC + b9[l];
+            frec[l] = BS + b8[l];
+          }
+          // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c, tau_c.
+          D4 kn_a, ks_a, kn_i, ks_j;
+          LoadFields4(crec, 0, kn_a, ks_a, kn_i, ks_j);
+          // BondForce: fn, mt, fs, mb.
+          D4 sfn, smt;
+          V4 sfs, smb;
+          LoadFields4(frec, 0, sfn, smt, sfs.x, sfs.y);
+          LoadFields4(frec, 4, sfs.z, smb.x, smb.y, smb.z);
+          const V4 dth = Mul4(Sub4(wj, wi), vdt);
+          const D4 bfn = sfn + kn_a * vn * vdt;
+          const V4 bfs = Sub4(ToPlane4(sfs, n), Mul4(vs, ks_a * vdt));
+          const D4 dtt = Dot4(dth, n);
+          const V4 dtb = Sub4(dth, Mul4(n, dtt));
+          const D4 bmt = smt - ks_j * dtt;
+          const V4 bmb = Sub4(ToPlane4(smb, n), Mul4(dtb, kn_i));
+          D4 tension = zero, shear = zero;
+          if (breakable) {
+            D4 inv_area, r_over_i, r_over_j, sigma_c;
+            LoadFields4(crec, 4, inv_area, r_over_i, r_over_j, sigma_c);
+            const D4 tau_c = _mm256_setr_pd(crec[0][8], crec[1][8], crec[2][8], crec[3][8]);
+            const D4 rsg = sigma_c - bfn * inv_area;
+            tension = Or(Le(rsg, zero), Ge(Dot4(bmb, bmb) * (r_over_i * r_over_i), rsg * rsg));
+            const D4 rt = tau_c - Abs(bmt) * r_over_j;
+            shear = Or(Le(rt, zero), Ge(Dot4(bfs, bfs) * (inv_area * inv_area), rt * rt));
+          }
+          const D4 intact = AndNot(Or(tension, shear), mbonded);
+          const V4 moment = Add4(Mul4(n, bmt), bmb);
+          const V4 bnxf = Cross4(n, bfs);
+          const V4 bforce = Add4(Mul4(n, -bfn), bfs);
+          force = Sel4(intact, Add4(force, bforce), force);
+          ti = Sel4(intact, Add4(ti, Sub4(Mul4(bnxf, -li), moment)), ti);
+          tj = Sel4(intact, Add4(tj, Add4(Mul4(bnxf, -lj), moment)), tj);
+          // The new bond state (stored even when the bond broke: FinishBreaks reads it).
+          D4 r0 = bfn, r1 = bmt, r2 = bfs.x, r3 = bfs.y, r4 = bfs.z, r5 = bmb.x, r6 = bmb.y,
+             r7 = bmb.z;
+          Transpose4(r0, r1, r2, r3);
+          Transpose4(r4, r5, r6, r7);
+          const D4 rows[4][2] = {{r0, r4}, {r1, r5}, {r2, r6}, {r3, r7}};
+          const int tmask = _mm256_movemask_pd(tension), smask = _mm256_movemask_pd(shear);
+          for (uint32_t l = 0; l < lanes; ++l) {
+            const uint32_t b = bond[l];
+            if (b == kNoBond) continue;
+            _mm256_storeu_pd(frec[l], rows[l][0]);
+            _mm256_storeu_pd(frec[l] + 4, rows[l][1]);
+            const int broke = (tmask >> l) & 1 ? 1 : ((smask >> l) & 1 ? 2 : 0);
+            if (broke != 0) {
+              bstate_[b] = static_cast<uint8_t>(broke);
+              bbreak_[b] = step_;
+              ++newly_broken;
+            }
+          }
+        }
+      }
+      Store4(force.x, &out[0][o]);
+      Store4(force.y, &out[1][o]);
+      Store4(force.z, &out[2][o]);
+      Store4(ti.x, &out[3][o]);
+      Store4(ti.y, &out[4][o]);
+      Store4(ti.z, &out[5][o]);
+      Store4(tj.x, &out[6][o]);
+      Store4(tj.y, &out[7][o]);
+      Store4(tj.z, &out[8][o]);
+    }
+    // Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot).
+    for (uint32_t o = 0, k = 0; o < cn; ++o) {
+      const uint32_t p = c0 + o;
+      const uint32_t j = pj_[p];
+      const bool cross = slab_of_[j] != sl;
+      if (skip[o]) {
+        if (cross) cross_out_[slot++] = {};
+        continue;
+      }
+      const uint32_t a = k++;  // its outputs (in the order of act)
+      const uint32_t i = pi_[p];
+      if (i != row_ball) {
+        // A new row: ball i's sums stay in registers over it (no other pair of the row
+        // touches ball i), as in PairPass.
+        if (row_ball != kNone) {
+          acc_f_[row_ball] = fi;
+          acc_t_[row_ball] = ti_sum;
+        }
+        row_ball = i;
+        fi = acc_f_[i];
+        ti_sum = acc_t_[i];
+      }
+      const Vec3 force{out[0][a], out[1][a], out[2][a]};
+      const Vec3 tj{out[6][a], out[7][a], out[8][a]};
+      fi -= force;
+      ti_sum += Vec3{out[3][a], out[4][a], out[5][a]};
+      if (cross) {
+        cross_out_[slot++] = {force, tj};
+      } else {
+        acc_f_[j] += force;
+        acc_t_[j] += tj;
+      }
+    }
+  }
+  if (row_ball != kNone) {
+    acc_f_[row_ball] = fi;
+    acc_t_[row_ball] = ti_sum;
+  }
+  return newly_broken;
+}
+template int64_t Engine::PairSlabAvx2<true>(size_t, double, double, bool);
+template int64_t Engine::PairSlabAvx2<false>(size_t, double, double, bool);
+#pragma GCC pop_options
+#endif  // CT2DEM_DEM_X86
 
 void Engine::FinishBreaks() {
   for (size_t b = 0; b < bi_.size(); ++b) {

@@ -258,6 +258,9 @@ class Engine {
   const EngineOptions& options() const { return options_; }
   const ContactParams& contact() const { return contact_; }
   const BondParams& bond_params() const { return bond_; }
+  /// The pair-pass kernel in use: "avx2" (chosen once when the CPU has AVX2 and the environment
+  /// variable CT2DEM_DEM_SIMD is not "0") or "scalar". Results are bit-identical either way.
+  std::string_view kernel() const { return simd_ ? "avx2" : "scalar"; }
   /// Recomputes the critical step from the current contacts and bonds (s).
   double ComputeCriticalTimeStep() const;
 
@@ -269,6 +272,11 @@ class Engine {
   void WallPass();
   template <ContactModel kModel, bool kEnergy>
   void PairPass();
+  // The linear model's pair pass (no energy accounting) over slab `sl` in AVX2, four pairs per
+  // instruction; the same IEEE operations per pair in the same order as PairPass (results are
+  // bit-identical). Called only when the CPU has AVX2 (checked once). Returns bonds broken.
+  template <bool kBonds>
+  int64_t PairSlabAvx2(size_t sl, double dt, double mu, bool breakable);
   template <bool kEnergy>
   void BondPass();
   void FinishBreaks();
@@ -285,6 +293,7 @@ class Engine {
   EngineOptions options_;
   bool initialized_ = false;
   bool rebaseline_ = false;
+  bool simd_ = false;  // AVX2 pair pass (see kernel())
 
   // Ball state (SoA).
   std::vector<Vec3> x_, v_, w_, f_, t_, acc_f_, acc_t_, x_build_;

@@ -25,6 +25,8 @@
 #include <string>
 #include <vector>
 
+#include "core/cli.h"
+#include "core/error.h"
 #include "dem/crush.h"
 #include "dem/engine.h"
 #include "tests/dem/agglomerate_fixture.h"
@@ -185,12 +187,13 @@ int Agg(int target, int64_t steps, int threads) {
       "3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
       "\"ball_steps_per_s\":{:.4g},\"bonds_initial\":{},\"bonds_final\":{},\"contacts\":{},"
       "\"peak_force_top\":{:.5g},\"peak_step\":{},\"first_break_step\":{},\"rebuilds\":{},"
-      "\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},\"hash\":\"{}\"}}\n",
+      "\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},\"hash\":\"{}\","
+      "\"kernel\":\"{}\"}}\n",
       pts.size(), steps, threads, wall, cpu, static_cast<double>(pts.size()) * steps / cpu,
       static_cast<double>(pts.size()) * steps / wall, bonds0,
       bonds0 - e.broken_tension() - e.broken_shear(), e.CountContacts(), peak, peak_step,
       e.first_break_step(), e.rebuilds(), PeakRssMb(), e.num_pairs(), e.num_cross_pairs(),
-      e.num_slabs(), StateHash(e));
+      e.num_slabs(), StateHash(e), e.kernel());
   return 0;
 }
 
@@ -239,10 +242,20 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
         if (ls >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5]) vel[id] = v;
       }
     }
+    if (pos.empty()) {
+      throw ct2dem::InvalidArgument(fmt::format(
+          "bench_dem bedfile: {}: no balls read (expected a LAMMPS data file with an Atoms "
+          "section, atom_style sphere)",
+          data));
+    }
     for (const auto& [id, x] : pos) e.AddBall(x, kR, kRho);
     std::ifstream lf(lid_file);
     std::string w1, w2, w3;
-    lf >> w1 >> w2 >> w3 >> z_lid;  // "variable zlid0 equal <z>"
+    // "variable zlid0 equal <z>"
+    if (!(lf >> w1 >> w2 >> w3 >> z_lid) || w1 != "variable" || !std::isfinite(z_lid)) {
+      throw ct2dem::InvalidArgument(fmt::format(
+          "bench_dem bedfile: {}: expected 'variable zlid0 equal <z>' (the lid height)", lid_file));
+    }
   }
   for (int k = 0; k < (data.empty() ? nz : 0); ++k) {
     for (int j = 0; j < ny; ++j) {
@@ -294,10 +307,10 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
       "\"wall_s\":{:.3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
       "\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
       "\"rebuilds\":{},\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},"
-      "\"hash\":\"{}\"}}\n",
+      "\"hash\":\"{}\",\"kernel\":\"{}\"}}\n",
       n, prep, steps, threads, wall, cpu, static_cast<double>(n) * steps / cpu,
       static_cast<double>(n) * steps / wall, e.CountContacts(), e.plane_force(lid).z, e.rebuilds(),
-      PeakRssMb(), e.num_pairs(), e.num_cross_pairs(), e.num_slabs(), StateHash(e));
+      PeakRssMb(), e.num_pairs(), e.num_cross_pairs(), e.num_slabs(), StateHash(e), e.kernel());
   return 0;
 }
 
@@ -436,7 +449,15 @@ int main(int argc, char** argv) {
   if (scene == "bed") return Bed(arg(2, 27000), arg(3, 2500), static_cast<int>(arg(4, 1)));
   // bench_dem bedfile data/bed_dense.lmp data/bed_dense.lid [steps] [threads]
   if (scene == "bedfile" && argc > 3) {
-    return Bed(0, arg(4, 2500), static_cast<int>(arg(5, 1)), argv[2], argv[3]);
+    try {
+      // A wrong path must not run an empty bed (it used to run 0 balls and print a result).
+      ct2dem::RequireInputFile("bench_dem bedfile <data>", argv[2]);
+      ct2dem::RequireInputFile("bench_dem bedfile <lid>", argv[3]);
+      return Bed(0, arg(4, 2500), static_cast<int>(arg(5, 1)), argv[2], argv[3]);
+    } catch (const ct2dem::InvalidArgument& e) {
+      fmt::print(stderr, "{}\n", e.what());
+      return 2;
+    }
   }
   fmt::print(stderr, "usage: bench_dem agg [N] [steps] [threads] | bed [prep] [steps] [threads]\n");
   return 2;
