@@ -975,12 +975,12 @@ void Engine::PairPass() {
   int64_t newly_broken = 0;
 #if CT2DEM_DEM_X86
   if constexpr (kModel == ContactModel::kLinear && !kEnergy) {
-    if (simd_) {
+    // Only with bonds: a contact-only pair is too little arithmetic for the four-lane
+    // transposes and the compaction to pay (bed 20k: 1.1-1.2x slower than the scalar pass,
+    // bench/dem/RESULTS.md session 4).
+    if (simd_ && bonds) {
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
-      for (size_t sl = 0; sl < ns; ++sl) {
-        newly_broken += bonds ? PairSlabAvx2<true>(sl, dt, mu, breakable)
-                              : PairSlabAvx2<false>(sl, dt, mu, breakable);
-      }
+      for (size_t sl = 0; sl < ns; ++sl) newly_broken += PairSlabAvx2<true>(sl, dt, mu, breakable);
       if (newly_broken > 0) FinishBreaks();
       return;
     }
@@ -1470,7 +1470,6 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
   return newly_broken;
 }
 template int64_t Engine::PairSlabAvx2<true>(size_t, double, double, bool);
-template int64_t Engine::PairSlabAvx2<false>(size_t, double, double, bool);
 #pragma GCC pop_options
 #endif  // CT2DEM_DEM_X86
 

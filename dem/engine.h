@@ -258,9 +258,15 @@ class Engine {
   const EngineOptions& options() const { return options_; }
   const ContactParams& contact() const { return contact_; }
   const BondParams& bond_params() const { return bond_; }
-  /// The pair-pass kernel in use: "avx2" (chosen once when the CPU has AVX2 and the environment
-  /// variable CT2DEM_DEM_SIMD is not "0") or "scalar". Results are bit-identical either way.
-  std::string_view kernel() const { return simd_ ? "avx2" : "scalar"; }
+  /// The pair-pass kernel in use: "avx2" (linear model with bonds, when the CPU has AVX2 and the
+  /// environment variable CT2DEM_DEM_SIMD is not "0" at construction) or "scalar" (otherwise;
+  /// also for the passes that track energy). Results are bit-identical either way.
+  std::string_view kernel() const {
+    return simd_ && !bi_.empty() && contact_.model == ContactModel::kLinear &&
+                   !options_.track_energy
+               ? "avx2"
+               : "scalar";
+  }
   /// Recomputes the critical step from the current contacts and bonds (s).
   double ComputeCriticalTimeStep() const;
 
@@ -274,7 +280,8 @@ class Engine {
   void PairPass();
   // The linear model's pair pass (no energy accounting) over slab `sl` in AVX2, four pairs per
   // instruction; the same IEEE operations per pair in the same order as PairPass (results are
-  // bit-identical). Called only when the CPU has AVX2 (checked once). Returns bonds broken.
+  // bit-identical). Called only when the CPU has AVX2 (checked once) and the scene has bonds
+  // (kBonds = true; the false variant is kept correct but not used). Returns bonds broken.
   template <bool kBonds>
   int64_t PairSlabAvx2(size_t sl, double dt, double mu, bool breakable);
   template <bool kEnergy>

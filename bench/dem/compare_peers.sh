@@ -5,7 +5,8 @@
 # other users; the wall time is recorded too. Writes the peers CSV of bench/TRADEOFF.md and the
 # raw logs.
 #
-#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick] [--threads N] [--peers-csv FILE]
+#   bench/dem/compare_peers.sh PEERS_COPY BENCH_DEM OUT_DIR [--quick] [--threads N] [--no-yade]
+#                              [--peers-csv FILE]
 #
 # PEERS_COPY: a scratch copy of /work/shared/peers (never committed) in which gen_scenes.py and
 # the dense bed start have been made (run_peers.sh's first lines; see RESULTS.md).
@@ -14,17 +15,20 @@
 # --threads N: ct2dem with N OpenMP threads, LAMMPS/LIGGGHTS with mpirun -np N, YADE -jN. Tags
 # and the CSV's threads column carry N; run once per N into the same OUT_DIR to compare.
 # --report-only: no runs, rebuild OUT_DIR/peers.csv from the logs already in OUT_DIR/runs.
+# --no-yade: the full scenes without YADE (it is 10-15x slower than the others: most of the
+# script's time).
 set -euo pipefail
 peers="$(cd "${1:?usage: $0 PEERS_COPY BENCH_DEM OUT_DIR [--quick]}" && pwd)"
 bench="$(readlink -f "${2:?bench_dem}")"
 out="$(mkdir -p "${3:?OUT_DIR}" && cd "$3" && pwd)"
 shift 3
-quick="" peers_csv="" nt=1 report_only=0
+quick="" peers_csv="" nt=1 report_only=0 no_yade=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) quick=--quick ;;
     --threads) nt="${2:?--threads N}"; shift ;;
     --report-only) report_only=1 ;;
+    --no-yade) no_yade=1 ;;
     --peers-csv) peers_csv="$(readlink -f "${2:?--peers-csv FILE}")"; shift ;;
     *) echo "compare_peers: unknown argument '$1'" >&2; exit 2 ;;
   esac
@@ -37,6 +41,7 @@ mpi=()
 if [ "$nt" -gt 1 ]; then mpi=(mpirun --bind-to none -np "$nt" -x OMP_NUM_THREADS=1); fi
 AS=2000 BS=2500 YADE=1
 if [ "$quick" = "--quick" ]; then AS=500 BS=500 YADE=0; fi
+if [ "$no_yade" = 1 ]; then YADE=0; fi
 mkdir -p "$out/runs"
 cd "$peers"
 [ -f data/bed_dense.lmp ] || { echo "compare_peers: $peers/data/bed_dense.lmp missing (run the peers' prep)" >&2; exit 2; }
