@@ -186,9 +186,10 @@ int Crush(const CommonOptions& common, const std::string& input, const std::stri
 
   const fs::path out(output);
   std::string vtk_dir;
+  bool vtk_dir_made = false;  // by this run: removed again if the run fails (no partial output)
   if (scene.vtk) {
     vtk_dir = (out.parent_path() / (out.stem().string() + "_vtk")).string();
-    fs::create_directories(vtk_dir);
+    vtk_dir_made = fs::create_directories(vtk_dir);
   }
   std::vector<CrushResult> results(aggs.size());
   std::vector<std::exception_ptr> errors(aggs.size());
@@ -218,7 +219,10 @@ int Crush(const CommonOptions& common, const std::string& input, const std::stri
   }
   progress.End();
   for (const auto& e : errors) {
-    if (e) std::rethrow_exception(e);
+    if (!e) continue;
+    std::error_code ignored;
+    if (vtk_dir_made) fs::remove_all(vtk_dir, ignored);
+    std::rethrow_exception(e);
   }
 
   const Json batch_summary = SummarizeBatch(results);
