@@ -71,12 +71,29 @@ EngineOptions Undamped(double safety, double time_step) {
   return o;
 }
 
+bool Finite(const Vec3& v) {
+  return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z);
+}
+
+// The state a caller writes (positions, velocities, angular velocities): the contract.
 bool AllFinite(const Engine& e) {
   for (size_t i = 0; i < e.num_balls(); ++i) {
-    for (const Vec3* v :
-         {&e.positions()[i], &e.velocities()[i], &e.angular_velocities()[i], &e.forces()[i]}) {
-      if (!std::isfinite(v->x) || !std::isfinite(v->y) || !std::isfinite(v->z)) return false;
+    if (!Finite(e.positions()[i]) || !Finite(e.velocities()[i]) ||
+        !Finite(e.angular_velocities()[i])) {
+      return false;
     }
+  }
+  return true;
+}
+
+// Forces and torques of the last step computed, and the bond forces (not part of the restored
+// state: reported apart).
+bool ForcesFinite(const Engine& e) {
+  for (size_t i = 0; i < e.num_balls(); ++i) {
+    if (!Finite(e.forces()[i]) || !Finite(e.torques()[i])) return false;
+  }
+  for (size_t b = 0; b < e.num_bonds(); ++b) {
+    if (!std::isfinite(e.bond_normal_force(b)) || !Finite(e.bond_shear_force(b))) return false;
   }
   return true;
 }
@@ -153,8 +170,10 @@ Engine StiffWallBed(int n, double safety, double time_step) {
 // radius_10: 8 balls of radius 10 r at the centres of the octants of a cube of side 2·(10 r +
 // c), c = 3 r, and small balls (r) on a 2.2 r lattice wherever they fit; small balls move at
 // up to 0.5 m/s, big ones start at rest. Walls as stiff as the contacts.
-Engine RadiusRatioBox(bool quick, double safety, double time_step) {
-  Engine e(Elastic(), BondParams{}, Undamped(safety, time_step));
+Engine RadiusRatioBox(bool quick, double safety, double time_step, double friction = 0.5) {
+  ContactParams contact = Elastic();
+  contact.friction = friction;
+  Engine e(contact, BondParams{}, Undamped(safety, time_step));
   const double big = 10 * kR, c = quick ? 1.5 * kR : 3 * kR, side = 4 * (big + c);
   std::vector<Vec3> centres;
   for (int k = 0; k < 2; ++k) {
@@ -277,8 +296,11 @@ void SupercriticalCase(const std::string& name, double multiple, int64_t steps, 
     for (char& ch : msg) {
       if (ch == '|' || ch == '\n') ch = ' ';
     }
-    r.outcome = fmt::format("stopped at step {}: {}", e.step(), msg.substr(0, 110));
+    r.outcome = fmt::format("stopped: {}", msg.substr(0, 110));
     if (!AllFinite(e)) r.verdict = "FAIL: non-finite state after the stop";
+    // The engine restores x, v, ω (and walls, energies) but not the forces of the failed step.
+    if (!ForcesFinite(e))
+      r.outcome += "; x, v, ω restored and finite, forces of the failed step not";
   }
   r.steps = e.step();
   r.cpu_s = CpuSeconds() - c0;
@@ -381,6 +403,10 @@ int Main(int argc, char** argv) {
   // A step chosen for the ball–ball contacts alone: 100× the walls' critical step.
   SupercriticalCase("wall_1e4 (soft step)", 100, 20000, bed);
   for (double f : factors) EnergyCase("radius_10", f, stated(f), 1500, 20, rad);
+  // The same without friction: separates the integration error from that of the incremental
+  // friction-work estimate (track_energy).
+  auto rad0 = [&](double f, double dt) { return RadiusRatioBox(quick, f, dt, 0.0); };
+  for (double f : factors) EnergyCase("radius_10 (μ = 0)", f, stated(f), 1500, 20, rad0);
   // A step chosen for the big balls alone: √(m_big/k_big) = 10^{3/2}/√10 = 10× the small one's.
   SupercriticalCase("radius_10 (big-ball step)", 10, 20000, rad);
   for (double f : factors) EnergyCase("bonds_1e4", f, stated(f), 3000, 20, bonds);
