@@ -976,7 +976,7 @@ void Engine::PairPass() {
 #if CT2DEM_DEM_X86
   if constexpr (kModel == ContactModel::kLinear && !kEnergy) {
     // Only with bonds: a contact-only pair is too little arithmetic for the four-lane
-    // transposes and the compaction to pay (bed 20k: 1.1-1.2x slower than the scalar pass,
+    // transposes and the compaction to pay (bed 20k: 0.93x the speed of the scalar pass,
     // bench/dem/RESULTS.md session 4).
     if (simd_ && bonds) {
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
@@ -1110,10 +1110,12 @@ void Engine::PairPass() {
 
 // --- AVX2 pair pass (linear model, no energy accounting) ---
 //
-// Four pairs per instruction: the inputs of four consecutive pairs of a slab's list are
-// gathered into vectors, the contact and bond laws run on all four lanes with the branches as
-// selects, and the outputs go to a small per-block buffer that a scalar loop then adds in list
-// order, exactly as PairPass does. Every lane performs the IEEE operations of PairPass in the
+// Four pairs per instruction: per block of 32 pairs of a slab's list, a scalar pre-pass picks
+// the active ones (touching, or an intact bond); their records are loaded per lane and
+// transposed into vectors (gathers, tried first, were slower than the scalar pass on this
+// machine's CPU), the contact and bond laws run on all four lanes with the branches as selects,
+// and the outputs go to a small buffer that a scalar loop then adds in list order, exactly as
+// PairPass does. Every lane performs the IEEE operations of PairPass in the
 // same order (no FMA: ct2dem_dem is compiled with -ffp-contract=off; vector add, multiply,
 // divide and sqrt round as the scalar ones), and a select picks the value the scalar branch
 // would have computed (never adds a zero the scalar code does not add), so the two kernels give
