@@ -17,6 +17,8 @@
 # e.g. bench/dem/oedometer_mcdowell.sh build-oedo-full/bin out/oedometer/shapes.h5 \
 #        out/oedometer/oedometer.h5 3,5,6,7,8,10,12,13,14,15,17,19 "5 7 9.3" 2
 # Prints a Markdown table (and writes it to oedometer_mcdowell.md in the current directory).
+# PACKING_OPTIONS (environment) adds options to every packing run, e.g. "--solid-fraction 0.4":
+# coarse resolutions cannot reach the default solid-fraction floor.
 set -eu
 bin=$1
 shapes=$2
@@ -29,14 +31,16 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
 # The crush scene with the oedometer's contact and bond laws (Weibull bonds, 50 MPa, m = 5).
+# (Both strength tables: the shear one has no trailing comments, so no pattern may need one.)
 sed -e 's/^distribution = "constant"/distribution = "weibull"/' \
-    -e 's/^mean = 1e7 /mean = 5e7 /' -e 's/^modulus = 0.0 /modulus = 5.0 /' \
+    -e 's/^mean = 1e7/mean = 5e7/' -e 's/^modulus = 0\.0/modulus = 5.0/' \
     -e 's/^vtk = .*/vtk = false/' -e 's/^plots = .*/plots = false/' \
     "$here/samples/crush_scene.toml" > "$work/crush.toml"
 
 for k in $ratios; do
+  # shellcheck disable=SC2086 # PACKING_OPTIONS is a list of options
   "$bin/ct2dem-packing" "$shapes" -o "$work/agg_$k.h5" --ratio "$k" --seed 11 \
-    --grains "$grains" --threads "$threads" -q --progress none
+    --grains "$grains" --threads "$threads" -q --progress none ${PACKING_OPTIONS:-}
   "$bin/ct2dem-dem" crush "$work/agg_$k.h5" --scene "$work/crush.toml" --all \
     -o "$work/crush_$k.h5" --threads "$threads" -q --progress none --json > "$work/crush_$k.json"
 done

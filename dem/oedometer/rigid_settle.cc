@@ -90,6 +90,7 @@ class RigidSystem {
     rho_.assign(ng_, 0);
     offset_.resize(nb_);
     ball_mass_.resize(nb_);
+    floor_shear_.assign(nb_, {});
     r_mean_ = 0;
     r_max_ = 0;
     for (size_t b = 0; b < nb_; ++b) {
@@ -340,15 +341,40 @@ class RigidSystem {
     platen_force.assign(ng_, 0);
     std::vector<double>& platen_k = platen_k_;
     platen_k.assign(ng_, 0);
+    wall_force_.assign(ng_, 0);
+    wall_contacts_.assign(ng_, 0);
+    const double mu_floor = o_.floor_friction, ks_floor = dt / ratio;
 #pragma omp parallel for schedule(dynamic, 4) if (nb_ > kParallelBalls)
     for (int64_t g = 0; g < ng; ++g) {
       Vec3 fg{0, 0, -mass_[g] * o_.gravity}, tg{};
       const PlacedGrain& pg = s_.grains[g];
+      double wall_force = 0;
+      int64_t wall_contacts = 0;
       for (uint32_t b = pg.ball_begin; b < pg.ball_end; ++b) {
         const double r = s_.radii[b], k = o_.modulus * kPi * r;
         const Vec3& x = x_[b];
         Vec3 fb{};
-        if (x.z < r) fb.z += k * (r - x.z);
+        if (x.z < r) {
+          const double fn = k * (r - x.z);
+          fb.z += fn;
+          if (mu_floor > 0) {
+            // Coulomb friction of the floor: incremental shear spring of the ball's floor contact
+            // (contact point below the centre), capped at mu F_n. Without it a grain that lands
+            // alone on the floor keeps sliding (no net force, so local damping cannot stop it).
+            const Vec3 a{x.x - com_[g].x, x.y - com_[g].y, -com_[g].z};
+            const Vec3 vc = v_[g] + dem::Cross(w_[g], a);
+            Vec3& fs = floor_shear_[b];
+            fs.x -= k * ks_floor * vc.x;
+            fs.y -= k * ks_floor * vc.y;
+            const double fs2 = fs.x * fs.x + fs.y * fs.y, cap = mu_floor * fn;
+            if (fs2 > cap * cap) fs *= cap / std::sqrt(fs2);
+            const Vec3 ff{fs.x, fs.y, 0};
+            fg += ff;
+            tg += dem::Cross(a, ff);
+          }
+        } else {
+          floor_shear_[b] = {};
+        }
         if (platen_on_ && x.z + r > platen_z_) {
           const double fp = k * (x.z + r - platen_z_);
           fb.z -= fp;
@@ -371,8 +397,12 @@ class RigidSystem {
         if (fb.x != 0 || fb.y != 0 || fb.z != 0) {
           fg += fb;
           tg += dem::Cross(x - com_[g], fb);
+          wall_force += dem::Norm(fb);
+          ++wall_contacts;
         }
       }
+      wall_force_[g] = wall_force;
+      wall_contacts_[g] = wall_contacts;
       for (uint32_t q = gather_off_[g]; q < gather_off_[g + 1]; ++q) {
         const uint32_t p = gather_[q] >> 1;
         if (gather_[q] & 1) {
@@ -395,10 +425,18 @@ class RigidSystem {
     }
   }
 
+  // Mean |unbalanced force| over grains / mean contact force over the contacts, ball-wall ones
+  // included (as PFC's ratio; without them a sample whose grains touch only the walls would
+  // never count as settled). A ball touching two walls counts as one contact of their
+  // resultant (its normal part, the floor's friction aside).
   double UnbalancedRatio(const std::vector<Vec3>& f) const {
     double fsum = 0, csum = 0;
     int64_t count = 0;
-    for (size_t g = 0; g < ng_; ++g) fsum += dem::Norm(f[g]);
+    for (size_t g = 0; g < ng_; ++g) {
+      fsum += dem::Norm(f[g]);
+      csum += wall_force_[g];
+      count += wall_contacts_[g];
+    }
     for (const Vec3& c : pf_) {
       const double v = dem::Norm(c);
       if (v > 0) {
@@ -495,6 +533,9 @@ class RigidSystem {
   bool platen_on_ = false, platen_touched_ = false;
   double platen_z_ = 0, platen_vmax_ = 0, platen_stress_ = 0, platen_k_sum_ = 0;
   std::vector<double> platen_force_, platen_k_;
+  std::vector<Vec3> floor_shear_;       // per ball: shear force of its floor contact
+  std::vector<double> wall_force_;      // per grain: sum of |ball-wall force| (last Forces)
+  std::vector<int64_t> wall_contacts_;  // per grain: balls touching a wall
 };
 
 }  // namespace
@@ -513,6 +554,10 @@ RigidSettleResult SettleRigid(const Sample& sample, bool box, const RigidSettleO
   if (!(o.density_scale >= 1))
     bad(fmt::format("rigid settling: density scale {}", o.density_scale));
   if (!(o.skin > 0)) bad(fmt::format("rigid settling: skin {}", o.skin));
+  if (!(o.friction >= 0)) bad(fmt::format("rigid settling: friction {}", o.friction));
+  if (!(o.floor_friction >= 0)) {
+    bad(fmt::format("rigid settling: floor friction {}", o.floor_friction));
+  }
   if (!(o.seat_stress >= 0)) bad(fmt::format("rigid settling: seat stress {} Pa", o.seat_stress));
   if (o.seat_stress > 0 && !(o.seat_inertial_number > 0 && o.seat_tolerance > 0)) {
     bad("rigid settling: seat_inertial_number and seat_tolerance must be > 0");

@@ -19,8 +19,11 @@
 ///   - contacts between balls of different grains only; linear law as the engine's
 ///     (dem/contact.h): k_n = E*·π·min(r_i, r_j)²/(r_i + r_j), k_s = k_n/κ*, incremental shear
 ///     force on the tangent plane capped by Coulomb μ·F_n. Balls against the floor and the
-///     cylinder (or the box) with k_n = E*·π·r (L = r for a wall), frictionless: the rigid phase
-///     is a deposition aid, and the wall friction of compression applies afterwards.
+///     cylinder (or the box) with k_n = E*·π·r (L = r for a wall). The cylinder (box) and the
+///     seating platen are frictionless, so no weight hangs on them (the floor carries it all);
+///     the floor has Coulomb friction `floor_friction` (shear spring k_s = k_n/κ* per ball):
+///     without it a grain that lands alone on the floor slides on for ever (no net force, so
+///     local damping cannot stop it). The wall friction of compression applies afterwards.
 ///   - PFC local damping α on each component of a grain's force and torque.
 ///   - semi-implicit Euler (velocity first, then position; the same order as the engine's
 ///     velocity Verlet for a velocity-independent force), orientation by a unit quaternion.
@@ -36,10 +39,11 @@
 ///     seat_inertial_number). It flattens the column's rough top while the grains
 ///     are cheap to move, instead of at the start of compression.
 ///   - stops when the mean unbalanced force ratio over grains, mean |F_k + M_k g| / mean contact
-///     force, is ≤ `equilibrium_ratio` and the translational kinetic energy is ≤ `kinetic_ratio` ×
-///     (Σ m g r over the balls + σ_seat·A·r̄, the seating load's work over a mean radius) (the
-///     bonded settling's two criteria, dem/oedometer/scene.h), and the seating platen holds its
-///     stress within seat_tolerance, checked every `check_every` steps.
+///     force (over ball–ball and ball–wall contacts, as PFC's), is ≤ `equilibrium_ratio` and the
+///     translational kinetic energy is ≤ `kinetic_ratio` × (Σ m g r over the balls + σ_seat·A·r̄,
+///     the seating load's work over a mean radius) (the bonded settling's two criteria,
+///     dem/oedometer/scene.h), and the seating platen holds its stress within seat_tolerance,
+///     checked every `check_every` steps.
 
 #include <array>
 #include <cstdint>
@@ -51,15 +55,16 @@
 namespace ct2dem::oedometer {
 
 struct RigidSettleOptions {
-  double modulus = 1e9;        ///< Pa, linear E* of the contact law
-  double stiffness_ratio = 1;  ///< k_n/k_s
-  double friction = 0.1;       ///< ball–ball μ between grains
-  double density = 2650;       ///< kg/m³
-  double density_scale = 1;    ///< inertial mass multiplier (≥ 1)
-  double gravity = 9.81;       ///< m/s², along −z, on the real mass
-  double local_damping = 0.7;  ///< α in [0, 1)
-  double safety_factor = 0.5;  ///< of the critical step (0, 1]
-  double skin = 0.2;           ///< Verlet skin as a fraction of the mean ball radius
+  double modulus = 1e9;         ///< Pa, linear E* of the contact law
+  double stiffness_ratio = 1;   ///< k_n/k_s
+  double friction = 0.1;        ///< ball–ball μ between grains
+  double floor_friction = 0.1;  ///< ball–floor μ (≥ 0; the side walls and platen have none)
+  double density = 2650;        ///< kg/m³
+  double density_scale = 1;     ///< inertial mass multiplier (≥ 1)
+  double gravity = 9.81;        ///< m/s², along −z, on the real mass
+  double local_damping = 0.7;   ///< α in [0, 1)
+  double safety_factor = 0.5;   ///< of the critical step (0, 1]
+  double skin = 0.2;            ///< Verlet skin as a fraction of the mean ball radius
   /// Pa; > 0: a top platen, servo-controlled to this vertical stress, flattens the column while
   /// it settles (the seating load of an oedometer test, e.g. ASTM D2435's few kPa); 0 = none.
   double seat_stress = 0;

@@ -394,6 +394,7 @@ class Scene {
       ro.modulus = o_.contact.modulus;
       ro.stiffness_ratio = o_.contact.stiffness_ratio;
       ro.friction = friction;
+      ro.floor_friction = friction;
       ro.density = o_.density;
       ro.density_scale = o_.engine.density_scale;
       ro.gravity = o_.gravity;
@@ -447,6 +448,9 @@ class Scene {
     if (o_.rigid_settling) eo.engine.allow_wall_overlap = true;
     engine_ = BuildEngine(eo, s, start, friction, o_.wall_friction, o_.gravity, false, top_z,
                           walls_, 0, 0, o_.deposition_damping);
+    // The floor has the deposition friction while the sample settles (a grain alone on a
+    // lubricated floor would slide on for ever); the side walls keep the compression's.
+    engine_->plane(walls_.bottom).friction = friction;
     Initialize();
     LogInfo("settling {} agglomerates ({} balls, {} bonds) under g = {} m/s^2; time step {:.4g} s",
             s.grains.size(), s.radii.size(), s.bonds.size(), o_.gravity, res_.time_step);

@@ -68,7 +68,8 @@ struct SceneOptions {
   /// m/s², along −z, while settling [9.81]. A larger value settles faster (the grains are
   /// rebuilt at rest for compression, where `compression.gravity` applies).
   double gravity = 9.81;
-  double deposition_friction = -1;  ///< μ while settling; < 0 = contact.friction [-1]
+  double deposition_friction = -1;  ///< μ while settling, ball–ball and ball–floor (the side
+                                    ///< walls keep wall_friction); < 0 = contact.friction [-1]
   /// Local damping while settling; < 0 = time.local_damping [-1]. Local damping opposes the
   /// force along the velocity, so α = 0.7 lets a falling ball accelerate at only 0.3 g: a lower
   /// value shortens the fall (equilibrium is still judged by the same criterion).

@@ -92,6 +92,28 @@ TEST(RigidSettleTest, ColumnComesToRestAndTheFloorCarriesTheWeight) {
   EXPECT_GT(r.time_step, 0);
 }
 
+// Grains that touch only the walls (few grains in a wide cylinder): the unbalanced force ratio
+// counts the ball-wall contacts (before, it had no contact to divide by and stayed infinite), and
+// the floor's friction stops a grain that tips over and slides (on a frictionless floor nothing
+// resists the slide: local damping acts only on a net force). Two grains, 6 mm wide: they land
+// apart. The floor carries their weight within the bound of the first test (N = 2: 2e-3).
+TEST(RigidSettleTest, GrainsAloneOnTheFloorComeToRest) {
+  const Sample s = DroppedColumn(2, 6e-3, 5);
+  RigidSettleOptions o = Options();
+  o.max_steps = 200000;
+  const RigidSettleResult r = SettleRigid(s, false, o);
+  ASSERT_TRUE(r.settled) << r.unbalanced_ratio;
+  EXPECT_LE(r.unbalanced_ratio, o.equilibrium_ratio);
+  double weight = 0, floor = 0;
+  for (size_t b = 0; b < s.radii.size(); ++b) {
+    weight += BallWeight(o, s.radii[b]);
+    floor += FloorForce(o, r.positions[b], s.radii[b]);
+  }
+  EXPECT_NEAR(floor / weight, 1.0, 2e-3);
+  o.floor_friction = -0.1;
+  EXPECT_THROW(SettleRigid(s, false, o), InvalidArgument);
+}
+
 // With a seating platen the floor carries the weight plus the seating load (frictionless walls),
 // the platen holds its stress, and the column ends under it: no ball overlaps the platen by more
 // than the whole seating load could press it.
