@@ -157,7 +157,6 @@ row 2 "imaging: raw --shape whose byte count wraps past 2^64" o.h5 "$bin/ct2dem-
 row - "packing: binary STL whose triangle count exceeds the file" o.h5 "$bin/ct2dem-packing" fx/count.stl -o o.h5 --ball-radius 0.05 $P
 row - "packing: NaN vertex in an STL" o.h5 "$bin/ct2dem-packing" fx/nan.stl -o o.h5 --ball-radius 0.02 $P
 row 2 "dem: scene integer beyond 32 bits" o.h5 "$bin/ct2dem-dem" crush fx/agg.h5 --scene fx/int33.toml -o o.h5 --all $P
-known_break "the oedometer does not call RequireInputFile; reported"
 row 2 "oedometer: agglomerates file missing" o.h5 "$bin/ct2dem-dem" oedometer fx/none.h5 --scene "$oscene" -o o.h5 $P
 row - "oedometer: wrong schema (labels.h5 given)" o.h5 "$bin/ct2dem-dem" oedometer fx/labels.h5 --scene "$oscene" -o o.h5 $P
 row 2 "oedometer: scene key with a typo" o.h5 "$bin/ct2dem-dem" oedometer fx/agg.h5 --scene fx/o_typo.toml -o o.h5 $P
@@ -165,7 +164,6 @@ row 2 "oedometer: negative target stress" o.h5 "$bin/ct2dem-dem" oedometer fx/ag
 row 2 "oedometer: unknown placement" o.h5 "$bin/ct2dem-dem" oedometer fx/agg.h5 --scene fx/o_placement.toml -o o.h5 $P
 row 2 "oedometer: scene integer beyond 32 bits" o.h5 "$bin/ct2dem-dem" oedometer fx/agg.h5 --scene fx/o_int33.toml -o o.h5 $P
 row 2 "oedometer: restitution 0" o.h5 "$bin/ct2dem-dem" oedometer fx/agg.h5 --scene fx/o_restitution.toml -o o.h5 $P
-known_break "the step is checked only after settling; reported"
 row 2 "oedometer: time step above critical" o.h5 "$bin/ct2dem-dem" oedometer fx/agg.h5 --scene fx/o_bigstep.toml -o o.h5 $P
 row 2 "pipeline: grain range of more than 10 million ids" fx/s.h5 "$bin/ct2dem" run fx/hugegrains.toml $P
 row 2 "pipeline: unknown key in the TOML" fx/p "$bin/ct2dem" run fx/unknown.toml $P

@@ -285,6 +285,8 @@ int RunOedometer(int argc, char** argv) {
   app.add_flag("--allow-supercritical", allow_supercritical,
                "Accept a time.step above the critical step");
   ParseCommandLine(app, argc, argv, common);
+  RequireInputFile("input", input);
+  if (!scene_path.empty()) RequireInputFile("--scene", scene_path);
 
   SceneOptions options = scene_path.empty() ? SceneOptions{} : ReadScene(scene_path);
   if (allow_supercritical) options.engine.allow_supercritical = true;

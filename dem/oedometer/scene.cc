@@ -162,6 +162,7 @@ class Scene {
   }
 
   OedometerResult Run() {
+    CheckRequestedStep();
     const auto t0 = std::chrono::steady_clock::now();
     const std::clock_t c0 = std::clock();
     try {
@@ -296,6 +297,21 @@ class Scene {
     if (!forced) return "";
     return fmt::format(" (time.step = {:.4g} s was forced above the critical {:.4g} s)",
                        o_.engine.time_step, engine_->critical_time_step());
+  }
+
+  // A time.step above the critical step of the assembled sample (its bonds and walls) is
+  // refused before any work, as the engine refuses it (InvalidArgument naming both steps: exit
+  // 2, nothing written), rather than after settling. Contacts made later can only lower the
+  // critical step; the engine checks again when the compression starts.
+  void CheckRequestedStep() const {
+    if (!(o_.engine.time_step > 0) || o_.engine.allow_supercritical) return;
+    const Sample& s = res_.sample;
+    SceneOptions eo = o_;
+    eo.engine.allow_wall_overlap = true;
+    Walls w;
+    auto e = BuildEngine(eo, s, Positions(), o_.contact.friction, o_.wall_friction, o_.gravity,
+                         false, s.height * (1 + 1e-6) + 1e-9, w);
+    e->Initialize(seed_);
   }
 
   void Initialize() {

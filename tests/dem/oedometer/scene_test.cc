@@ -167,12 +167,14 @@ TEST(SceneTest, UnstableTimeStepFailsWithExit2) {
   SceneOptions o = SmallScene();
   o.engine.density_scale = 1;
   o.engine.time_step = 2e-6;  // ~17 × the critical step of these balls
-  {
-    const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
-    ASSERT_TRUE(r.failed);
-    EXPECT_EQ(r.failure_exit, 2);
-    EXPECT_NE(r.failure.find("critical"), std::string::npos) << r.failure;
+  // Refused before any work (InvalidArgument: exit 2, nothing to keep), with both steps named.
+  try {
+    RunOedometerScene(SmallLibrary(), o, 3);
+    ADD_FAILURE() << "a supercritical time.step was accepted";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("critical"), std::string::npos) << e.what();
   }
+  // Forced: the run blows up and stops with the last good state.
   o.engine.allow_supercritical = true;
   const OedometerResult r = RunOedometerScene(SmallLibrary(), o, 3);
   ASSERT_TRUE(r.failed);
@@ -421,6 +423,29 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
                 Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
                        (dir / "typo.toml").string(), "-o", (dir / "x.h5").string(), "-q"}),
             2);
+  // Missing input or scene file: exit 2 (DESIGN.md: a missing input is a usage error), nothing
+  // written.
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(
+                Main, {"oedometer", (dir / "none.h5").string(), "--scene",
+                       (dir / "scene.toml").string(), "-o", (dir / "y.h5").string(), "-q"}),
+            2);
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(
+                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
+                       (dir / "none.toml").string(), "-o", (dir / "y.h5").string(), "-q"}),
+            2);
+  EXPECT_FALSE(std::filesystem::exists(dir / "y.h5"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "y.failed.h5"));
+  // A supercritical time.step: exit 2 before settling, no state file.
+  {
+    std::ofstream s(dir / "step.toml");
+    s << "[time]\nstep = 1e-3\n";
+  }
+  EXPECT_EQ(ct2dem::testing::CallWithArgs(
+                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
+                       (dir / "step.toml").string(), "-o", (dir / "z.h5").string(), "-q"}),
+            2);
+  EXPECT_FALSE(std::filesystem::exists(dir / "z.h5"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "z.failed.h5"));
 }
 
 }  // namespace
