@@ -613,8 +613,10 @@ class Scene {
       stress_at_row = std::min(res_.rows.back().stress_top, res_.rows.back().stress_bottom);
     };
     for (;;) {
-      // The speed follows the stress (when asked); a chunk is a tenth of an output strain step at
-      // the current speed, so the stride in strain stays the same as the platen speeds up.
+      // The speed follows the stress (when asked); a chunk is compression.control_strain at the
+      // current speed, so the stride in strain stays the same as the platen speeds up, and it
+      // does not depend on the output settings (rows are taken at chunk ends: they never change
+      // the run).
       // The stress the whole sample carries (as for the target): a platen striking a grain reads a
       // high stress for an instant, which must not speed the platen up.
       const double speed = SpeedFor(std::max(0.0, std::min(top_stress, BottomStress()))) *
@@ -622,7 +624,7 @@ class Scene {
       engine_->plane(walls_.top).velocity = {0, 0, phase == 2 ? speed : -speed};
       max_speed_ = std::max(max_speed_, speed);
       const int64_t chunk =
-          std::max<int64_t>(1, static_cast<int64_t>(0.1 * o_.output_strain * gap0_ / (speed * dt)));
+          std::max<int64_t>(1, static_cast<int64_t>(o_.control_strain * gap0_ / (speed * dt)));
       Advance(chunk);
       // The target counts when both platens carry it: a platen striking a lone grain reads a
       // high stress for an instant, the bottom platen only once the load crosses the sample.

@@ -108,6 +108,9 @@ struct SceneOptions {
   double approach_factor = 3;
   double approach_fraction = 1e-3;
   double max_strain = 0.95;  ///< strain at which the target counts as unreachable
+  /// Strain between updates of the platen speed and checks of the target (strain control). It
+  /// is a control knob, not an output one: the output settings do not change the run [5e-4].
+  double control_strain = 5e-4;
 
   // [output]
   double output_strain = 0.005;  ///< strain between output steps (strain control)

@@ -172,6 +172,8 @@ void SceneOptions::Validate() const {
         approach_fraction, "must be in [0, 1)");
   check(max_strain > 0 && max_strain < 1, "compression.max_strain", max_strain,
         "must be in (0, 1)");
+  check(control_strain > 0 && control_strain <= 0.05, "compression.control_strain", control_strain,
+        "must be in (0, 0.05]");
   for (double s : stress_levels) {
     check(s > 0, "compression.stress_levels", s, "levels must be > 0 (Pa)");
   }
@@ -216,6 +218,7 @@ Json SceneOptions::ToJson() const {
   c["approach_factor"] = approach_factor;
   c["approach_fraction"] = approach_fraction;
   c["max_strain"] = max_strain;
+  c["control_strain"] = control_strain;
   j["compression"] = c;
   Json out = Json::MakeObject();
   out["strain_step"] = output_strain;
@@ -370,6 +373,7 @@ SceneOptions ParseScene(std::string_view text, const std::string& origin) {
     r.Double("approach_factor", o.approach_factor);
     r.Double("approach_fraction", o.approach_fraction);
     r.Double("max_strain", o.max_strain);
+    r.Double("control_strain", o.control_strain);
     r.Done();
   }
   {

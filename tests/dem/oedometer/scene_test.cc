@@ -163,6 +163,30 @@ TEST(SceneTest, UnreachableTargetFailsWithExit2AndKeepsTheState) {
   EXPECT_EQ(r.positions.size(), r.sample.radii.size());
 }
 
+// The outputs are read at the ends of the control chunks (compression.control_strain): rows by
+// strain or stress, kept gradings and plots never change the run. Before, the chunk was a tenth of
+// output.strain_step, so reducing the outputs changed the platen speed updates, the trajectory
+// and the step at which the target was reached.
+TEST(SceneTest, OutputSettingsDoNotChangeTheRun) {
+  const OedometerResult& a = BaseRun();
+  SceneOptions o = SmallScene();
+  o.output_strain = 0.1;
+  o.output_stress_step = 0;
+  o.grading_at = {};
+  const OedometerResult b = RunOedometerScene(SmallLibrary(), o, 3);
+  ASSERT_FALSE(a.failed);
+  ASSERT_FALSE(b.failed) << b.failure;
+  EXPECT_LT(b.rows.size(), a.rows.size());
+  EXPECT_EQ(b.rows.back().step, a.rows.back().step);
+  ASSERT_EQ(a.positions.size(), b.positions.size());
+  for (size_t i = 0; i < a.positions.size(); ++i) {
+    ASSERT_EQ(a.positions[i].x, b.positions[i].x) << i;
+    ASSERT_EQ(a.positions[i].y, b.positions[i].y) << i;
+    ASSERT_EQ(a.positions[i].z, b.positions[i].z) << i;
+  }
+  EXPECT_EQ(b.rows.back().stress_top, a.rows.back().stress_top);
+}
+
 TEST(SceneTest, UnstableTimeStepFailsWithExit2) {
   SceneOptions o = SmallScene();
   o.engine.density_scale = 1;
