@@ -393,6 +393,12 @@ void WriteLibrary(const std::filesystem::path& path, const std::vector<Agglomera
 TEST(OedometerCliTest, WritesResultsAndPlots) {
   ct2dem::testing::TempDir dir;
   WriteLibrary(dir / "agg.h5", SmallLibrary());
+  // `ct2dem-dem oedometer INPUT --scene SCENE -o OUTPUT -q`; returns the exit code.
+  const auto oedometer = [](const std::filesystem::path& input, const std::filesystem::path& scene,
+                            const std::filesystem::path& output) {
+    return ct2dem::testing::CallWithArgs(Main, {"oedometer", input.string(), "--scene",
+                                                scene.string(), "-o", output.string(), "-q"});
+  };
   {
     std::ofstream s(dir / "scene.toml");
     s << "[contact]\nmodulus = 1e8\n[bond]\nmodulus = 1e8\n"
@@ -403,10 +409,7 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
          "grading_at = [0.1e6]\n";
   }
   const auto out = dir / "res.h5";
-  EXPECT_EQ(ct2dem::testing::CallWithArgs(
-                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
-                       (dir / "scene.toml").string(), "-o", out.string(), "-q"}),
-            0);
+  EXPECT_EQ(oedometer(dir / "agg.h5", dir / "scene.toml", out), 0);
   ASSERT_TRUE(std::filesystem::exists(out));
   EXPECT_TRUE(std::filesystem::exists(dir / "res_e_log_sigma.png"));
   EXPECT_TRUE(std::filesystem::exists(dir / "res_grading.png"));
@@ -432,10 +435,7 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
          "gravity = 0\ntarget_stress = 1e12\nmax_strain = 0.6\nstrain_rate = 40\n";
   }
   const auto out2 = dir / "res2.h5";
-  EXPECT_EQ(
-      ct2dem::testing::CallWithArgs(Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
-                                           (dir / "bad.toml").string(), "-o", out2.string(), "-q"}),
-      2);
+  EXPECT_EQ(oedometer(dir / "agg.h5", dir / "bad.toml", out2), 2);
   EXPECT_FALSE(std::filesystem::exists(out2));
   EXPECT_TRUE(std::filesystem::exists(dir / "res2.failed.h5"));
   // A typo in the scene: exit 2 before anything runs.
@@ -443,20 +443,11 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
     std::ofstream s(dir / "typo.toml");
     s << "[compression]\ntarget_stres = 1e6\n";
   }
-  EXPECT_EQ(ct2dem::testing::CallWithArgs(
-                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
-                       (dir / "typo.toml").string(), "-o", (dir / "x.h5").string(), "-q"}),
-            2);
+  EXPECT_EQ(oedometer(dir / "agg.h5", dir / "typo.toml", dir / "x.h5"), 2);
   // Missing input or scene file: exit 2 (DESIGN.md: a missing input is a usage error), nothing
   // written.
-  EXPECT_EQ(ct2dem::testing::CallWithArgs(
-                Main, {"oedometer", (dir / "none.h5").string(), "--scene",
-                       (dir / "scene.toml").string(), "-o", (dir / "y.h5").string(), "-q"}),
-            2);
-  EXPECT_EQ(ct2dem::testing::CallWithArgs(
-                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
-                       (dir / "none.toml").string(), "-o", (dir / "y.h5").string(), "-q"}),
-            2);
+  EXPECT_EQ(oedometer(dir / "none.h5", dir / "scene.toml", dir / "y.h5"), 2);
+  EXPECT_EQ(oedometer(dir / "agg.h5", dir / "none.toml", dir / "y.h5"), 2);
   EXPECT_FALSE(std::filesystem::exists(dir / "y.h5"));
   EXPECT_FALSE(std::filesystem::exists(dir / "y.failed.h5"));
   // A supercritical time.step: exit 2 before settling, no state file.
@@ -464,10 +455,7 @@ TEST(OedometerCliTest, WritesResultsAndPlots) {
     std::ofstream s(dir / "step.toml");
     s << "[time]\nstep = 1e-3\n";
   }
-  EXPECT_EQ(ct2dem::testing::CallWithArgs(
-                Main, {"oedometer", (dir / "agg.h5").string(), "--scene",
-                       (dir / "step.toml").string(), "-o", (dir / "z.h5").string(), "-q"}),
-            2);
+  EXPECT_EQ(oedometer(dir / "agg.h5", dir / "step.toml", dir / "z.h5"), 2);
   EXPECT_FALSE(std::filesystem::exists(dir / "z.h5"));
   EXPECT_FALSE(std::filesystem::exists(dir / "z.failed.h5"));
 }
