@@ -303,6 +303,9 @@ class Scene {
   // refused before any work, as the engine refuses it (InvalidArgument naming both steps: exit
   // 2, nothing written), rather than after settling. Contacts made later can only lower the
   // critical step; the engine checks again when the compression starts.
+  // The top platen before settling: just above the assembled column.
+  double InitialPlatenZ() const { return res_.sample.height * (1 + 1e-6) + 1e-9; }
+
   void CheckRequestedStep() const {
     if (!(o_.engine.time_step > 0) || o_.engine.allow_supercritical) return;
     const Sample& s = res_.sample;
@@ -310,7 +313,7 @@ class Scene {
     eo.engine.allow_wall_overlap = true;
     Walls w;
     auto e = BuildEngine(eo, s, Positions(), o_.contact.friction, o_.wall_friction, o_.gravity,
-                         false, s.height * (1 + 1e-6) + 1e-9, w);
+                         false, InitialPlatenZ(), w);
     e->Initialize(seed_);
   }
 
@@ -404,7 +407,7 @@ class Scene {
     const double friction =
         o_.deposition_friction >= 0 ? o_.deposition_friction : o_.contact.friction;
     std::vector<Vec3> start = Positions();
-    double top_z = s.height * (1 + 1e-6) + 1e-9;
+    double top_z = InitialPlatenZ();
     if (o_.rigid_settling && (o_.gravity > 0 || o_.seat_stress > 0)) {
       RigidSettleOptions ro;
       ro.modulus = o_.contact.modulus;
