@@ -10,6 +10,7 @@
 #endif
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -27,6 +28,11 @@ namespace {
 constexpr size_t kBlock = 2048;
 
 size_t NumBlocks(size_t n) { return (n + kBlock - 1) / kBlock; }
+
+// Seconds on the monotonic clock (pass timings only: read a few times per step).
+inline double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
 
 bool Finite(const Vec3& a) {
   return std::isfinite(a.x) && std::isfinite(a.y) && std::isfinite(a.z);
@@ -1620,6 +1626,7 @@ void Engine::Step() {
   }
   double max_d2 = 0;
   const Vec3 g = options_.gravity;
+  const double t_drift = Now();
   if (Norm2(g) > 0) {
     // Gravity work of this step, Σ m g·Δx with Δx = dt v(t + dt/2), summed over fixed blocks
     // (thread-count independent), so the energy budget closes at every step.
@@ -1659,9 +1666,21 @@ void Engine::Step() {
     wall_d = std::max(wall_d, std::abs(Dot(planes_[k].point - plane_build_[k], planes_[k].normal)));
   }
   const double max_d = std::sqrt(max_d2);
-  if (2 * max_d > skin_ || max_d + wall_d > skin_) BuildNeighbors();
+  double t_last = Now();
+  timings_.integrate += t_last - t_drift;
+  if (2 * max_d > skin_ || max_d + wall_d > skin_) {
+    BuildNeighbors();
+    const double t = Now();
+    timings_.neighbor += t - t_last;
+    t_last = t;
+  }
 
-  if (!planes_.empty() || !cylinders_.empty()) WallPass();
+  if (!planes_.empty() || !cylinders_.empty()) {
+    WallPass();
+    const double t = Now();
+    timings_.walls += t - t_last;
+    t_last = t;
+  }
   const bool energy = options_.track_energy;
   if (contact_.model == ContactModel::kLinear) {
     energy ? PairPass<ContactModel::kLinear, true>() : PairPass<ContactModel::kLinear, false>();
@@ -1670,9 +1689,13 @@ void Engine::Step() {
            : PairPass<ContactModel::kHertzMindlin, false>();
   }
   if (!bi_.empty()) energy ? BondPass<true>() : BondPass<false>();
+  const double t_pair = Now();
+  timings_.pair += t_pair - t_last;
   energy ? GatherIntegrate<true>() : GatherIntegrate<false>();
+  timings_.integrate += Now() - t_pair;
   time_ += dt;
   ++step_;
+  ++timings_.steps;
 }
 
 void Engine::Run(int64_t steps) {
@@ -1683,10 +1706,66 @@ void Engine::Run(int64_t steps) {
     energy_in_ = std::max(energy_in_, e.kinetic + e.contact_strain + e.bond_strain);
     rebaseline_ = false;
   }
+  // The whole loop is timed (also when a check throws); `other` is what the passes leave.
+  struct TotalTimer {
+    Timings& t;
+    double start = Now();
+    ~TotalTimer() {
+      t.total += Now() - start;
+      t.other = std::max(0.0, t.total - (t.pair + t.walls + t.integrate + t.neighbor + t.check));
+    }
+  } total_timer{timings_};
   for (int64_t s = 0; s < steps; ++s) {
     Step();
-    if (step_ % options_.check_interval == 0) Check();
+    if (step_ % options_.check_interval == 0) {
+      const double t = Now();
+      struct CheckTimer {
+        Timings& t;
+        double start;
+        ~CheckTimer() { t.check += Now() - start; }
+      } check_timer{timings_, t};
+      Check();
+    }
   }
+}
+
+double Timings::seconds(std::string_view pass) const {
+  if (pass == "pair") return pair;
+  if (pass == "walls") return walls;
+  if (pass == "integrate") return integrate;
+  if (pass == "neighbor") return neighbor;
+  if (pass == "check") return check;
+  if (pass == "other") return other;
+  throw InvalidArgument(fmt::format(
+      "dem: Timings: unknown pass '{}' (pair, walls, integrate, neighbor, check, other)", pass));
+}
+
+std::string Timings::Table() const {
+  std::string out = fmt::format("{:<10} {:>10} {:>7}\n", "pass", "time (s)", "%total");
+  const std::pair<const char*, double> rows[] = {{"pair", pair},           {"walls", walls},
+                                                 {"integrate", integrate}, {"neighbor", neighbor},
+                                                 {"check", check},         {"other", other}};
+  for (const auto& [name, sec] : rows) {
+    out +=
+        fmt::format("{:<10} {:>10.4f} {:>7.2f}\n", name, sec, total > 0 ? 100 * sec / total : 0.0);
+  }
+  out += fmt::format("{:<10} {:>10.4f} {:>7.2f}\n", "total", total, total > 0 ? 100.0 : 0.0);
+  out += fmt::format("{} steps, {:.3f} us per step\n", steps,
+                     steps > 0 ? 1e6 * total / static_cast<double>(steps) : 0.0);
+  return out;
+}
+
+Json Timings::ToJson() const {
+  Json j = Json::MakeObject();
+  j["pair"] = pair;
+  j["walls"] = walls;
+  j["integrate"] = integrate;
+  j["neighbor"] = neighbor;
+  j["check"] = check;
+  j["other"] = other;
+  j["total"] = total;
+  j["steps"] = steps;
+  return j;
 }
 
 void Engine::SaveGood() {

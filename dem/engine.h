@@ -150,6 +150,31 @@ struct Energy {
   double bond_released = 0;   ///< strain energy of bonds at the step they broke
 };
 
+/// Wall-clock seconds spent in Engine::Run, per pass (as LAMMPS's "MPI task timing breakdown"),
+/// accumulated with one steady_clock read at each pass boundary of a step (never per pair or
+/// per ball; the cost is a few clock reads per step and nothing here changes a result).
+///   pair      ball–ball contacts and the bonds updated with them, plus the bonds outside the
+///             Verlet list (PairPass + BondPass)
+///   walls     ball–plane and ball–cylinder contacts (WallPass)
+///   integrate the first half-kick and drift, then the gather of cross-slab and bond outputs,
+///             gravity, local damping and the second half-kick (GatherIntegrate)
+///   neighbor  Verlet-list rebuilds (BuildNeighbors, with their wall lists)
+///   check     NaN / blow-up checks every check_interval steps (energy, last-good copy)
+///   other     total minus the above (servo walls, loop overhead)
+/// Every field is ≥ 0 and the six sum to `total` (other is the remainder, floored at 0).
+struct Timings {
+  double pair = 0, walls = 0, integrate = 0, neighbor = 0, check = 0, other = 0;
+  double total = 0;   ///< s, wall clock inside Run
+  int64_t steps = 0;  ///< steps timed
+  /// Seconds of the named pass ("pair", "walls", "integrate", "neighbor", "check", "other").
+  /// Throws InvalidArgument for another name.
+  double seconds(std::string_view pass) const;
+  /// A text table, one line per pass: name, seconds, % of total; then total, steps and
+  /// µs per step. Fractions are of `total` (0 when nothing was timed).
+  std::string Table() const;
+  Json ToJson() const;  ///< {"pair": s, ..., "total": s, "steps": n}
+};
+
 /// The engine. Not copyable (large); movable.
 class Engine {
  public:
@@ -267,6 +292,9 @@ class Engine {
                ? "avx2"
                : "scalar";
   }
+  /// Time spent in Run since construction or the last ResetTimings(), per pass (Timings).
+  const Timings& timings() const { return timings_; }
+  void ResetTimings() { timings_ = {}; }
   /// Recomputes the critical step from the current contacts and bonds (s).
   double ComputeCriticalTimeStep() const;
 
@@ -391,6 +419,8 @@ class Engine {
   std::vector<double> block_sums_;
   std::vector<double>
       gravity_sums_;  // per-block gravity work of one step (kept: no allocation per step)
+
+  Timings timings_;
 
   // Last good state.
   struct Good {

@@ -188,12 +188,13 @@ int Agg(int target, int64_t steps, int threads) {
       "\"ball_steps_per_s\":{:.4g},\"bonds_initial\":{},\"bonds_final\":{},\"contacts\":{},"
       "\"peak_force_top\":{:.5g},\"peak_step\":{},\"first_break_step\":{},\"rebuilds\":{},"
       "\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},\"hash\":\"{}\","
-      "\"kernel\":\"{}\"}}\n",
+      "\"kernel\":\"{}\",\"timings\":{}}}\n",
       pts.size(), steps, threads, wall, cpu, static_cast<double>(pts.size()) * steps / cpu,
       static_cast<double>(pts.size()) * steps / wall, bonds0,
       bonds0 - e.broken_tension() - e.broken_shear(), e.CountContacts(), peak, peak_step,
       e.first_break_step(), e.rebuilds(), PeakRssMb(), e.num_pairs(), e.num_cross_pairs(),
-      e.num_slabs(), StateHash(e), e.kernel());
+      e.num_slabs(), StateHash(e), e.kernel(), e.timings().ToJson().Dump());
+  fmt::print(stderr, "{}", e.timings().Table());
   return 0;
 }
 
@@ -294,7 +295,8 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
       ++i;
     }
   }
-  e.Run(prep);  // as the peers' dense start: the lid has compressed the loose lattice
+  e.Run(prep);       // as the peers' dense start: the lid has compressed the loose lattice
+  e.ResetTimings();  // the timed steps only
   const auto t0 = std::chrono::steady_clock::now();
   const double c0 = CpuSeconds();
   e.Run(steps);
@@ -307,10 +309,12 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
       "\"wall_s\":{:.3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
       "\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
       "\"rebuilds\":{},\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},"
-      "\"hash\":\"{}\",\"kernel\":\"{}\"}}\n",
+      "\"hash\":\"{}\",\"kernel\":\"{}\",\"timings\":{}}}\n",
       n, prep, steps, threads, wall, cpu, static_cast<double>(n) * steps / cpu,
       static_cast<double>(n) * steps / wall, e.CountContacts(), e.plane_force(lid).z, e.rebuilds(),
-      PeakRssMb(), e.num_pairs(), e.num_cross_pairs(), e.num_slabs(), StateHash(e), e.kernel());
+      PeakRssMb(), e.num_pairs(), e.num_cross_pairs(), e.num_slabs(), StateHash(e), e.kernel(),
+      e.timings().ToJson().Dump());
+  fmt::print(stderr, "{}", e.timings().Table());
   return 0;
 }
 

@@ -442,6 +442,58 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   }
 }
 
+TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {
+  // The pass timings are clock reads between passes: fractions of the Run time that sum to 1,
+  // no wall time without walls, and the same motion as an engine whose timings are reset.
+  Engine a = Cube(0.1);
+  a.Initialize(1);
+  a.Run(1500);
+  const Timings& t = a.timings();
+  EXPECT_EQ(t.steps, 1500);
+  EXPECT_GT(t.total, 0.0);
+  for (const char* pass : {"pair", "walls", "integrate", "neighbor", "check", "other"}) {
+    EXPECT_GE(t.seconds(pass), 0.0) << pass;
+  }
+  EXPECT_GT(t.pair, 0.0);
+  EXPECT_GT(t.walls, 0.0);  // two platens
+  EXPECT_GT(t.neighbor, 0.0);
+  EXPECT_GT(t.check, 0.0);  // check_interval 1000 < 1500 steps
+  // `other` is the remainder, so the sum is total up to rounding of the additions.
+  const double sum = t.pair + t.walls + t.integrate + t.neighbor + t.check + t.other;
+  EXPECT_NEAR(sum / t.total, 1.0, 1e-9);
+  EXPECT_THROW(t.seconds("bonds"), InvalidArgument);
+  const std::string table = t.Table();
+  for (const char* row : {"pair", "walls", "integrate", "neighbor", "check", "other", "total"}) {
+    EXPECT_NE(table.find(row), std::string::npos) << table;
+  }
+  EXPECT_EQ(t.ToJson().Find("steps")->as_int(), 1500);
+  Engine b = Cube(0.1);
+  b.Initialize(1);
+  b.Run(700);
+  b.ResetTimings();
+  EXPECT_EQ(b.timings().steps, 0);
+  EXPECT_EQ(b.timings().total, 0.0);
+  b.Run(800);
+  EXPECT_EQ(b.timings().steps, 800);
+  for (size_t i = 0; i < a.num_balls(); ++i) {
+    ASSERT_EQ(a.positions()[i].x, b.positions()[i].x);
+    ASSERT_EQ(a.positions()[i].z, b.positions()[i].z);
+  }
+
+  // No walls: the wall pass never runs, so its time is exactly 0.
+  Engine free(Contact(ContactModel::kLinear), BondParams{}, Quiet());
+  for (int k = 0; k < 8; ++k) free.AddBall({2.5 * kR * k, 0, 0}, kR, kRho);
+  free.Initialize(1);
+  free.mutable_velocities()[0] = {0.1, 0, 0};
+  free.Run(200);
+  EXPECT_EQ(free.timings().walls, 0.0);
+  EXPECT_EQ(free.timings().steps, 200);
+  EXPECT_NEAR((free.timings().pair + free.timings().integrate + free.timings().neighbor +
+               free.timings().check + free.timings().other) /
+                  free.timings().total,
+              1.0, 1e-9);
+}
+
 TEST(EngineTest, ContactHistorySurvivesListRebuilds) {
   // A tiny skin rebuilds the lists often, a huge one never: the shear springs and bond forces
   // carried over by stable ids must give the same motion (up to summation order: 1e-9).
