@@ -980,13 +980,21 @@ void Engine::PairPass() {
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
 #if CT2DEM_DEM_X86
-  if constexpr (kModel == ContactModel::kLinear && !kEnergy) {
+  if constexpr (kModel == ContactModel::kLinear) {
     // Only with bonds: a contact-only pair is too little arithmetic for the four-lane
     // transposes and the compaction to pay (bed 20k: 0.93x the speed of the scalar pass,
     // bench/dem/RESULTS.md session 4).
     if (simd_ && bonds) {
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
-      for (size_t sl = 0; sl < ns; ++sl) newly_broken += PairSlabAvx2<true>(sl, dt, mu, breakable);
+      for (size_t sl = 0; sl < ns; ++sl) {
+        newly_broken += PairSlabAvx2<true, kEnergy>(sl, dt, mu, breakable);
+      }
+      if constexpr (kEnergy) {
+        for (size_t b = 0; b < ns; ++b) {
+          acc_energy_.friction += block_sums_[2 * b];
+          acc_energy_.viscous += block_sums_[2 * b + 1];
+        }
+      }
       if (newly_broken > 0) FinishBreaks();
       return;
     }
@@ -1114,7 +1122,7 @@ void Engine::PairPass() {
   if (newly_broken > 0) FinishBreaks();
 }
 
-// --- AVX2 pair pass (linear model, no energy accounting) ---
+// --- AVX2 pair pass (linear model, with or without energy accounting) ---
 //
 // Four pairs per instruction: per block of 32 pairs of a slab's list, a scalar pre-pass picks
 // the active ones (touching, or an intact bond); their records are loaded per lane and
@@ -1124,8 +1132,10 @@ void Engine::PairPass() {
 // PairPass does. Every lane performs the IEEE operations of PairPass in the
 // same order (no FMA: ct2dem_dem is compiled with -ffp-contract=off; vector add, multiply,
 // divide and sqrt round as the scalar ones), and a select picks the value the scalar branch
-// would have computed (never adds a zero the scalar code does not add), so the two kernels give
-// bit-identical results; the AVX2 one is chosen once per engine when the CPU has AVX2.
+// would have computed (never adds a zero to a force the scalar code does not add), so the two
+// kernels give bit-identical results; the AVX2 one is chosen once per engine when the CPU has
+// AVX2. With energy tracking the per-pair friction and dashpot work are lanes too, added to the
+// slab's sums in list order; a pair that adds nothing there in PairPass adds +0 (exact).
 #if CT2DEM_DEM_X86
 #pragma GCC push_options
 #pragma GCC target("avx2,fma")
@@ -1218,10 +1228,13 @@ inline void LoadFields4(const double* const rec[4], int k, D4& a, D4& b, D4& c, 
 
 }  // namespace
 
-template <bool kBonds>
+template <bool kBonds, bool kEnergy>
 int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
   constexpr uint32_t kChunk = 32;  // pairs per buffer (a multiple of 4)
-  alignas(32) double out[9][kChunk];
+  // force, torque on i, torque on j; with kEnergy also the pair's friction and dashpot work.
+  constexpr int kRows = kEnergy ? 11 : 9;
+  alignas(32) double out[kRows][kChunk];
+  double e_fric = 0, e_visc = 0;
   uint8_t skip[kChunk];
   int64_t newly_broken = 0;
   uint32_t slot = slab_cross_[sl];
@@ -1343,7 +1356,17 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
       const D4 lim = vmu * fne;
       const D4 fs2 = Dot4(fs, fs);
       const D4 sliding = Gt(fs2, lim * lim);
-      fs = Sel4(sliding, Mul4(fs, lim / _mm256_sqrt_pd(fs2)), fs);
+      const D4 fs_mag = _mm256_sqrt_pd(fs2);
+      if constexpr (kEnergy) {
+        // As PairPass: (|fs| − lim)/k_s · lim when sliding, and (c_n vn² + c_s |vs|² when
+        // sticking) dt when touching; a lane that adds nothing in PairPass stores +0 here,
+        // which leaves the sum exactly as it is.
+        const D4 fric = (fs_mag - lim) / ks * lim;
+        Store4(Sel(And(touching, sliding), fric, zero), &out[9][o]);
+        const D4 visc = (cnv * vn * vn + Sel(sliding, zero, csv * Dot4(vs, vs))) * vdt;
+        Store4(Sel(touching, visc, zero), &out[10][o]);
+      }
+      fs = Sel4(sliding, Mul4(fs, lim / fs_mag), fs);
       const V4 fs_total = Sel4(sliding, fs, Sub4(fs, Mul4(vs, csv)));
       const D4 fn_total = fne - cnv * vn;
       const V4 nxf = Cross4(n, fs_total);
@@ -1461,6 +1484,10 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
       }
       const Vec3 force{out[0][a], out[1][a], out[2][a]};
       const Vec3 tj{out[6][a], out[7][a], out[8][a]};
+      if constexpr (kEnergy) {
+        e_fric += out[9][a];
+        e_visc += out[10][a];
+      }
       fi -= force;
       ti_sum += Vec3{out[3][a], out[4][a], out[5][a]};
       if (cross) {
@@ -1475,9 +1502,14 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
     acc_f_[row_ball] = fi;
     acc_t_[row_ball] = ti_sum;
   }
+  if constexpr (kEnergy) {
+    block_sums_[2 * sl] = e_fric;
+    block_sums_[2 * sl + 1] = e_visc;
+  }
   return newly_broken;
 }
-template int64_t Engine::PairSlabAvx2<true>(size_t, double, double, bool);
+template int64_t Engine::PairSlabAvx2<true, false>(size_t, double, double, bool);
+template int64_t Engine::PairSlabAvx2<true, true>(size_t, double, double, bool);
 #pragma GCC pop_options
 #endif  // CT2DEM_DEM_X86
 

@@ -283,14 +283,12 @@ class Engine {
   const EngineOptions& options() const { return options_; }
   const ContactParams& contact() const { return contact_; }
   const BondParams& bond_params() const { return bond_; }
-  /// The pair-pass kernel in use: "avx2" (linear model with bonds, when the CPU has AVX2 and the
-  /// environment variable CT2DEM_DEM_SIMD is not "0" at construction) or "scalar" (otherwise;
-  /// also for the passes that track energy). Results are bit-identical either way.
+  /// The pair-pass kernel in use: "avx2" (linear model with bonds, with or without energy
+  /// tracking, when the CPU has AVX2 and the environment variable CT2DEM_DEM_SIMD is not "0"
+  /// at construction) or "scalar" (otherwise). Results, energies included, are bit-identical
+  /// either way.
   std::string_view kernel() const {
-    return simd_ && !bi_.empty() && contact_.model == ContactModel::kLinear &&
-                   !options_.track_energy
-               ? "avx2"
-               : "scalar";
+    return simd_ && !bi_.empty() && contact_.model == ContactModel::kLinear ? "avx2" : "scalar";
   }
   /// Time spent in Run since construction or the last ResetTimings(), per pass (Timings).
   const Timings& timings() const { return timings_; }
@@ -306,11 +304,12 @@ class Engine {
   void WallPass();
   template <ContactModel kModel, bool kEnergy>
   void PairPass();
-  // The linear model's pair pass (no energy accounting) over slab `sl` in AVX2, four pairs per
-  // instruction; the same IEEE operations per pair in the same order as PairPass (results are
-  // bit-identical). Called only when the CPU has AVX2 (checked once) and the scene has bonds
-  // (kBonds = true; the false variant is kept correct but not used). Returns bonds broken.
-  template <bool kBonds>
+  // The linear model's pair pass over slab `sl` in AVX2, four pairs per instruction; the same
+  // IEEE operations per pair in the same order as PairPass (results, and with kEnergy the
+  // friction and dashpot work in block_sums_[2 sl], [2 sl + 1], are bit-identical). Called
+  // only when the CPU has AVX2 (checked once) and the scene has bonds (kBonds = true; the false
+  // variant is kept correct but not used). Returns bonds broken.
+  template <bool kBonds, bool kEnergy>
   int64_t PairSlabAvx2(size_t sl, double dt, double mu, bool breakable);
   template <bool kEnergy>
   void BondPass();

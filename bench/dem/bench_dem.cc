@@ -135,6 +135,10 @@ int Agg(int target, int64_t steps, int threads) {
   o.allow_supercritical = true;  // the peers' step; our √(m/Σk) bound is conservative
   o.local_damping = 0;           // the peers run undamped
   o.skin = 0.4;
+  // CT2DEM_BENCH_ENERGY=1: track friction/dashpot/damping work as the oedometer does (not the
+  // peers' work; for the cost of energy tracking, bench/dem/RESULTS.md).
+  const char* energy_env = std::getenv("CT2DEM_BENCH_ENERGY");
+  o.track_energy = energy_env != nullptr && std::string(energy_env) == "1";
   BondParams bp;
   bp.modulus = 2 * kKn / (M_PI * kR);  // k̄n Ā = Ē/(2r) π r² = k_n
   bp.stiffness_ratio = 2.0;
@@ -188,12 +192,12 @@ int Agg(int target, int64_t steps, int threads) {
       "\"ball_steps_per_s\":{:.4g},\"bonds_initial\":{},\"bonds_final\":{},\"contacts\":{},"
       "\"peak_force_top\":{:.5g},\"peak_step\":{},\"first_break_step\":{},\"rebuilds\":{},"
       "\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},\"hash\":\"{}\","
-      "\"kernel\":\"{}\",\"timings\":{}}}\n",
+      "\"kernel\":\"{}\",\"track_energy\":{},\"timings\":{}}}\n",
       pts.size(), steps, threads, wall, cpu, static_cast<double>(pts.size()) * steps / cpu,
       static_cast<double>(pts.size()) * steps / wall, bonds0,
       bonds0 - e.broken_tension() - e.broken_shear(), e.CountContacts(), peak, peak_step,
       e.first_break_step(), e.rebuilds(), PeakRssMb(), e.num_pairs(), e.num_cross_pairs(),
-      e.num_slabs(), StateHash(e), e.kernel(), e.timings().ToJson().Dump());
+      e.num_slabs(), StateHash(e), e.kernel(), o.track_energy, e.timings().ToJson().Dump());
   fmt::print(stderr, "{}", e.timings().Table());
   return 0;
 }

@@ -353,9 +353,11 @@ TEST_P(BondTest, SupercriticalStepBlowsUpWithANumericalError) {
 // --- neighbour lists and threads ---
 
 // A small bonded cube of 4×4×4 balls hit by a platen, long enough to rebuild the lists.
-Engine Cube(double skin, ContactModel model = ContactModel::kLinear, double strength = 2e6) {
+Engine Cube(double skin, ContactModel model = ContactModel::kLinear, double strength = 2e6,
+            bool track_energy = false) {
   EngineOptions o;
   o.skin = skin;
+  o.track_energy = track_energy;
   o.local_damping = 0.3;
   BondParams b = Bond(strength);
   b.shear.mean = 2 * strength;
@@ -405,41 +407,60 @@ TEST(EngineTest, SameResultForAnyThreadCount) {
 TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   // The AVX2 pair pass (chosen at run time) performs the scalar pass's IEEE operations lane by
   // lane, so the two must agree exactly, through contacts, sliding, bonds breaking and
-  // rebuilds. CT2DEM_DEM_SIMD=0 selects the scalar pass when an engine is constructed.
+  // rebuilds, with and without energy tracking (then the friction, dashpot and damping work
+  // too). CT2DEM_DEM_SIMD=0 selects the scalar pass when an engine is constructed.
   omp_set_num_threads(1);
-  std::vector<Vec3> x[2], v[2], w[2];
-  int64_t broken[2] = {0, 0};
-  std::string kernel[2];
-  for (int k = 0; k < 2; ++k) {
-    setenv("CT2DEM_DEM_SIMD", k == 0 ? "0" : "1", 1);
-    Engine e = Cube(0.1, ContactModel::kLinear, 3e5);  // weak bonds: some break
-    kernel[k] = std::string(e.kernel());
-    e.Initialize(1);
-    // Random (seeded) velocities and spins pull bonds apart and shear them as well.
-    std::mt19937_64 rng(7);
-    std::uniform_real_distribution<double> u(-0.2, 0.2);
-    for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
-    for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
-    e.Run(3000);
-    x[k] = e.positions();
-    v[k] = e.velocities();
-    w[k] = e.angular_velocities();
-    broken[k] = e.broken_tension() + e.broken_shear();
-  }
-  unsetenv("CT2DEM_DEM_SIMD");
-  omp_set_num_threads(omp_get_num_procs());
-  EXPECT_EQ(kernel[0], "scalar");
-  if (kernel[1] != "avx2") GTEST_SKIP() << "this CPU has no AVX2";
-  EXPECT_GT(broken[0], 0) << "broken";  // the failure path is exercised
-  EXPECT_LT(broken[0], 144) << "broken";
-  EXPECT_EQ(broken[0], broken[1]);
-  for (size_t i = 0; i < x[0].size(); ++i) {
-    for (int c = 0; c < 3; ++c) {
-      ASSERT_EQ(x[0][i][c], x[1][i][c]) << "ball " << i;
-      ASSERT_EQ(v[0][i][c], v[1][i][c]) << "ball " << i;
-      ASSERT_EQ(w[0][i][c], w[1][i][c]) << "ball " << i;
+  for (bool energy : {false, true}) {
+    SCOPED_TRACE(energy ? "energy tracked" : "no energy tracking");
+    std::vector<Vec3> x[2], v[2], w[2];
+    int64_t broken[2] = {0, 0};
+    Energy en[2];
+    std::string kernel[2];
+    for (int k = 0; k < 2; ++k) {
+      setenv("CT2DEM_DEM_SIMD", k == 0 ? "0" : "1", 1);
+      Engine e = Cube(0.1, ContactModel::kLinear, 3e5, energy);  // weak bonds: some break
+      kernel[k] = std::string(e.kernel());
+      e.Initialize(1);
+      // Random (seeded) velocities and spins pull bonds apart and shear them as well.
+      std::mt19937_64 rng(7);
+      std::uniform_real_distribution<double> u(-0.2, 0.2);
+      for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
+      for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
+      e.Run(3000);
+      x[k] = e.positions();
+      v[k] = e.velocities();
+      w[k] = e.angular_velocities();
+      broken[k] = e.broken_tension() + e.broken_shear();
+      en[k] = e.ComputeEnergy();
     }
+    unsetenv("CT2DEM_DEM_SIMD");
+    EXPECT_EQ(kernel[0], "scalar");
+    if (kernel[1] != "avx2") GTEST_SKIP() << "this CPU has no AVX2";
+    EXPECT_GT(broken[0], 0) << "broken";  // the failure path is exercised
+    EXPECT_LT(broken[0], 144) << "broken";
+    EXPECT_EQ(broken[0], broken[1]);
+    for (size_t i = 0; i < x[0].size(); ++i) {
+      for (int c = 0; c < 3; ++c) {
+        ASSERT_EQ(x[0][i][c], x[1][i][c]) << "ball " << i;
+        ASSERT_EQ(v[0][i][c], v[1][i][c]) << "ball " << i;
+        ASSERT_EQ(w[0][i][c], w[1][i][c]) << "ball " << i;
+      }
+    }
+    if (energy) {
+      // Both dissipation terms of the pair pass are exercised (sliding, dashpots: e = 0.5).
+      EXPECT_GT(en[0].friction, 0.0);
+      EXPECT_GT(en[0].viscous, 0.0);
+    }
+    EXPECT_EQ(en[0].friction, en[1].friction);
+    EXPECT_EQ(en[0].viscous, en[1].viscous);
+    EXPECT_EQ(en[0].local_damping, en[1].local_damping);
+    EXPECT_EQ(en[0].boundary_work, en[1].boundary_work);
+    EXPECT_EQ(en[0].bond_released, en[1].bond_released);
+    EXPECT_EQ(en[0].contact_strain, en[1].contact_strain);
+    EXPECT_EQ(en[0].bond_strain, en[1].bond_strain);
+    EXPECT_EQ(en[0].kinetic, en[1].kinetic);
   }
+  omp_set_num_threads(omp_get_num_procs());
 }
 
 TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {
