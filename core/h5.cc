@@ -369,6 +369,49 @@ Type Dataset::type() const {
   throw SchemaError(fmt::format("{}: dataset has an unsupported element type", Where()));
 }
 
+ChunkLayout Dataset::Layout() const {
+  const std::string where = Where();
+  ChunkLayout layout;
+  Id dcpl(Check(H5Dget_create_plist(id()), where, "H5Dget_create_plist"), kKindPlist);
+  if (H5Pget_layout(dcpl.get()) == H5D_CHUNKED) {
+    const int rank = Check(H5Pget_chunk(dcpl.get(), 0, nullptr), where, "H5Pget_chunk");
+    std::vector<hsize_t> c(static_cast<size_t>(rank));
+    Check(H5Pget_chunk(dcpl.get(), rank, c.data()), where, "H5Pget_chunk");
+    layout.chunk.assign(c.begin(), c.end());
+    const int n = Check(H5Pget_nfilters(dcpl.get()), where, "H5Pget_nfilters");
+    for (int i = 0; i < n; ++i) {
+      unsigned flags = 0;
+      size_t nvalues = 0;
+      unsigned config = 0;
+      const H5Z_filter_t f = H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &nvalues,
+                                            nullptr, 0, nullptr, &config);
+      layout.filters.push_back(Check(static_cast<int>(f), where, "H5Pget_filter2"));
+    }
+  }
+  const Type t = type();
+  Id stored(Check(H5Dget_type(id()), where, "H5Dget_type"), kKindType);
+  layout.native = Check(H5Tequal(stored.get(), MemoryType(t)), where, "H5Tequal") > 0;
+  return layout;
+}
+
+bool Dataset::ReadRawChunk(const Dims& offset, std::vector<uint8_t>& raw,
+                           uint32_t& filter_mask) const {
+  const std::string where = Where();
+  std::vector<hsize_t> off(offset.begin(), offset.end());
+  unsigned mask = 0;
+  haddr_t addr = 0;
+  hsize_t bytes = 0;
+  Check(H5Dget_chunk_info_by_coord(id(), off.data(), &mask, &addr, &bytes), where,
+        fmt::format("H5Dget_chunk_info_by_coord at {}", ShapeText(offset)));
+  raw.resize(static_cast<size_t>(bytes));
+  if (bytes == 0) return false;
+  uint32_t filters = 0;
+  Check(H5Dread_chunk(id(), H5P_DEFAULT, off.data(), &filters, raw.data()), where,
+        fmt::format("H5Dread_chunk at {}", ShapeText(offset)));
+  filter_mask = filters;
+  return true;
+}
+
 void Dataset::SlabRaw(bool write, const Dims& offset, const Dims& count, Type type, void* data,
                       size_t size) {
   const std::string where = Where();

@@ -171,12 +171,28 @@ class Object {
   friend class Group;
 };
 
+/// Storage of a dataset as seen by a reader that decodes chunks itself (ReadRawChunk).
+struct ChunkLayout {
+  Dims chunk;                ///< chunk shape; empty when the dataset is not chunked
+  std::vector<int> filters;  ///< filter pipeline in write order, HDF5 filter ids (1 deflate,
+                             ///< 2 shuffle, 3 fletcher32, …)
+  bool native = false;       ///< stored elements are bit for bit the in-memory type of type()
+};
+
 /// An N-d dataset. Reads and writes whole or by hyperslab (offset + count per axis).
 class Dataset : public Object {
  public:
   Dims dims() const;
   Type type() const;
   uint64_t size() const { return ElementCount(dims()); }
+  /// Chunk shape, filter pipeline and byte order of the stored elements.
+  ChunkLayout Layout() const;
+  /// Reads the stored bytes of the chunk whose first element is at `offset` (a multiple of the
+  /// chunk shape) into `raw`, still filtered (H5Dread_chunk), and its filter mask into
+  /// `filter_mask` (bit i set = filter i of the pipeline was skipped for this chunk). Returns
+  /// false, with `raw` empty, if the chunk was never written (its elements are the fill value;
+  /// read them with ReadSlab). Throws IoError naming file, dataset and chunk.
+  bool ReadRawChunk(const Dims& offset, std::vector<uint8_t>& raw, uint32_t& filter_mask) const;
 
   /// Writes `data` (row-major, ElementCount(count) elements) into the block at `offset`.
   template <typename T>
