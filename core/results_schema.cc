@@ -2,7 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <filesystem>
 #include <stdexcept>
+#include <system_error>
 
 #include "core/error.h"
 #include "core/table.h"
@@ -46,6 +48,22 @@ SeriesTable ReadSeries(const h5::Group& run) {
   h5::Group g = run.OpenGroup("series");
   for (const std::string& name : g.List()) {
     h5::Dataset ds = g.OpenDataset(name);
+    // One row per output step: users index every column by rows(), so a 2-D column or one of
+    // another length is a malformed file, not a table (found by fuzz_results).
+    h5::Group::CheckShape(ds, {0});
+    // A column cannot hold more values than the file can store (deflate packs at most ~1032:1,
+    // and every value takes at least a byte): beyond that the header is corrupt, and reading it
+    // would allocate what it claims (fuzz_results: 1.1e9 rows, 8.9 GB, in a 13 kB file).
+    std::error_code ec;
+    const uint64_t file_bytes = std::filesystem::file_size(ds.file_path(), ec);
+    if (!ec && ds.size() / 1032 > file_bytes) {
+      throw SchemaError(fmt::format("{}: {} rows cannot be stored in a file of {} bytes",
+                                    ds.Where(), ds.size(), file_bytes));
+    }
+    if (!t.columns.empty() && ds.size() != t.rows()) {
+      throw SchemaError(fmt::format("{}: {} rows, but series column '{}' has {}", ds.Where(),
+                                    ds.size(), t.names.front(), t.rows()));
+    }
     t.names.push_back(name);
     t.units.push_back(ds.HasAttribute("unit") ? ds.GetString("unit") : std::string());
     t.columns.push_back(ds.Read<double>());

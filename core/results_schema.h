@@ -70,7 +70,8 @@ struct FragmentTable {
 
 /// Writes `run`/series/<name> for every column.
 void WriteSeries(h5::Group& run, const SeriesTable& series);
-/// Reads every column of `run`/series (sorted by name).
+/// Reads every column of `run`/series (sorted by name). Throws SchemaError naming the dataset
+/// when a column is not 1-D or not as long as the others.
 SeriesTable ReadSeries(const h5::Group& run);
 /// Writes `run`/snapshots/<step>/…
 void WriteSnapshot(h5::Group& run, const BallSnapshot& snapshot);
