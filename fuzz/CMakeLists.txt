@@ -42,6 +42,13 @@ endfunction()
 
 ct2dem_add_fuzzer(fuzz_json fuzz_json.cc LIBS ct2dem_core)
 ct2dem_add_fuzzer(fuzz_h5_schemas fuzz_h5_schemas.cc HDF5 LIBS ct2dem_core)
+ct2dem_add_fuzzer(fuzz_results fuzz_results.cc HDF5 LIBS ct2dem_core)
+if(CT2DEM_FUZZ)
+  # Seeds of fuzz_results, written by core's own writers (fuzz/run_fuzz.sh calls it).
+  add_executable(make_results_seeds make_results_seeds.cc)
+  target_link_libraries(make_results_seeds PRIVATE ct2dem_core)
+  target_include_directories(make_results_seeds PRIVATE ${CMAKE_SOURCE_DIR})
+endif()
 # Readers of the stages; each target exists only when its stage is in CT2DEM_STAGES.
 ct2dem_add_fuzzer(fuzz_imaging_reader fuzz_imaging_reader.cc HDF5 LIBS ct2dem_imaging
                   ENV OPENCV_IO_MAX_IMAGE_PIXELS=4194304)
