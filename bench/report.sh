@@ -113,7 +113,13 @@ prepare_dem_peers() {
   command -v lmp > /dev/null || { echo "lmp (LAMMPS) is not installed (apt-get install lammps)" >&2; return 1; }
   local copy="$build/bench_peers_dem" stamp
   stamp="$(cd "$from" && find . -type f -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)"
+  # LIGGGHTS reads the dense start with a second atom type for its walls (liggghts/in.bed:
+  # data/bed_dense_2t.lmp, made by the same sed as the peers' run_peers.sh). Without it LIGGGHTS
+  # stops in read_data with MPI_ABORT, whose message Open MPI garbles ("ORTE_ERROR_LOG: Data
+  # unpack would read past end of buffer"): the cause of the failed LIGGGHTS runs of session 4.
+  two_types() { sed 's/^1 atom types/2 atom types/' "$copy/data/bed_dense.lmp" > "$copy/data/bed_dense_2t.lmp"; }
   if [ -s "$copy/data/bed_dense.lmp" ] && [ "$(cat "$copy/.prepared" 2> /dev/null)" = "$stamp" ]; then
+    [ -s "$copy/data/bed_dense_2t.lmp" ] || two_types
     echo "$copy"
     return 0
   fi
@@ -127,7 +133,7 @@ prepare_dem_peers() {
     python3 -c "import json;print('variable zlid0 equal %.12g'%json.load(open('data/scenes.json'))['bed']['z_lid0'])" > data/bed.lid &&
     OMP_NUM_THREADS=1 timeout "${REPORT_PEERS_PREP_TIMEOUT:-3600}" lmp -in lammps/in.bed -var start bed -var steps 27000 \
       -var vlid 2.0 -var write bed_dense -var data data -log none -screen runs/prep.log > /dev/null 2>&1 &&
-    [ -s data/bed_dense.lmp ]); then
+    [ -s data/bed_dense.lmp ]) || ! two_types; then
     echo "preparing the peer copy $copy failed (logs in $copy/runs)" >&2
     return 1
   fi
