@@ -1,5 +1,6 @@
-// Numerical stress tests of the DEM engine (issue 9, small versions; bench_dem runs larger
-// ones): stiffness ratio 1e4 between walls and balls, radius ratio 10, a time step at 0.9–1.0×
+// Numerical stress tests of the DEM engine (issue 9, small versions; their bench-size versions
+// are `dem_stress_bench`, bench/dem/stress_bench.cc, with results in bench/dem/STRESS.md):
+// stiffness ratio 1e4 between walls and balls, radius ratio 10, a time step at 0.9–1.0×
 // the critical step, bonds 1e4× stiffer than contacts. Each case either conserves energy within
 // the stated error, or stops with a NumericalError and leaves a finite (last good) state: never
 // NaN.
@@ -144,8 +145,8 @@ TEST_P(CriticalFractionTest, StiffBondsAtTheCriticalStepStayBounded) {
   // Bonds 1e4× stiffer than contacts at 0.9 and 1.0× the critical step √(m/Σk): the bound is
   // below the velocity-Verlet limit 2/ω_max, so the run stays stable, but the energy error is
   // large (not conserved to 1e-3): ≤ 20 % here, the (ω dt)²/8-type error of the stiffest mode.
-  // A result at this step is usable only for the stated error; the tradeoff bench quantifies it
-  // on the crushing strength.
+  // A result at this step is usable only for the stated error; dem_stress_bench's crush_1e4
+  // case quantifies it on the crushing strength (bench/dem/STRESS.md).
   Engine e = StiffBonds(1e4, GetParam());
   EXPECT_LT(Drift(e, 50, 200), 0.2);
   EXPECT_TRUE(AllFinite(e));
