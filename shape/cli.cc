@@ -12,6 +12,7 @@
 #include <exception>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <unordered_map>
 #include <utility>
@@ -25,6 +26,7 @@
 #include "core/shapes_schema.h"
 #include "core/table.h"
 #include "core/vtk_io.h"
+#include "shape/chunk_reader.h"
 #include "shape/mesh_io.h"
 
 namespace ct2dem::shape {
@@ -127,7 +129,7 @@ template <typename T>
 class PageBuffer {
  public:
   PageBuffer() = default;
-  explicit PageBuffer(size_t count) {
+  explicit PageBuffer(size_t count) : count_(count) {
     if (count == 0) return;
     constexpr size_t kHuge = size_t{2} << 20;
     bytes_ = ((count * sizeof(T) + kHuge - 1) / kHuge + 1) * kHuge;  // + 1 for the alignment
@@ -143,12 +145,14 @@ class PageBuffer {
   PageBuffer(PageBuffer&& o) noexcept
       : base_(std::exchange(o.base_, nullptr)),
         bytes_(std::exchange(o.bytes_, 0)),
+        count_(std::exchange(o.count_, 0)),
         data_(std::exchange(o.data_, nullptr)) {}
   PageBuffer& operator=(PageBuffer&& o) noexcept {
     if (this != &o) {
       Release();
       base_ = std::exchange(o.base_, nullptr);
       bytes_ = std::exchange(o.bytes_, 0);
+      count_ = std::exchange(o.count_, 0);
       data_ = std::exchange(o.data_, nullptr);
     }
     return *this;
@@ -157,6 +161,7 @@ class PageBuffer {
   PageBuffer& operator=(const PageBuffer&) = delete;
   ~PageBuffer() { Release(); }
   T* get() const { return data_; }
+  size_t size() const { return count_; }
   explicit operator bool() const { return data_ != nullptr; }
 
  private:
@@ -164,20 +169,32 @@ class PageBuffer {
     if (base_) munmap(base_, bytes_);
     base_ = nullptr;
     data_ = nullptr;
+    count_ = 0;
   }
   void* base_ = nullptr;
   size_t bytes_ = 0;
+  size_t count_ = 0;
   T* data_ = nullptr;
 };
 
 // One slab of the volume: the union of a batch's grain boxes (each its bbox plus the margin),
-// stored z-y-x with buffers HDF5 overwrites element by element (zero-filling a slab of up to
-// read_budget_voxels values cost ~15 % of the whole command, bench/shape/RESULTS.md).
+// stored z-y-x in buffers that are written element by element by the reads (zero-filling a slab
+// of up to read_budget_voxels values cost ~15 % of the whole command, bench/shape/RESULTS.md)
+// and reused from batch to batch (fresh pages cost a fault each on first touch).
 struct Slab {
   std::array<int64_t, 3> lo{}, hi{};  // voxel index (x, y, z), inclusive
   std::array<int64_t, 3> n{};         // voxels (x, y, z)
-  PageBuffer<uint32_t> labels;
-  PageBuffer<float> gray;
+  uint32_t* labels = nullptr;
+  float* gray = nullptr;
+  size_t size() const { return static_cast<size_t>(n[0] * n[1] * n[2]); }
+  VoxelBox Box() const {
+    VoxelBox b;
+    for (size_t k = 0; k < 3; ++k) {
+      b.lo[2 - k] = static_cast<uint64_t>(lo[k]);
+      b.hi[2 - k] = static_cast<uint64_t>(hi[k]);
+    }
+    return b;
+  }
 };
 
 // The box of grain `g` (bbox plus margin, clamped to the volume), voxel indices x, y, z.
@@ -191,7 +208,8 @@ void BoxBounds(const GrainRecord& g, const VolumeGeometry& geo, int margin,
   }
 }
 
-Slab AllocateSlab(const VolumeGeometry& geo, bool gray, const std::vector<Job>& jobs, int margin) {
+// Bounds of the slab of a batch (no buffers yet).
+Slab SlabBounds(const VolumeGeometry& geo, const std::vector<Job>& jobs, int margin) {
   Slab slab;
   slab.lo = {INT64_MAX, INT64_MAX, INT64_MAX};
   slab.hi = {INT64_MIN, INT64_MIN, INT64_MIN};
@@ -204,24 +222,31 @@ Slab AllocateSlab(const VolumeGeometry& geo, bool gray, const std::vector<Job>& 
     }
   }
   for (size_t k = 0; k < 3; ++k) slab.n[k] = slab.hi[k] - slab.lo[k] + 1;
-  const auto size = static_cast<size_t>(slab.n[0] * slab.n[1] * slab.n[2]);
-  slab.labels = PageBuffer<uint32_t>(size);
-  if (gray) slab.gray = PageBuffer<float>(size);
   return slab;
 }
 
-// Reads z planes [z0, z1] of the slab (contiguous in its z-y-x layout).
-void ReadSlabPlanes(const h5::Dataset& labels, const h5::Dataset* gray, Slab& slab, int64_t z0,
-                    int64_t z1) {
+// Reads z planes [z0, z1] of one volume into the slab buffer `buf` (contiguous in its z-y-x
+// layout), through H5Dread: for datasets ChunkReader does not decode.
+template <typename T>
+void ReadSlabPlanes(const h5::Dataset& ds, const Slab& slab, T* buf, int64_t z0, int64_t z1) {
   const h5::Dims off{static_cast<uint64_t>(z0), static_cast<uint64_t>(slab.lo[1]),
                      static_cast<uint64_t>(slab.lo[0])};
   const h5::Dims cnt{static_cast<uint64_t>(z1 - z0 + 1), static_cast<uint64_t>(slab.n[1]),
                      static_cast<uint64_t>(slab.n[0])};
   const auto first = static_cast<size_t>((z0 - slab.lo[2]) * slab.n[1] * slab.n[0]);
   const auto count = static_cast<size_t>((z1 - z0 + 1) * slab.n[1] * slab.n[0]);
-  labels.ReadSlab<uint32_t>(off, cnt, std::span<uint32_t>(slab.labels.get() + first, count));
-  if (gray) gray->ReadSlab<float>(off, cnt, std::span<float>(slab.gray.get() + first, count));
+  ds.ReadSlab<T>(off, cnt, std::span<T>(buf + first, count));
 }
+
+// One piece of reading a slab: a chunk decoded by a ChunkReader, or (for a dataset it does not
+// support) a run of z planes read by H5Dread.
+struct ReadTask {
+  int64_t z_first = 0;  // first z plane it writes (tasks run in this order)
+  bool gray = false;    // /gray, else /labels
+  bool chunk = false;   // ChunkReader::Decode at `origin`, else ReadSlabPlanes [z_first, z_last]
+  std::array<uint64_t, 3> origin{};
+  int64_t z_last = 0;
+};
 
 // Cuts grain `g`'s box out of the slab into `box`, reusing its buffers (a thread keeps one box
 // for all its grains, so the buffers are not zero-filled and faulted in again per grain).
@@ -248,10 +273,10 @@ void CutBox(const Slab& slab, const GrainRecord& g, const VolumeGeometry& geo, d
     for (int64_t y = a[1]; y <= b[1]; ++y) {
       const auto row = static_cast<size_t>(
           ((z - slab.lo[2]) * slab.n[1] + (y - slab.lo[1])) * slab.n[0] + (a[0] - slab.lo[0]));
-      std::copy_n(slab.labels.get() + row, box.size[0],
+      std::copy_n(slab.labels + row, box.size[0],
                   box.labels.begin() + static_cast<std::ptrdiff_t>(k));
       if (slab.gray) {
-        std::copy_n(slab.gray.get() + row, box.size[0],
+        std::copy_n(slab.gray + row, box.size[0],
                     box.gray.begin() + static_cast<std::ptrdiff_t>(k));
       }
       k += static_cast<size_t>(box.size[0]);
@@ -308,12 +333,20 @@ int RunShape(int argc, char** argv) {
   app.add_flag("--check-self-intersection", o.fit.check_self_intersection,
                "Also test every mesh with CGAL's self-intersection test (slow; the always-on "
                "radial-graph test already rules self-intersection out, see shape/mesh.h)");
+  uint64_t read_budget_mb = o.read_budget_voxels * 8 >> 20;
+  app.add_option("--read-budget-mb", read_budget_mb,
+                 "Memory for the slab of the input volume read at a time, MB (8 bytes per voxel: "
+                 "labels + grey); grains are fitted in batches of z slabs within it. The output "
+                 "does not depend on it")
+      ->capture_default_str()
+      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 30));
   AddCommonOptions(app, common, "ct2dem-shape");
   ParseCommandLine(app, argc, argv, common);
   o.input = input;
   o.output = output;
   o.vtp = vtp;
   o.stl = stl;
+  o.read_budget_voxels = (read_budget_mb << 20) / 8;
   o.Validate();
   if (!std::filesystem::exists(o.input)) {
     throw InvalidArgument(fmt::format("shape: input {} does not exist", o.input.string()));
@@ -432,9 +465,11 @@ int RunShape(int argc, char** argv) {
     std::vector<GrainFit> fits(kept.size());
     std::vector<std::exception_ptr> errors(kept.size());
     std::atomic<bool> stop{false};
-    Progress progress(common.progress_mode());
-    progress.Start("fitting grains", kept.size());
-    for (size_t b = 0; b < order.size() && !stop;) {
+    // Batches first, so the slab buffers are mapped once, at the largest batch's size.
+    std::vector<std::vector<Job>> batches;
+    std::vector<Slab> slabs;
+    size_t slab_voxels = 0;
+    for (size_t b = 0; b < order.size();) {
       std::vector<Job> jobs;
       int64_t z0 = kept[order[b]].bbox_min[2] - margin, z1 = z0;
       while (b < order.size()) {
@@ -446,10 +481,61 @@ int RunShape(int argc, char** argv) {
         jobs.push_back({order[b], g});
         ++b;
       }
-      // Thread 0 reads the slab piece by piece (HDF5 calls stay on one thread) while the
-      // others already fit the grains whose boxes are complete; grains are taken in the order of
-      // their box's last z plane. With one thread this is read-all-then-fit, as before.
-      Slab slab = AllocateSlab(geo, gray != nullptr, jobs, margin);
+      slabs.push_back(SlabBounds(geo, jobs, margin));
+      slab_voxels = std::max(slab_voxels, slabs.back().size());
+      batches.push_back(std::move(jobs));
+    }
+    PageBuffer<uint32_t> label_buffer(slab_voxels);
+    PageBuffer<float> gray_buffer(gray ? slab_voxels : 0);
+    // Chunks are inflated outside HDF5 on every thread (ChunkReader) when the layout allows it
+    // (imaging's and core's: chunked, shuffle + deflate); otherwise H5Dread by runs of z planes.
+    std::optional<ChunkReader> label_chunks, gray_chunks;
+    if (ChunkReader::Supports(labels, h5::Type::kUInt32))
+      label_chunks.emplace(labels, h5::Type::kUInt32);
+    if (gray && ChunkReader::Supports(*gray, h5::Type::kFloat))
+      gray_chunks.emplace(*gray, h5::Type::kFloat);
+    const int threads = std::max(1, omp_get_max_threads());
+    std::vector<ChunkScratch> scratch(static_cast<size_t>(threads));
+    std::vector<GrainBox> boxes(static_cast<size_t>(threads));  // reused for each grain
+    std::mutex io_mutex;                                        // every HDF5 call on the input file
+    Progress progress(common.progress_mode());
+    progress.Start("fitting grains", kept.size());
+    for (size_t bi = 0; bi < batches.size() && !stop; ++bi) {
+      const std::vector<Job>& jobs = batches[bi];
+      Slab& slab = slabs[bi];
+      slab.labels = label_buffer.get();
+      slab.gray = gray ? gray_buffer.get() : nullptr;
+      // The read as tasks in the order of their first z plane: every thread takes the next task,
+      // then the next grain (in the order of its box's last z plane) once the planes it needs
+      // are in. With one thread this is read-all-then-fit.
+      std::vector<ReadTask> tasks;
+      const VoxelBox vbox = slab.Box();
+      auto add_volume = [&](const std::optional<ChunkReader>& chunks, bool is_gray) {
+        if (chunks) {
+          for (const auto& c : chunks->ChunksMeeting(vbox)) {
+            ReadTask t;
+            t.z_first = std::max(slab.lo[2], static_cast<int64_t>(c[0]));
+            t.gray = is_gray;
+            t.chunk = true;
+            t.origin = c;
+            tasks.push_back(t);
+          }
+          return;
+        }
+        for (int64_t za = slab.lo[2]; za <= slab.hi[2];) {
+          const int64_t zb = std::min(slab.hi[2], (za / kSlabPiece + 1) * kSlabPiece - 1);
+          ReadTask t;
+          t.z_first = za;
+          t.z_last = zb;
+          t.gray = is_gray;
+          tasks.push_back(t);
+          za = zb + 1;
+        }
+      };
+      add_volume(label_chunks, false);
+      if (gray) add_volume(gray_chunks, true);
+      std::stable_sort(tasks.begin(), tasks.end(),
+                       [](const ReadTask& x, const ReadTask& y) { return x.z_first < y.z_first; });
       std::vector<std::pair<int64_t, size_t>> by_top(jobs.size());
       for (size_t j = 0; j < jobs.size(); ++j) {
         std::array<int64_t, 3> a, bb;
@@ -457,53 +543,65 @@ int RunShape(int argc, char** argv) {
         by_top[j] = {bb[2], j};
       }
       std::sort(by_top.begin(), by_top.end());
-      std::atomic<int64_t> ready_z{slab.lo[2] - 1};
-      std::atomic<bool> read_done{false};
+      // Planes ≤ ready_z are complete: every task before the first unfinished one is done, and
+      // tasks are ordered by their first plane.
+      std::vector<char> task_done(tasks.size(), 0);
+      size_t done_prefix = 0;
+      std::atomic<int64_t> ready_z{tasks.empty() ? slab.hi[2] : slab.lo[2] - 1};
       std::atomic<size_t> next{0};
       std::exception_ptr read_error;
       std::mutex ready_mutex;
       std::condition_variable ready_cv;
-#pragma omp parallel
+      const size_t items = tasks.size() + jobs.size();
+#pragma omp parallel num_threads(threads)
       {
-        if (omp_get_thread_num() == 0) {
-          try {
-            for (int64_t za = slab.lo[2]; za <= slab.hi[2] && !stop;) {
-              const int64_t zb = std::min(slab.hi[2], (za / kSlabPiece + 1) * kSlabPiece - 1);
-              ReadSlabPlanes(labels, gray.get(), slab, za, zb);
-              {
-                std::lock_guard lock(ready_mutex);
-                ready_z.store(zb, std::memory_order_release);
-              }
-              ready_cv.notify_all();
-              za = zb + 1;
-            }
-          } catch (...) {
-            read_error = std::current_exception();
-            stop = true;
-          }
-          {
-            std::lock_guard lock(ready_mutex);
-            read_done = true;
-          }
-          ready_cv.notify_all();
-        }
-        GrainBox box;  // this thread's, reused for each of its grains
+        const auto tid = static_cast<size_t>(omp_get_thread_num());
         for (;;) {
           const size_t q = next.fetch_add(1, std::memory_order_relaxed);
-          if (q >= jobs.size() || stop.load(std::memory_order_relaxed)) break;
-          const auto [top, j] = by_top[q];
+          if (q >= items || stop.load(std::memory_order_relaxed)) break;
+          if (q < tasks.size()) {
+            const ReadTask& t = tasks[q];
+            try {
+              if (t.chunk) {
+                const ChunkReader& r = t.gray ? *gray_chunks : *label_chunks;
+                void* out = t.gray ? static_cast<void*>(slab.gray) : slab.labels;
+                r.Decode(t.origin, vbox, out, scratch[tid], io_mutex);
+              } else {
+                std::lock_guard lock(io_mutex);
+                if (t.gray) {
+                  ReadSlabPlanes<float>(*gray, slab, slab.gray, t.z_first, t.z_last);
+                } else {
+                  ReadSlabPlanes<uint32_t>(labels, slab, slab.labels, t.z_first, t.z_last);
+                }
+              }
+            } catch (...) {
+              std::lock_guard lock(ready_mutex);
+              if (!read_error) read_error = std::current_exception();
+              stop = true;
+            }
+            {
+              std::lock_guard lock(ready_mutex);
+              task_done[q] = 1;
+              while (done_prefix < tasks.size() && task_done[done_prefix]) ++done_prefix;
+              ready_z.store(
+                  done_prefix < tasks.size() ? tasks[done_prefix].z_first - 1 : slab.hi[2],
+                  std::memory_order_release);
+            }
+            ready_cv.notify_all();
+            continue;
+          }
+          const auto [top, j] = by_top[q - tasks.size()];
           if (ready_z.load(std::memory_order_acquire) < top) {
             std::unique_lock lock(ready_mutex);
             ready_cv.wait(lock, [&] {
-              return ready_z.load(std::memory_order_acquire) >= top || read_done.load() ||
-                     stop.load();
+              return ready_z.load(std::memory_order_acquire) >= top || stop.load();
             });
           }
           if (ready_z.load(std::memory_order_acquire) < top) break;  // read failed or cancelled
           const size_t slot = jobs[j].slot;
           try {
-            CutBox(slab, jobs[j].grain, geo, threshold, bright, margin, box);
-            fits[slot] = FitGrain(box, o.fit, transforms);
+            CutBox(slab, jobs[j].grain, geo, threshold, bright, margin, boxes[tid]);
+            fits[slot] = FitGrain(boxes[tid], o.fit, transforms);
           } catch (...) {
             errors[slot] = std::current_exception();
             if (!o.skip_bad) stop = true;

@@ -27,7 +27,9 @@ struct ShapeOptions {
   std::filesystem::path stl;  ///< STL path (--stl)
   bool stl_ascii = false;     ///< ASCII instead of binary STL (--stl-ascii)
   double lambda = 1e-7;       ///< regularisation of the mesh least-squares path (--lambda)
-  uint64_t read_budget_voxels = 32u << 20;  ///< voxels read per slab of labels (memory bound)
+  /// Voxels of the volume read per slab (a batch of grains; at least one grain per batch).
+  /// 32 Mi voxels = 256 MB of labels + grey (--read-budget-mb 256). Does not change the output.
+  uint64_t read_budget_voxels = 32u << 20;
   /// Throws InvalidArgument naming the option.
   void Validate() const;
   /// Options that affect the output, as JSON.

@@ -176,6 +176,50 @@ TEST(ShapeCli, DeterministicAcrossThreadCounts) {
   }
 }
 
+// Every dataset of shapes.h5 under /grains, /sh and /meshes, element for element (read as
+// double: exact for every stored type).
+void ExpectSameContent(const std::filesystem::path& a, const std::filesystem::path& b) {
+  h5::File fa = h5::File::Open(a), fb = h5::File::Open(b);
+  for (const char* group : {"grains", "sh", "meshes"}) {
+    const h5::Group ga = fa.OpenGroup(group), gb = fb.OpenGroup(group);
+    ASSERT_EQ(ga.List(), gb.List()) << group;
+    for (const std::string& name : ga.List()) {
+      h5::Dims da, db;
+      const auto va = ga.Read<double>(name, &da), vb = gb.Read<double>(name, &db);
+      EXPECT_EQ(da, db) << group << "/" << name;
+      EXPECT_TRUE(va == vb) << group << "/" << name << " differs";
+    }
+  }
+}
+
+// The read budget (batches of z slabs, each slab buffer reused) and the input's layout (/gray
+// chunked + deflated and decoded by ChunkReader on all threads, or contiguous and read by
+// H5Dread) must not change a bit of the output. With --read-budget-mb 1 (131,072 voxels = 81 z
+// planes of 40 × 40) the three grains go in two batches (z 2-68 and 55-87 with the margin).
+TEST(ShapeCli, ReadBudgetAndLayoutDoNotChangeOutput) {
+  TempDir dir;
+  Fixture fx;
+  fx.Write(dir / "chunked.h5");
+  testing::WriteLabels(dir / "contiguous.h5", fx.shape, fx.labels, kVoxel, &fx.gray, true);
+  const std::string chunked = (dir / "chunked.h5").string();
+  ASSERT_EQ(RunCli({chunked, "-o", (dir / "one.h5").string(), "--keep-border", "--threads", "2"}),
+            0);
+  for (const char* threads : {"1", "2"}) {
+    ASSERT_EQ(RunCli({chunked, "-o", (dir / "batches.h5").string(), "--keep-border", "--threads",
+                      threads, "--read-budget-mb", "1"}),
+              0);
+    ExpectSameContent(dir / "one.h5", dir / "batches.h5");
+    ASSERT_EQ(RunCli({(dir / "contiguous.h5").string(), "-o", (dir / "contig.h5").string(),
+                      "--keep-border", "--threads", threads, "--read-budget-mb", "1"}),
+              0);
+    ExpectSameContent(dir / "one.h5", dir / "contig.h5");
+  }
+  h5::File f = OpenShapesFile(dir / "one.h5");
+  EXPECT_EQ(ReadShapes(f).size(), 3u);
+  EXPECT_NE(RunCli({chunked, "-o", (dir / "bad.h5").string(), "--read-budget-mb", "0"}), 0);
+  EXPECT_FALSE(std::filesystem::exists(dir / "bad.h5"));
+}
+
 TEST(ShapeCli, BadInputExitsWithoutOutput) {
   TempDir dir;
   Fixture fx(true);

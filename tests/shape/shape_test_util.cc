@@ -86,8 +86,8 @@ std::vector<uint32_t> Rasterize(const std::array<uint64_t, 3>& shape,
 }
 
 void WriteLabels(const std::filesystem::path& path, const std::array<uint64_t, 3>& shape,
-                 const std::vector<uint32_t>& labels, double voxel,
-                 const std::vector<float>* gray) {
+                 const std::vector<uint32_t>& labels, double voxel, const std::vector<float>* gray,
+                 bool contiguous_gray) {
   VolumeGeometry geo;
   geo.shape = shape;
   geo.voxel_size = {voxel, voxel, voxel};
@@ -101,7 +101,13 @@ void WriteLabels(const std::filesystem::path& path, const std::array<uint64_t, 3
   h5::Dataset ds = CreateLabelVolume(f, geo);
   ds.Write<uint32_t>(labels);
   if (gray) {
-    h5::Dataset g = f.Write<float>("gray", *gray, {shape[0], shape[1], shape[2]});
+    h5::DatasetOptions options;  // imaging's (imaging/output.cc WriteGray, imaging/slab.cc)
+    if (!contiguous_gray) {
+      options.chunk = {std::min<uint64_t>(64, shape[0]), std::min<uint64_t>(64, shape[1]),
+                       std::min<uint64_t>(64, shape[2])};
+      options.deflate = 1;
+    }
+    h5::Dataset g = f.Write<float>("gray", *gray, {shape[0], shape[1], shape[2]}, options);
     WriteVolumeGeometry(g, geo);
     g.SetAttribute("threshold", 0.5);
     g.SetAttribute("solid_is_bright", static_cast<uint8_t>(1));

@@ -32,9 +32,12 @@ std::vector<uint32_t> Rasterize(const std::array<uint64_t, 3>& shape,
                                 std::vector<float>* gray = nullptr);
 
 /// Writes a labels.h5 (provenance, /labels, grain table computed from the volume, optional
-/// /gray with threshold 0.5). Voxel size `voxel` m, origin 0.
+/// /gray with threshold 0.5). Voxel size `voxel` m, origin 0. /labels is stored as
+/// CreateLabelVolume stores it (chunked 64³, shuffle + deflate 4); /gray as ct2dem-imaging stores
+/// it (imaging/output.cc: chunks of min(64, extent), shuffle + deflate 1), or contiguous and
+/// uncompressed with `contiguous_gray` (a layout the shape stage reads through H5Dread).
 void WriteLabels(const std::filesystem::path& path, const std::array<uint64_t, 3>& shape,
                  const std::vector<uint32_t>& labels, double voxel,
-                 const std::vector<float>* gray = nullptr);
+                 const std::vector<float>* gray = nullptr, bool contiguous_gray = false);
 
 }  // namespace ct2dem::shape::testing

@@ -1,0 +1,182 @@
+#include "shape/chunk_reader.h"
+
+#include <fmt/format.h>
+#include <zlib.h>
+
+#include <algorithm>
+#include <cstring>
+#include <mutex>
+
+#include "core/error.h"
+
+namespace ct2dem::shape {
+namespace {
+
+// HDF5's predefined filter ids (H5Zpublic.h); core/h5.h reports them as plain ints.
+constexpr int kDeflate = 1;
+constexpr int kShuffle = 2;
+
+size_t ElementSize(h5::Type t) {
+  switch (t) {
+    case h5::Type::kInt8:
+    case h5::Type::kUInt8:
+      return 1;
+    case h5::Type::kInt16:
+    case h5::Type::kUInt16:
+      return 2;
+    case h5::Type::kInt32:
+    case h5::Type::kUInt32:
+    case h5::Type::kFloat:
+      return 4;
+    case h5::Type::kInt64:
+    case h5::Type::kUInt64:
+    case h5::Type::kDouble:
+      return 8;
+  }
+  return 0;
+}
+
+}  // namespace
+
+bool ChunkReader::Supports(const h5::Dataset& ds, h5::Type want) {
+  if (ds.dims().size() != 3 || ds.type() != want) return false;
+  const h5::ChunkLayout layout = ds.Layout();
+  if (layout.chunk.size() != 3 || !layout.native) return false;
+  // The pipelines core and imaging write; anything else (fletcher32, szip, a shuffle after the
+  // deflate, …) is left to H5Dread.
+  const std::vector<int>& f = layout.filters;
+  return f.empty() || f == std::vector<int>{kDeflate} || f == std::vector<int>{kShuffle} ||
+         f == std::vector<int>{kShuffle, kDeflate};
+}
+
+ChunkReader::ChunkReader(const h5::Dataset& ds, h5::Type want)
+    : ds_(&ds), type_(want), element_size_(ElementSize(want)) {
+  const h5::Dims d = ds.dims();
+  const h5::ChunkLayout layout = ds.Layout();
+  for (size_t a = 0; a < 3; ++a) {
+    dims_[a] = d[a];
+    chunk_[a] = layout.chunk[a];
+  }
+  filters_ = layout.filters;
+}
+
+std::vector<std::array<uint64_t, 3>> ChunkReader::ChunksMeeting(const VoxelBox& box) const {
+  std::vector<std::array<uint64_t, 3>> out;
+  for (uint64_t z = box.lo[0] / chunk_[0] * chunk_[0]; z <= box.hi[0]; z += chunk_[0]) {
+    for (uint64_t y = box.lo[1] / chunk_[1] * chunk_[1]; y <= box.hi[1]; y += chunk_[1]) {
+      for (uint64_t x = box.lo[2] / chunk_[2] * chunk_[2]; x <= box.hi[2]; x += chunk_[2]) {
+        out.push_back({z, y, x});
+      }
+    }
+  }
+  return out;
+}
+
+void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& box, void* out,
+                         ChunkScratch& scratch, std::mutex& io) const {
+  // The part of the chunk inside the box (and the dataset: edge chunks are stored whole).
+  std::array<uint64_t, 3> a{}, b{};
+  for (size_t k = 0; k < 3; ++k) {
+    a[k] = std::max(origin[k], box.lo[k]);
+    b[k] = std::min({origin[k] + chunk_[k] - 1, box.hi[k], dims_[k] - 1});
+    if (a[k] > b[k]) return;
+  }
+  const uint64_t run = b[2] - a[2] + 1;  // elements per row
+  const size_t es = element_size_;
+  auto* dst = static_cast<uint8_t*>(out);
+  auto dst_index = [&](uint64_t z, uint64_t y) {
+    return ((z - box.lo[0]) * box.Extent(1) + (y - box.lo[1])) * box.Extent(2) + (a[2] - box.lo[2]);
+  };
+  uint32_t mask = 0;
+  bool stored;
+  {
+    std::lock_guard lock(io);
+    stored = ds_->ReadRawChunk({origin[0], origin[1], origin[2]}, scratch.raw, mask);
+    if (!stored) {
+      // Never written: the fill value, which only HDF5 knows.
+      const h5::Dims off{a[0], a[1], a[2]}, cnt{b[0] - a[0] + 1, b[1] - a[1] + 1, run};
+      scratch.slab.resize(h5::ElementCount(cnt) * es);
+      switch (type_) {
+        case h5::Type::kUInt32:
+          ds_->ReadSlab<uint32_t>(
+              off, cnt,
+              std::span<uint32_t>(reinterpret_cast<uint32_t*>(scratch.slab.data()),
+                                  h5::ElementCount(cnt)));
+          break;
+        case h5::Type::kFloat:
+          ds_->ReadSlab<float>(off, cnt,
+                               std::span<float>(reinterpret_cast<float*>(scratch.slab.data()),
+                                                h5::ElementCount(cnt)));
+          break;
+        default:
+          throw Error(
+              fmt::format("{}: unwritten chunk of an element type ChunkReader does not "
+                          "fill",
+                          ds_->Where()));
+      }
+    }
+  }
+  if (!stored) {
+    const uint8_t* src = scratch.slab.data();
+    for (uint64_t z = a[0]; z <= b[0]; ++z) {
+      for (uint64_t y = a[1]; y <= b[1]; ++y, src += run * es) {
+        std::memcpy(dst + dst_index(z, y) * es, src, run * es);
+      }
+    }
+    return;
+  }
+  const uint64_t n = chunk_[0] * chunk_[1] * chunk_[2];
+  const size_t bytes = n * es;
+  const uint8_t* cur = scratch.raw.data();
+  size_t cur_size = scratch.raw.size();
+  bool shuffled = false;
+  // Undo the filters in reverse order; bit i of the mask marks filter i as skipped.
+  for (size_t i = filters_.size(); i-- > 0;) {
+    if (mask & (1u << i)) continue;
+    if (filters_[i] == kDeflate) {
+      scratch.inflated.resize(bytes);
+      uLongf len = static_cast<uLongf>(bytes);
+      const int rc = uncompress(scratch.inflated.data(), &len, cur, static_cast<uLong>(cur_size));
+      if (rc != Z_OK || len != bytes) {
+        throw IoError(
+            fmt::format("{}: chunk at [{}][{}][{}] does not inflate to {} bytes (zlib {})",
+                        ds_->Where(), origin[0], origin[1], origin[2], bytes, rc));
+      }
+      cur = scratch.inflated.data();
+      cur_size = len;
+    } else if (filters_[i] == kShuffle) {
+      shuffled = es > 1;  // the last filter undone (Supports allows it only first in line)
+    }
+  }
+  if (cur_size != bytes) {
+    throw IoError(fmt::format("{}: chunk at [{}][{}][{}] holds {} bytes, expected {}", ds_->Where(),
+                              origin[0], origin[1], origin[2], cur_size, bytes));
+  }
+  for (uint64_t z = a[0]; z <= b[0]; ++z) {
+    for (uint64_t y = a[1]; y <= b[1]; ++y) {
+      const uint64_t e = ((z - origin[0]) * chunk_[1] + (y - origin[1])) * chunk_[2] +
+                         (a[2] - origin[2]);  // element in the chunk
+      uint8_t* d = dst + dst_index(z, y) * es;
+      if (!shuffled) {
+        std::memcpy(d, cur + e * es, run * es);
+      } else if (es == 4) {
+        // Byte plane j holds byte j of every element; reassemble little-endian (the stored type
+        // is the native one, so the host is little-endian).
+        const uint8_t *p0 = cur + e, *p1 = cur + n + e, *p2 = cur + 2 * n + e,
+                      *p3 = cur + 3 * n + e;
+        for (uint64_t k = 0; k < run; ++k) {
+          const uint32_t v = static_cast<uint32_t>(p0[k]) | static_cast<uint32_t>(p1[k]) << 8 |
+                             static_cast<uint32_t>(p2[k]) << 16 |
+                             static_cast<uint32_t>(p3[k]) << 24;
+          std::memcpy(d + 4 * k, &v, 4);
+        }
+      } else {
+        for (uint64_t k = 0; k < run; ++k) {
+          for (size_t j = 0; j < es; ++j) d[k * es + j] = cur[j * n + e + k];
+        }
+      }
+    }
+  }
+}
+
+}  // namespace ct2dem::shape

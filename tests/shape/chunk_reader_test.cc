@@ -1,0 +1,176 @@
+#include "shape/chunk_reader.h"
+
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cstring>
+#include <random>
+
+#include "core/labels_schema.h"
+#include "tests/support/test_support.h"
+
+namespace ct2dem::shape {
+namespace {
+
+using ::ct2dem::testing::TempDir;
+
+// A volume whose lower half is smooth (deflates well) and whose upper half is random bits (does
+// not deflate).
+template <typename T>
+std::vector<T> TestVolume(const std::array<uint64_t, 3>& d, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::vector<T> v(d[0] * d[1] * d[2]);
+  for (uint64_t z = 0; z < d[0]; ++z) {
+    for (uint64_t y = 0; y < d[1]; ++y) {
+      for (uint64_t x = 0; x < d[2]; ++x) {
+        const uint64_t i = (z * d[1] + y) * d[2] + x;
+        if (z < d[0] / 2) {
+          v[i] = static_cast<T>((x / 7 + y / 5 + z / 3) % 11);
+        } else {
+          const uint32_t bits = static_cast<uint32_t>(rng());
+          if constexpr (std::is_same_v<T, float>) {
+            v[i] = static_cast<float>(bits) * 1e-6f;
+          } else {
+            v[i] = static_cast<T>(bits);
+          }
+        }
+      }
+    }
+  }
+  return v;
+}
+
+// Decodes every chunk meeting `box` on two threads' worth of scratch and compares the result,
+// byte for byte, with H5Dread of the same box.
+template <typename T>
+void ExpectSameAsH5Dread(const h5::Dataset& ds, const VoxelBox& box) {
+  ASSERT_TRUE(ChunkReader::Supports(ds, h5::TypeOf<T>()));
+  const ChunkReader reader(ds, h5::TypeOf<T>());
+  std::vector<T> got(box.Count());
+  std::memset(got.data(), 0xab, got.size() * sizeof(T));  // no element left unwritten
+  std::mutex io;
+  ChunkScratch scratch[2];
+  const auto chunks = reader.ChunksMeeting(box);
+  ASSERT_FALSE(chunks.empty());
+#pragma omp parallel for num_threads(2) schedule(dynamic, 1)
+  for (size_t i = 0; i < chunks.size(); ++i) {
+    reader.Decode(chunks[i], box, got.data(), scratch[omp_get_thread_num()], io);
+  }
+  std::vector<T> want(box.Count());
+  ds.ReadSlab<T>({box.lo[0], box.lo[1], box.lo[2]}, {box.Extent(0), box.Extent(1), box.Extent(2)},
+                 std::span<T>(want));
+  EXPECT_EQ(std::memcmp(got.data(), want.data(), got.size() * sizeof(T)), 0)
+      << ds.path() << " box z " << box.lo[0] << "-" << box.hi[0] << " y " << box.lo[1] << "-"
+      << box.hi[1] << " x " << box.lo[2] << "-" << box.hi[2];
+}
+
+std::vector<VoxelBox> TestBoxes(const std::array<uint64_t, 3>& d, uint64_t seed) {
+  std::vector<VoxelBox> boxes;
+  boxes.push_back({{0, 0, 0}, {d[0] - 1, d[1] - 1, d[2] - 1}});  // everything, edge chunks too
+  boxes.push_back({{d[0] - 1, d[1] - 1, d[2] - 1}, {d[0] - 1, d[1] - 1, d[2] - 1}});  // 1 voxel
+  std::mt19937_64 rng(seed);
+  for (int k = 0; k < 8; ++k) {
+    VoxelBox b;
+    for (size_t a = 0; a < 3; ++a) {
+      std::uniform_int_distribution<uint64_t> u(0, d[a] - 1);
+      uint64_t p = u(rng), q = u(rng);
+      b.lo[a] = std::min(p, q);
+      b.hi[a] = std::max(p, q);
+    }
+    boxes.push_back(b);
+  }
+  return boxes;
+}
+
+// Every layout the shape stage meets: labels as core writes them (64³, shuffle + deflate 4),
+// grey as imaging writes it (min(64, extent), shuffle + deflate 1), deflate without shuffle,
+// shuffle alone, no filters, odd chunk shapes that do not divide the volume.
+TEST(ChunkReader, DecodesLikeH5Dread) {
+  TempDir dir;
+  const std::array<uint64_t, 3> d{70, 131, 97};
+  const auto labels = TestVolume<uint32_t>(d, 1);
+  const auto gray = TestVolume<float>(d, 2);
+  {
+    h5::File f = h5::File::Create(dir / "v.h5");
+    VolumeGeometry geo;
+    geo.shape = d;
+    CreateLabelVolume(f, geo).Write<uint32_t>(labels);
+    h5::DatasetOptions imaging;
+    imaging.chunk = {64, 64, 64};
+    imaging.deflate = 1;
+    f.Write<float>("gray", gray, {d[0], d[1], d[2]}, imaging);
+    h5::DatasetOptions no_shuffle{{17, 33, 20}, 6, false};
+    f.Write<uint32_t>("deflate_only", labels, {d[0], d[1], d[2]}, no_shuffle);
+    h5::DatasetOptions plain{{9, 64, 50}, 0, false};
+    f.Write<float>("plain", gray, {d[0], d[1], d[2]}, plain);
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(dir / "v.h5");
+  const h5::Dataset l = f.OpenDataset("labels"), g = f.OpenDataset("gray"),
+                    dn = f.OpenDataset("deflate_only"), p = f.OpenDataset("plain");
+  EXPECT_EQ(l.Layout().filters, (std::vector<int>{2, 1}));
+  EXPECT_EQ(dn.Layout().filters, (std::vector<int>{1}));
+  EXPECT_TRUE(p.Layout().filters.empty());
+  // The raw bytes: a smooth chunk deflates, a random one does not (HDF5 1.10 stores it deflated
+  // all the same, a little larger; the filter-skipped mask bits Decode honours are not
+  // produced here).
+  std::vector<uint8_t> raw;
+  uint32_t mask = 1;
+  ASSERT_TRUE(dn.ReadRawChunk({0, 0, 0}, raw, mask));
+  EXPECT_EQ(mask, 0u);
+  EXPECT_LT(raw.size(), 17u * 33 * 20 * 4 / 4);
+  ASSERT_TRUE(dn.ReadRawChunk({51, 33, 20}, raw, mask));
+  EXPECT_GT(raw.size(), 17u * 33 * 20 * 4 * 9 / 10);
+  for (const VoxelBox& b : TestBoxes(d, 3)) {
+    ExpectSameAsH5Dread<uint32_t>(l, b);
+    ExpectSameAsH5Dread<float>(g, b);
+    ExpectSameAsH5Dread<uint32_t>(dn, b);
+    ExpectSameAsH5Dread<float>(p, b);
+  }
+}
+
+// Chunks never written hold the fill value; Decode reads them through H5Dread.
+TEST(ChunkReader, UnwrittenChunksReadAsFillValue) {
+  TempDir dir;
+  const std::array<uint64_t, 3> d{80, 40, 30};
+  const auto labels = TestVolume<uint32_t>(d, 4);
+  {
+    h5::File f = h5::File::Create(dir / "v.h5");
+    VolumeGeometry geo;
+    geo.shape = d;
+    h5::Dataset ds = CreateLabelVolume(f, geo);
+    // Only z 0-63 (the first row of chunks) is written.
+    ds.WriteSlab<uint32_t>({0, 0, 0}, {64, d[1], d[2]},
+                           std::span<const uint32_t>(labels.data(), 64 * d[1] * d[2]));
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(dir / "v.h5");
+  const h5::Dataset l = f.OpenDataset("labels");
+  ExpectSameAsH5Dread<uint32_t>(l, {{0, 0, 0}, {d[0] - 1, d[1] - 1, d[2] - 1}});
+  ExpectSameAsH5Dread<uint32_t>(l, {{60, 5, 3}, {79, 20, 29}});
+}
+
+// What the class leaves to H5Dread: contiguous storage, a type that needs conversion, other
+// filters.
+TEST(ChunkReader, RefusesLayoutsItDoesNotDecode) {
+  TempDir dir;
+  const std::array<uint64_t, 3> d{8, 8, 8};
+  const std::vector<uint32_t> v(512, 7);
+  {
+    h5::File f = h5::File::Create(dir / "v.h5");
+    f.Write<uint32_t>("contiguous", v, {8, 8, 8});
+    h5::DatasetOptions chunked{{4, 4, 4}, 1, true};
+    f.Write<uint32_t>("chunked", v, {8, 8, 8}, chunked);
+    f.Write<uint16_t>("u16", std::vector<uint16_t>(512, 7), {8, 8, 8}, chunked);
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(dir / "v.h5");
+  EXPECT_FALSE(ChunkReader::Supports(f.OpenDataset("contiguous"), h5::Type::kUInt32));
+  EXPECT_TRUE(ChunkReader::Supports(f.OpenDataset("chunked"), h5::Type::kUInt32));
+  EXPECT_FALSE(ChunkReader::Supports(f.OpenDataset("chunked"), h5::Type::kFloat));
+  EXPECT_FALSE(ChunkReader::Supports(f.OpenDataset("u16"), h5::Type::kUInt32));
+  (void)d;
+}
+
+}  // namespace
+}  // namespace ct2dem::shape
