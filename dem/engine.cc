@@ -487,9 +487,17 @@ void Engine::BuildNeighbors() {
   // j). Ball storage is never permuted between rebuilds, so (i, j) names the same pair of
   // stable ids (pkey_) in the old and the new list; a search in i's old row replaces a search
   // over all old pairs (a future re-ordering or migration would go through pkey_).
-  std::vector<uint32_t> old_row = std::move(row_), old_row_of = std::move(row_of_),
-                        old_pj = std::move(pj_);
-  std::vector<Vec3> old_shear = std::move(pshear_);
+  // The old arrays are swapped into kept buffers (not freed): a rebuild then reuses the memory
+  // of the one before and takes no page faults (which cost ~20 µs each in this VM).
+  NeighborScratch& sc = scratch_;
+  std::swap(sc.old_row, row_);
+  std::swap(sc.old_row_of, row_of_);
+  std::swap(sc.old_pj, pj_);
+  std::swap(sc.old_shear, pshear_);
+  std::swap(sc.old_pc, pc_);
+  const std::vector<uint32_t>&old_row = sc.old_row, &old_row_of = sc.old_row_of,
+        &old_pj = sc.old_pj;
+  const std::vector<Vec3>& old_shear = sc.old_shear;
   const bool have_old = old_row.size() == n + 1 && old_row_of.size() == n &&
                         old_row[n] == old_pj.size() && old_shear.size() == old_pj.size() &&
                         !old_pj.empty();
@@ -544,7 +552,10 @@ void Engine::BuildNeighbors() {
     ax[2] = ax[0] == 2 ? 1 : 2;
     const int64_t d0 = dims[ax[0]], d1 = dims[ax[1]], d2 = dims[ax[2]];
     const int64_t ncell = d0 * d1 * d2;
-    std::vector<uint32_t> cell_of(n), start(ncell + 1, 0), by_cell(n);
+    std::vector<uint32_t>&cell_of = sc.cell_of, &start = sc.start, &by_cell = sc.by_cell;
+    cell_of.resize(n);
+    start.assign(ncell + 1, 0);
+    by_cell.resize(n);
     for (size_t i = 0; i < n; ++i) {
       int64_t c[3];
       for (int k = 0; k < 3; ++k) {
@@ -569,50 +580,65 @@ void Engine::BuildNeighbors() {
       for (uint32_t i = slab_row_[t]; i < slab_row_[t + 1]; ++i)
         slab_of_[i] = static_cast<uint16_t>(t);
     }
-    // Two passes (count, fill) over rows; each row is sorted by j, so the list does not
-    // depend on the thread count.
-    auto visit = [&](size_t q, auto&& emit) {
+    // Cell-ordered copies of the positions and radii: a cell's candidates are contiguous.
+    std::vector<Vec3>& xc = sc.xc;
+    std::vector<double>& rc = sc.rc;
+    xc.resize(n);
+    rc.resize(n);
+    for (size_t s = 0; s < n; ++s) {
+      xc[s] = x_[by_cell[s]];
+      rc[s] = r_[by_cell[s]];
+    }
+    const double skin = skin_;
+    auto visit = [&](size_t q, std::vector<uint32_t>& out) {
       const uint32_t i = order_[q];
       const uint32_t c = cell_of[i];
+      const Vec3 xi = x_[i];
+      const double ri = r_[i];
       const int64_t c2 = c % d2, c1 = (c / d2) % d1, c0 = c / (d1 * d2);
-      for (int64_t o0 = -1; o0 <= 1; ++o0) {
-        const int64_t z = c0 + o0;
-        if (z < 0 || z >= d0) continue;
-        for (int64_t o1 = -1; o1 <= 1; ++o1) {
-          const int64_t y = c1 + o1;
-          if (y < 0 || y >= d1) continue;
-          for (int64_t o2 = -1; o2 <= 1; ++o2) {
-            const int64_t xx = c2 + o2;
-            if (xx < 0 || xx >= d2) continue;
-            const int64_t cc = (z * d1 + y) * d2 + xx;
-            for (uint32_t s = start[cc]; s < start[cc + 1]; ++s) {
-              const uint32_t j = by_cell[s];
-              if (j <= i) continue;
-              const double cut = r_[i] + r_[j] + skin_;
-              if (Norm2(x_[j] - x_[i]) < cut * cut) emit(j);
-            }
+      const int64_t x_lo = std::max<int64_t>(c2 - 1, 0), x_hi = std::min<int64_t>(c2 + 1, d2 - 1);
+      for (int64_t z = std::max<int64_t>(c0 - 1, 0); z <= std::min<int64_t>(c0 + 1, d0 - 1); ++z) {
+        for (int64_t y = std::max<int64_t>(c1 - 1, 0); y <= std::min<int64_t>(c1 + 1, d1 - 1);
+             ++y) {
+          // The cells x_lo..x_hi of one (z, y) line are consecutive: one range of by_cell.
+          const int64_t line = (z * d1 + y) * d2;
+          for (uint32_t s = start[line + x_lo]; s < start[line + x_hi + 1]; ++s) {
+            const uint32_t j = by_cell[s];
+            if (j <= i) continue;
+            const double cut = ri + rc[s] + skin;
+            if (Norm2(xc[s] - xi) < cut * cut) out.push_back(j);
           }
         }
       }
     };
-#pragma omp parallel for schedule(dynamic, 256) if (n > kBlock)
-    for (size_t q = 0; q < n; ++q) {
-      uint32_t count = 0;
-      visit(q, [&](uint32_t) { ++count; });
-      row_[q + 1] = count;
+    // One pass over rows in blocks, each block into its own buffer (rows sorted by j: the list
+    // does not depend on the thread count or on the schedule), then the blocks are copied.
+    constexpr size_t kRowBlock = 512;
+    const size_t nrb = (n + kRowBlock - 1) / kRowBlock;
+    std::vector<std::vector<uint32_t>>& found = sc.found;
+    found.resize(nrb);
+#pragma omp parallel for schedule(dynamic, 1) if (n > kBlock)
+    for (size_t b = 0; b < nrb; ++b) {
+      std::vector<uint32_t>& out = found[b];
+      out.clear();
+      out.reserve(16 * kRowBlock);
+      for (size_t q = b * kRowBlock; q < std::min(n, (b + 1) * kRowBlock); ++q) {
+        const size_t before = out.size();
+        visit(q, out);
+        std::sort(out.begin() + static_cast<std::ptrdiff_t>(before), out.end());
+        row_[q + 1] = static_cast<uint32_t>(out.size() - before);
+      }
     }
     for (size_t q = 0; q < n; ++q) row_[q + 1] += row_[q];
     pi_.resize(row_[n]);
     pj_.resize(row_[n]);
-#pragma omp parallel for schedule(dynamic, 256) if (n > kBlock)
-    for (size_t q = 0; q < n; ++q) {
-      uint32_t k = row_[q];
-      visit(q, [&](uint32_t j) {
-        pi_[k] = order_[q];
-        pj_[k] = j;
-        ++k;
-      });
-      std::sort(pj_.begin() + row_[q], pj_.begin() + row_[q + 1]);
+#pragma omp parallel for schedule(static) if (n > kBlock)
+    for (size_t b = 0; b < nrb; ++b) {
+      const size_t q0 = b * kRowBlock, q1 = std::min(n, (b + 1) * kRowBlock);
+      std::copy(found[b].begin(), found[b].end(), pj_.begin() + row_[q0]);
+      for (size_t q = q0; q < q1; ++q) {
+        std::fill(pi_.begin() + row_[q], pi_.begin() + row_[q + 1], order_[q]);
+      }
     }
   }
   for (size_t q = 0; q < n; ++q) row_of_[order_[q]] = static_cast<uint32_t>(q);
@@ -625,34 +651,48 @@ void Engine::BuildNeighbors() {
   const double beta = linear_beta_, alpha = hertz_alpha_;
   const double e_star = contact_.modulus / (2 * (1 - contact_.poisson * contact_.poisson));
   const bool linear = contact_.model == ContactModel::kLinear;
-#pragma omp parallel for schedule(static) if (np > kBlock)
-  for (size_t p = 0; p < np; ++p) {
-    const uint32_t i = pi_[p], j = pj_[p];
-    const uint64_t a = id_[i], b = id_[j];
-    pkey_[p] = a < b ? (a << 32) | b : (b << 32) | a;
+  // Per row: the new row and ball i's old row are both sorted by j, so one merge walk finds
+  // each pair's old slot; a pair found there takes its shear history and its constants (which
+  // depend only on radii and masses, fixed after Initialize: the same numbers as computed).
+  const std::vector<PairConst>& old_pc = sc.old_pc;
+  const bool have_old_pc = have_old && old_pc.size() == old_pj.size();
+#pragma omp parallel for schedule(static) if (n > kBlock)
+  for (size_t q = 0; q < n; ++q) {
+    const uint32_t i = order_[q];
+    uint32_t o = 0, oe = 0;
     if (have_old) {
-      const auto first = old_pj.begin() + old_row[old_row_of[i]];
-      const auto last = old_pj.begin() + old_row[old_row_of[i] + 1];
-      const auto it = std::lower_bound(first, last, j);
-      if (it != last && *it == j) pshear_[p] = old_shear[it - old_pj.begin()];
+      o = old_row[old_row_of[i]];
+      oe = old_row[old_row_of[i] + 1];
     }
-    // The contact constants of the pair (the same expressions the pass used to evaluate).
-    const double rs = r_[i] + r_[j];
-    const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
-    PairConst& k = pc_[p];
-    if (linear) {
-      const double rmin = std::min(r_[i], r_[j]);
-      k.a = lin_mod * rmin * rmin / rs;
-      k.b = k.a * inv_kappa;
-      k.c = beta > 0 ? 2 * beta * std::sqrt(mstar * k.a) : 0;
-      k.d = beta > 0 ? 2 * beta * std::sqrt(mstar * k.b) : 0;
-    } else {
-      const double rstar = r_[i] * r_[j] / rs;
-      const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
-      k.a = rstar;
-      k.b = mstar;
-      k.c = alpha > 0 ? alpha * std::sqrt(mstar * kh) : 0;
-      k.d = 0;
+    for (uint32_t p = row_[q]; p < row_[q + 1]; ++p) {
+      const uint32_t j = pj_[p];
+      const uint64_t a = id_[i], b = id_[j];
+      pkey_[p] = a < b ? (a << 32) | b : (b << 32) | a;
+      while (o < oe && old_pj[o] < j) ++o;
+      const bool found = o < oe && old_pj[o] == j;
+      if (found) pshear_[p] = old_shear[o];
+      PairConst& k = pc_[p];
+      if (found && have_old_pc) {
+        k = old_pc[o];
+        continue;
+      }
+      // The contact constants of the pair (the same expressions the pass used to evaluate).
+      const double rs = r_[i] + r_[j];
+      const double mstar = 1.0 / (inv_m_[i] + inv_m_[j]);
+      if (linear) {
+        const double rmin = std::min(r_[i], r_[j]);
+        k.a = lin_mod * rmin * rmin / rs;
+        k.b = k.a * inv_kappa;
+        k.c = beta > 0 ? 2 * beta * std::sqrt(mstar * k.a) : 0;
+        k.d = beta > 0 ? 2 * beta * std::sqrt(mstar * k.b) : 0;
+      } else {
+        const double rstar = r_[i] * r_[j] / rs;
+        const double kh = 4.0 / 3.0 * e_star * std::sqrt(rstar);
+        k.a = rstar;
+        k.b = mstar;
+        k.c = alpha > 0 ? alpha * std::sqrt(mstar * kh) : 0;
+        k.d = 0;
+      }
     }
   }
   // Cross-slab pairs: one output slot each, in list order; ball j gathers its slots.

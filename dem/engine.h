@@ -364,6 +364,18 @@ class Engine {
   std::vector<uint16_t> slab_of_;     // per ball
   std::vector<OutJ> cross_out_;       // one slot per cross-slab pair, in list order
   std::vector<uint32_t> gather_off_, gather_idx_;  // per ball j: its cross-slab slots
+  // Buffers of BuildNeighbors kept between rebuilds (the previous list's rows and shear
+  // history, the cell sort, per-block candidate lists): no allocation in a rebuild once the
+  // sizes have settled.
+  struct NeighborScratch {
+    std::vector<uint32_t> old_row, old_row_of, old_pj;
+    std::vector<Vec3> old_shear;
+    std::vector<PairConst> old_pc;
+    std::vector<uint32_t> cell_of, start, by_cell;
+    std::vector<Vec3> xc;
+    std::vector<double> rc;
+    std::vector<std::vector<uint32_t>> found;
+  } scratch_;
 
   // Bonds.
   std::vector<uint32_t> bi_, bj_;
