@@ -31,7 +31,8 @@ function(ct2dem_add_fuzzer name source)
     if(F_HDF5)
       # libhdf5 itself over-allocates and leaks on some corrupt files (found by fuzz_h5_schemas;
       # not our code): under ASan let malloc fail softly and skip leak checks for these runners.
-      list(APPEND env "ASAN_OPTIONS=allocator_may_return_null=1:detect_leaks=0")
+      # Allocations above 256 MB fail at once: clearing libhdf5's 2 GB ones takes > 10 s.
+      list(APPEND env "ASAN_OPTIONS=allocator_may_return_null=1:detect_leaks=0:max_allocation_size_mb=256")
     endif()
     set_tests_properties(${name}_regress PROPERTIES LABELS unit)
     if(env)
