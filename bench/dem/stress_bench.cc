@@ -13,6 +13,9 @@
 // against the smallest step) or stops with a NumericalError; a non-finite number anywhere in the
 // engine state or the CSV is a failure. Prints a Markdown table, exit 1 if a case breaks the
 // contract. Results: bench/dem/STRESS.md.
+//   dem_stress_bench [--quick] --crush-sweep F1,F2,… [--speed V] [--damping A] [--series N]
+// runs only crush_1e4 at those step factors, with that platen speed (m/s, default 2), local
+// damping (0.7) and sampling interval (20 steps), to separate the causes of its strength error.
 #include <fmt/format.h>
 #include <omp.h>
 #include <sys/resource.h>
@@ -307,9 +310,18 @@ void SupercriticalCase(const std::string& name, double multiple, int64_t steps, 
   Print(r);
 }
 
+// The knobs of the crush_1e4 case that --crush-sweep varies (defaults: the case as run in the
+// table).
+struct CrushKnobs {
+  double platen_speed = 2.0;  // m/s, both platens together
+  double local_damping = 0.7;
+  int series_interval = 20;  // steps between force samples
+};
+
 // crush_1e4: dem::RunCrush of an FCC sphere (2 mm, `per_diameter` balls across) whose bonds are
 // 1e4× stiffer than its contacts (Ē = 1e13 Pa against E* = 1e9 Pa), σ̄c = τ̄c = 10 MPa.
-ct2dem::dem::CrushResult CrushStiff(double per_diameter, double factor) {
+ct2dem::dem::CrushResult CrushStiff(double per_diameter, double factor,
+                                    const CrushKnobs& knobs = {}) {
   const double diameter = 2e-3;
   const double r = diameter / (2 * per_diameter);
   const ct2dem::Agglomerate a = ct2dem::testing::FccSphere(1, diameter / 2, r);
@@ -321,8 +333,10 @@ ct2dem::dem::CrushResult CrushStiff(double per_diameter, double factor) {
   // 10× the tradeoff bench's 0.2 m/s: the stiff bonds make the critical step 100× smaller, so
   // at 0.2 m/s a crush would take 100× the steps. The inertial number is then ~5e-3 (not
   // quasi-static); the case measures the step's effect at a fixed speed, not the strength.
-  s.platen_speed = 2.0;
-  s.series_interval = 20;
+  s.platen_speed = knobs.platen_speed;
+  s.engine.local_damping = knobs.local_damping;
+  s.series_interval = knobs.series_interval;
+  s.max_inertial_number = 1;  // the 2 m/s case is dynamic on purpose (warning only)
   s.post_failure_strain = 0.01;
   s.vtk = false;
   s.plots = false;
@@ -365,10 +379,56 @@ void CrushCases(bool quick) {
   }
 }
 
+// --crush-sweep: crush_1e4 alone at each time-step factor, with the knobs given, one line per
+// run with what separates the causes of a strength change: the loading before the first bond
+// breaks (stress and strain at the first sample with a broken bond) against what follows it.
+void CrushSweep(double per_diameter, const std::vector<double>& factors, const CrushKnobs& k) {
+  std::cout << fmt::format(
+      "crush_1e4 sweep: {} balls across, platen speed {} m/s, local damping {}, series every {} "
+      "steps\n| dt (× crit) | dt (s) | steps | first break: strain | stress (MPa) | σ_f (MPa) | "
+      "failure strain | bonds broken | I | CPU s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+      per_diameter, k.platen_speed, k.local_damping, k.series_interval);
+  for (double f : factors) {
+    const double c0 = CpuSeconds();
+    const ct2dem::dem::CrushResult res = CrushStiff(per_diameter, f, k);
+    double first_strain = -1, first_stress = -1;
+    const auto& broken_t = res.series.column("broken_tension");
+    const auto& broken_s = res.series.column("broken_shear");
+    for (size_t row = 0; row < res.series.rows(); ++row) {
+      if (broken_t[row] + broken_s[row] > 0) {
+        first_strain = res.series.column("strain")[row];
+        first_stress = res.series.column("stress")[row];
+        break;
+      }
+    }
+    std::cout << fmt::format(
+                     "| {:g} | {:.4g} | {} | {:.5g} | {:.5g} | {:.5g} | {:.5g} | {} | {:.2g} | "
+                     "{:.1f} |",
+                     f, res.time_step, res.steps, first_strain, first_stress / 1e6,
+                     res.crushing_strength / 1e6, res.failure_strain,
+                     res.broken_tension + res.broken_shear, res.inertial_number, CpuSeconds() - c0)
+              << (res.numerical_failure ? " stopped: " + res.failure_message : std::string())
+              << std::endl;
+  }
+}
+
+std::vector<double> ParseList(const std::string& text) {
+  std::vector<double> v;
+  size_t at = 0;
+  while (at <= text.size()) {
+    const size_t comma = std::min(text.find(',', at), text.size());
+    v.push_back(std::stod(text.substr(at, comma - at)));
+    at = comma + 1;
+  }
+  return v;
+}
+
 int Main(int argc, char** argv) {
   bool quick = false;
   std::string csv_path;
   int threads = 1;
+  std::vector<double> sweep;
+  CrushKnobs knobs;
   for (int k = 1; k < argc; ++k) {
     const std::string a = argv[k];
     if (a == "--quick") {
@@ -377,11 +437,23 @@ int Main(int argc, char** argv) {
       csv_path = argv[++k];
     } else if (a == "--threads" && k + 1 < argc) {
       threads = std::stoi(argv[++k]);
+    } else if (a == "--crush-sweep" && k + 1 < argc) {
+      sweep = ParseList(argv[++k]);
+    } else if (a == "--speed" && k + 1 < argc) {
+      knobs.platen_speed = std::stod(argv[++k]);
+    } else if (a == "--damping" && k + 1 < argc) {
+      knobs.local_damping = std::stod(argv[++k]);
+    } else if (a == "--series" && k + 1 < argc) {
+      knobs.series_interval = std::stoi(argv[++k]);
     } else {
       throw ct2dem::InvalidArgument(fmt::format("dem_stress_bench: unknown argument '{}'", a));
     }
   }
   omp_set_num_threads(threads);
+  if (!sweep.empty()) {
+    CrushSweep(quick ? 6 : 8, sweep, knobs);
+    return 0;
+  }
   std::cout << "| case | dt (× critical) | balls | steps | outcome | measured | value | stated "
                "| CPU s | verdict |\n|---|---|---|---|---|---|---|---|---|---|\n";
   // Stated energy errors. Velocity Verlet keeps a shadow energy of a harmonic mode: the energy
