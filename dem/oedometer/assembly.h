@@ -20,8 +20,9 @@
 
 namespace ct2dem::oedometer {
 
-/// Key of a uniform-grid cell (cell indices within ±2²⁰ each, 21 bits per axis), shared by the
-/// placement grid, the rigid settling's neighbour search and the scene's overlap search.
+/// Key of a uniform-grid cell (cell indices within ±2²⁰ each, 21 bits per axis), for the
+/// placement grid, which grows one grain at a time (the settling's and the scene's neighbour
+/// searches over a fixed set of balls use BallGrid, dem/oedometer/grid.h).
 inline uint64_t GridCellKey(int64_t a, int64_t b, int64_t c) {
   constexpr int64_t kOff = 1 << 20;
   return (static_cast<uint64_t>(a + kOff) << 42) | (static_cast<uint64_t>(b + kOff) << 21) |

@@ -5,9 +5,9 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
-#include <unordered_map>
 
 #include "core/error.h"
+#include "dem/oedometer/grid.h"
 #include "dem/vec3.h"
 
 namespace ct2dem::oedometer {
@@ -137,6 +137,7 @@ class RigidSystem {
     x_.resize(nb_);
     for (size_t b = 0; b < nb_; ++b) x_[b] = Pos(b);
     skin_ = o.skin * r_mean_;
+    list_skin_ = skin_ + o.list_skin * r_mean_;
     area_ = box_ ? 4 * s.cylinder_radius * s.cylinder_radius
                  : kPi * s.cylinder_radius * s.cylinder_radius;
     if (o.seat_stress > 0) {
@@ -155,7 +156,8 @@ class RigidSystem {
 
   RigidSettleResult Run(const RigidCheckCallback& on_check) {
     RigidSettleResult res;
-    Rebuild();
+    RebuildList();
+    UpdateTimeStep();
     res.time_step = dt_;
     double kinetic_scale = 0;
     for (size_t b = 0; b < nb_; ++b) kinetic_scale += ball_mass_[b] * o_.gravity * s_.radii[b];
@@ -184,6 +186,7 @@ class RigidSystem {
       Integrate(f, t);
       res.time_step = std::min(res.time_step, dt_);
     }
+    res.rebuilds = rebuilds_;
     res.platen_z = platen_z_;
     res.platen_stress = platen_stress_;
     res.positions.resize(nb_);
@@ -194,41 +197,35 @@ class RigidSystem {
  private:
   Vec3 Pos(size_t b) const { return {s_.positions[b][0], s_.positions[b][1], s_.positions[b][2]}; }
 
-  // Verlet list of ball pairs of different grains within the skin, and the time step.
-  void Rebuild() {
-    const double cell = 2 * r_max_ + skin_;
-    std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
-    grid.reserve(nb_);
-    std::vector<std::array<int64_t, 3>> cells(nb_);
-    for (uint32_t i = 0; i < nb_; ++i) {
-      cells[i] = {static_cast<int64_t>(std::floor(x_[i].x / cell)),
-                  static_cast<int64_t>(std::floor(x_[i].y / cell)),
-                  static_cast<int64_t>(std::floor(x_[i].z / cell))};
-      grid[GridCellKey(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
-    }
-    std::vector<Pair> pairs;
-    std::vector<Vec3> shear;
-    std::vector<uint32_t> found;
-    for (uint32_t i = 0; i < nb_; ++i) {
-      found.clear();
-      for (int dx = -1; dx <= 1; ++dx)
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dz = -1; dz <= 1; ++dz) {
-            auto it = grid.find(GridCellKey(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
-            if (it == grid.end()) continue;
-            for (uint32_t j : it->second) {
-              if (j <= i || grain_of_[j] == grain_of_[i]) continue;
-              const double lim = s_.radii[i] + s_.radii[j] + skin_;
-              if (dem::Norm2(x_[j] - x_[i]) < lim * lim) found.push_back(j);
-            }
+  // Verlet list of ball pairs of different grains within the list skin.
+  void RebuildList() {
+    // Every pair of balls of different grains within r_i + r_j + list skin, found on a grid of
+    // cells of that largest reach; per ball i its partners j > i in increasing j, in ball order.
+    ++rebuilds_;
+    const double reach_max = 2 * r_max_ + list_skin_;
+    const BallGrid grid(x_, reach_max);
+    std::vector<Pair> pairs = CollectByBall<Pair>(
+        static_cast<uint32_t>(nb_), kParallelBalls, [&](uint32_t i, std::vector<Pair>& out) {
+          const Vec3 xi = x_[i];
+          const double ri = s_.radii[i], pre = ri + r_max_ + list_skin_;
+          const uint32_t gi = grain_of_[i];
+          const size_t first = out.size();
+          grid.ForEachNear(i, [&](uint32_t j, const Vec3& xj) {
+            if (j <= i) return;
+            // The bound with r_max first (it reads only the contiguous copy), then the pair's.
+            const double d2 = dem::Norm2(xj - xi);
+            if (d2 >= pre * pre || grain_of_[j] == gi) return;
+            const double lim = ri + s_.radii[j] + list_skin_;
+            if (d2 < lim * lim) out.push_back({i, j, 0});
+          });
+          std::sort(out.begin() + static_cast<std::ptrdiff_t>(first), out.end(),
+                    [](const Pair& p, const Pair& q) { return p.j < q.j; });
+          for (size_t k = first; k < out.size(); ++k) {
+            const double rj = s_.radii[out[k].j], rmin = std::min(ri, rj);
+            out[k].k_n = o_.modulus * kPi * rmin * rmin / (ri + rj);
           }
-      std::sort(found.begin(), found.end());
-      const double ri = s_.radii[i];
-      for (uint32_t j : found) {
-        const double rmin = std::min(ri, s_.radii[j]);
-        pairs.push_back({i, j, o_.modulus * kPi * rmin * rmin / (ri + s_.radii[j])});
-      }
-    }
+        });
+    std::vector<Vec3> shear;
     // Carry the shear history over (both lists are sorted by (i, j)).
     shear.assign(pairs.size(), Vec3{});
     for (size_t a = 0, b = 0; a < pairs.size() && b < pairs_.size();) {
@@ -261,9 +258,17 @@ class RigidSystem {
       gather_[count[grain_of_[pairs_[p].j]]++] = (p << 1) | 1;
     }
     x_build_ = x_;
-    // Time step from the stiffness within reach of each grain before the next rebuild.
+  }
+
+  // The time step from the stiffness within the skin of each grain (the pairs and walls that it
+  // may touch before it has moved half the skin, when this is called again). The pairs are those
+  // of the list within r_i + r_j + skin, in list order.
+  void UpdateTimeStep() {
+    x_step_ = x_;
     std::vector<double> k_sum(ng_, 0);
     for (const Pair& p : pairs_) {
+      const double lim = s_.radii[p.i] + s_.radii[p.j] + skin_;
+      if (dem::Norm2(x_[p.j] - x_[p.i]) >= lim * lim) continue;
       k_sum[grain_of_[p.i]] += p.k_n;
       k_sum[grain_of_[p.j]] += p.k_n;
     }
@@ -512,9 +517,20 @@ class RigidSystem {
                                        : platen_vmax_;
       platen_z_ -= v * dt;
     }
-    double moved = 0;
-    for (size_t b = 0; b < nb_; ++b) moved = std::max(moved, dem::Norm2(x_[b] - x_build_[b]));
-    if (std::sqrt(moved) > 0.5 * skin_) Rebuild();
+    // The list holds every pair within r_i + r_j + skin while no ball has moved more than half
+    // the list's extra skin since it was built; the time step holds until a ball has moved
+    // half the skin.
+    double moved_list = 0, moved_step = 0;
+    const int64_t nb = static_cast<int64_t>(nb_);
+#pragma omp parallel for schedule(static) \
+    reduction(max                         \
+              : moved_list, moved_step) if (nb_ > kParallelBalls)
+    for (int64_t b = 0; b < nb; ++b) {
+      moved_list = std::max(moved_list, dem::Norm2(x_[b] - x_build_[b]));
+      moved_step = std::max(moved_step, dem::Norm2(x_[b] - x_step_[b]));
+    }
+    if (std::sqrt(moved_list) > 0.5 * (list_skin_ - skin_)) RebuildList();
+    if (std::sqrt(moved_step) > 0.5 * skin_) UpdateTimeStep();
   }
 
   const Sample& s_;
@@ -522,14 +538,15 @@ class RigidSystem {
   RigidSettleOptions o_;
   size_t ng_, nb_;
   std::vector<double> mass_, rho_, min_inertia_, ball_mass_;
-  std::vector<Vec3> com_, v_, w_, x_, x_build_, offset_;
+  std::vector<Vec3> com_, v_, w_, x_, x_build_, x_step_, offset_;
   std::vector<std::array<double, 9>> inertia0_;
   std::vector<Quat> q_;
   std::vector<uint32_t> grain_of_;
   std::vector<Pair> pairs_;
   std::vector<Vec3> shear_, pf_, pti_, ptj_;
   std::vector<uint32_t> gather_off_, gather_;
-  double r_mean_ = 0, r_max_ = 0, skin_ = 0, dt_ = 0, area_ = 0;
+  double r_mean_ = 0, r_max_ = 0, skin_ = 0, list_skin_ = 0, dt_ = 0, area_ = 0;
+  int64_t rebuilds_ = 0;
   bool platen_on_ = false, platen_touched_ = false;
   double platen_z_ = 0, platen_vmax_ = 0, platen_stress_ = 0, platen_k_sum_ = 0;
   std::vector<double> platen_force_, platen_k_;
@@ -554,6 +571,7 @@ RigidSettleResult SettleRigid(const Sample& sample, bool box, const RigidSettleO
   if (!(o.density_scale >= 1))
     bad(fmt::format("rigid settling: density scale {}", o.density_scale));
   if (!(o.skin > 0)) bad(fmt::format("rigid settling: skin {}", o.skin));
+  if (!(o.list_skin > 0)) bad(fmt::format("rigid settling: list skin {}", o.list_skin));
   if (!(o.friction >= 0)) bad(fmt::format("rigid settling: friction {}", o.friction));
   if (!(o.floor_friction >= 0)) {
     bad(fmt::format("rigid settling: floor friction {}", o.floor_friction));

@@ -64,7 +64,13 @@ struct RigidSettleOptions {
   double gravity = 9.81;        ///< m/s², along −z, on the real mass
   double local_damping = 0.7;   ///< α in [0, 1)
   double safety_factor = 0.5;   ///< of the critical step (0, 1]
-  double skin = 0.2;            ///< Verlet skin as a fraction of the mean ball radius
+  /// Skin of the time step, as a fraction of the mean ball radius: the step is recomputed from
+  /// the pairs and walls within it whenever a ball has moved half of it.
+  double skin = 0.2;
+  /// Extra skin of the pair list (fraction of the mean radius) beyond `skin`: the list is rebuilt
+  /// when a ball has moved half of it. It changes only the run time, never the result (the pairs
+  /// beyond the reach carry no force; the time step uses only those within `skin`).
+  double list_skin = 1.0;
   /// Pa; > 0: a top platen, servo-controlled to this vertical stress, flattens the column while
   /// it settles (the seating load of an oedometer test, e.g. ASTM D2435's few kPa); 0 = none.
   double seat_stress = 0;
@@ -80,6 +86,7 @@ struct RigidSettleOptions {
 struct RigidSettleResult {
   std::vector<std::array<double, 3>> positions;  ///< m, ball centres at rest
   int64_t steps = 0;
+  int64_t rebuilds = 0;         ///< Verlet list rebuilds (the first one included)
   double unbalanced_ratio = 0;  ///< at the last check
   double time_step = 0;         ///< s, the smallest used
   double platen_z = 0;          ///< m, seating platen height at the end (seat_stress > 0)

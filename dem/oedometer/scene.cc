@@ -9,12 +9,12 @@
 #include <memory>
 #include <numbers>
 #include <numeric>
-#include <unordered_map>
 #include <unordered_set>
 
 #include "core/error.h"
 #include "core/log.h"
 #include "core/progress.h"
+#include "dem/oedometer/grid.h"
 #include "dem/oedometer/rigid_settle.h"
 
 namespace ct2dem::oedometer {
@@ -93,32 +93,21 @@ struct Overlap {
 std::vector<Overlap> FindOverlaps(const std::vector<Vec3>& x, const std::vector<double>& r) {
   double rmax = 0;
   for (double v : r) rmax = std::max(rmax, v);
-  const double cell = 2 * rmax;
-  std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
-  std::vector<std::array<int64_t, 3>> cells(x.size());
-  for (uint32_t i = 0; i < x.size(); ++i) {
-    cells[i] = {static_cast<int64_t>(std::floor(x[i].x / cell)),
-                static_cast<int64_t>(std::floor(x[i].y / cell)),
-                static_cast<int64_t>(std::floor(x[i].z / cell))};
-    grid[GridCellKey(cells[i][0], cells[i][1], cells[i][2])].push_back(i);
-  }
-  std::vector<Overlap> out;
-  for (uint32_t i = 0; i < x.size(); ++i) {
-    for (int dx = -1; dx <= 1; ++dx)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dz = -1; dz <= 1; ++dz) {
-          auto it = grid.find(GridCellKey(cells[i][0] + dx, cells[i][1] + dy, cells[i][2] + dz));
-          if (it == grid.end()) continue;
-          for (uint32_t j : it->second) {
-            if (j <= i) continue;
-            const double delta = r[i] + r[j] - dem::Norm(x[j] - x[i]);
-            if (delta > 0) out.push_back({i, j, delta});
-          }
-        }
-  }
-  std::sort(out.begin(), out.end(),
-            [](const Overlap& a, const Overlap& b) { return a.i != b.i ? a.i < b.i : a.j < b.j; });
-  return out;
+  if (x.empty() || !(rmax > 0)) return {};
+  const BallGrid grid(x, 2 * rmax);
+  // Per ball i its overlaps with j > i, sorted by j: the whole list sorted by (i, j).
+  return CollectByBall<Overlap>(
+      static_cast<uint32_t>(x.size()), 8192, [&](uint32_t i, std::vector<Overlap>& out) {
+        const size_t first = out.size();
+        const Vec3 xi = x[i];
+        grid.ForEachNear(i, [&](uint32_t j, const Vec3& xj) {
+          if (j <= i) return;
+          const double delta = r[i] + r[j] - dem::Norm(xj - xi);
+          if (delta > 0) out.push_back({i, j, delta});
+        });
+        std::sort(out.begin() + static_cast<std::ptrdiff_t>(first), out.end(),
+                  [](const Overlap& a, const Overlap& b) { return a.j < b.j; });
+      });
 }
 
 // Elastic normal force of an overlap, with the engine's laws (dem/contact.h).
@@ -457,9 +446,9 @@ class Scene {
         LogInfo("seating platen at {:.6g} m, {:.4g} Pa", rr.platen_z, rr.platen_stress);
       }
       LogInfo(
-          "rigid clumps settled after {} steps (step {:.4g} s); the bonded agglomerates "
-          "take over",
-          rr.steps, rr.time_step);
+          "rigid clumps settled after {} steps (step {:.4g} s, {} neighbour list rebuilds); the "
+          "bonded agglomerates take over",
+          rr.steps, rr.time_step, rr.rebuilds);
     }
     // Rigid clumps at rest press into the floor and the cylinder by their elastic overlaps: the
     // bonded engine starts from those contacts (the walls stay where they are).

@@ -156,5 +156,30 @@ TEST(RigidSettleTest, DeterministicAndValidated) {
   EXPECT_THROW(SettleRigid(Sample{}, false, Options()), InvalidArgument);
 }
 
+// The pair list's extra skin trades list rebuilds against pairs per step and must not change
+// the result: pairs beyond r_i + r_j carry no force (their shear is reset), and the time step
+// is taken from the pairs within the time-step skin, on the same schedule, whatever the list
+// holds. So positions are bit-identical between a list rebuilt nearly every step (extra skin
+// 1e-3 of a radius) and the default and a wide one.
+TEST(RigidSettleTest, ListSkinChangesOnlyTheRunTime) {
+  const Sample s = DroppedColumn(8, 2.5e-3, 7);
+  RigidSettleOptions o = Options();
+  o.max_steps = 3000;
+  o.list_skin = 1e-3;
+  const RigidSettleResult tight = SettleRigid(s, false, o);
+  o.list_skin = 1.0;
+  const RigidSettleResult normal = SettleRigid(s, false, o);
+  o.list_skin = 3.0;
+  const RigidSettleResult wide = SettleRigid(s, false, o);
+  EXPECT_EQ(tight.positions, normal.positions);
+  EXPECT_EQ(tight.positions, wide.positions);
+  EXPECT_EQ(tight.time_step, normal.time_step);
+  EXPECT_EQ(tight.steps, wide.steps);
+  EXPECT_GT(tight.rebuilds, 3 * normal.rebuilds);
+  EXPECT_GE(normal.rebuilds, wide.rebuilds);
+  o.list_skin = 0;
+  EXPECT_THROW(SettleRigid(s, false, o), InvalidArgument);
+}
+
 }  // namespace
 }  // namespace ct2dem::oedometer
