@@ -176,6 +176,31 @@ class Scene {
     res_.summary["run_wall_s"] = wall;
     res_.summary["run_cpu_s"] = cpu;
     res_.summary["settle_steps"] = res_.settle_steps;
+    // Where the engine's time went (Engine::timings, per pass; LAMMPS's timing breakdown): the
+    // bonded settling's and the compression's engines. The compression's wall time beyond its
+    // engine's total is the scene's own work: output rows (overlaps, fragments, gradings,
+    // energy), the platen control and the snapshots.
+    if (engine_ && !settle_timed_) settle_timings_ = engine_->timings();
+    res_.summary["settle_engine_timings"] = settle_timings_.ToJson();
+    if (engine_ && compressing_) {
+      const dem::Timings& t = engine_->timings();
+      const double compression_wall = wall - settle_wall_;
+      res_.summary["compression_engine_timings"] = t.ToJson();
+      res_.summary["compression_wall_s"] = compression_wall;
+      if (compression_wall > 0 && t.total > 0) {
+        const double rate = static_cast<double>(res_.sample.radii.size()) *
+                            static_cast<double>(t.steps) / compression_wall;
+        res_.summary["compression_ball_steps_per_s"] = rate;
+        const double f = 100 / compression_wall;
+        LogInfo(
+            "compression: {} steps of {} balls in {:.1f} s ({:.3g} ball-steps/s); engine: pair "
+            "{:.0f} %, walls {:.1f} %, integrate {:.0f} %, neighbour lists {:.1f} %, checks {:.1f} "
+            "%, other {:.1f} %; outputs and control {:.0f} %",
+            t.steps, res_.sample.radii.size(), compression_wall, rate, f * t.pair, f * t.walls,
+            f * t.integrate, f * t.neighbor, f * t.check, f * t.other,
+            std::max(0.0, f * (compression_wall - t.total)));
+      }
+    }
     res_.summary["settle_unbalanced_ratio"] = settle_ratio_;
     if (o_.rigid_settling) {
       // The rigid-clump phase (included in settle_*_s; settle_steps counts the bonded phase).
@@ -494,6 +519,8 @@ class Scene {
   void Compress() {
     const Sample& s = res_.sample;
     const std::vector<Vec3> settled = engine_->positions();
+    settle_timings_ = engine_->timings();
+    settle_timed_ = true;
     Walls w;
     engine_.reset();
     // Settled balls press slightly into the floor and the cylinder; the rebuilt walls start just
@@ -888,6 +915,8 @@ class Scene {
   bool compressing_ = false;
   bool warned_surface_ = false;
   double settle_wall_ = 0, settle_cpu_ = 0;
+  dem::Timings settle_timings_;  // the bonded settling engine's passes
+  bool settle_timed_ = false;    // settle_timings_ taken (engine_ is no longer the settling's)
   struct {
     int64_t steps = 0;
     double time_step = 0, ratio = 0, cpu = 0, wall = 0;

@@ -77,6 +77,15 @@ TEST(SceneTest, ReachesTheTargetAndReports) {
   }
   EXPECT_GT(r.rows.back().coordination_grain, 0);
   EXPECT_NE(r.summary.Find("peak_stress"), nullptr);
+  // The compression engine's timing breakdown covers exactly the compression's steps and fits in
+  // its wall time (the rest is the scene's outputs and control).
+  const Json* t = r.summary.Find("compression_engine_timings");
+  ASSERT_NE(t, nullptr);
+  EXPECT_EQ(t->Find("steps")->as_int(), r.summary.Find("compression_steps")->as_int());
+  EXPECT_GT(t->Find("pair")->as_double(), 0);
+  EXPECT_LE(t->Find("total")->as_double(), r.summary.Find("compression_wall_s")->as_double());
+  EXPECT_GT(r.summary.Find("compression_ball_steps_per_s")->as_double(), 0);
+  EXPECT_NE(r.summary.Find("settle_engine_timings"), nullptr);
 }
 
 TEST(SceneTest, LateralStressAndK0) {
