@@ -9,6 +9,10 @@
 
 #include <fmt/format.h>
 #include <omp.h>
+#include <spawn.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -550,6 +554,115 @@ void TransformVsLeastSquares(const fs::path& out, bool quick) {
   }
 }
 
+// A labels.h5 of per_axis_x × per_axis_y × per_axis_z sand-like grains (30 voxels across, one
+// per 36³ cell, grey + labels), stored as ct2dem-imaging stores them (testing::WriteLabels).
+// Returns the number of grains.
+size_t WriteGrainGrid(const fs::path& labels_path, int per_axis_x, int per_axis_y, int per_axis_z) {
+  std::mt19937_64 rng(11);
+  const int cell = 36;
+  const std::array<uint64_t, 3> shape{static_cast<uint64_t>(per_axis_z * cell),
+                                      static_cast<uint64_t>(per_axis_y * cell),
+                                      static_cast<uint64_t>(per_axis_x * cell)};
+  std::vector<testing::SyntheticGrain> grains;
+  uint32_t id = 1;
+  for (int z = 0; z < per_axis_z; ++z)
+    for (int y = 0; y < per_axis_y; ++y)
+      for (int x = 0; x < per_axis_x; ++x) {
+        testing::SyntheticGrain g;
+        g.id = id++;
+        g.coefficients = TruthCoefficients(15.0, rng);
+        g.coefficients.resize(static_cast<size_t>(sh::CoefficientCount(16)));
+        g.centre = {x * cell + 17.5, y * cell + 17.5, z * cell + 17.5};
+        g.rotation = RandomRotation(rng);
+        grains.push_back(std::move(g));
+      }
+  std::vector<float> gray;
+  const auto labels = testing::Rasterize(shape, grains, &gray);
+  testing::WriteLabels(labels_path, shape, labels, kVoxel, &gray);
+  return grains.size();
+}
+
+// CPU seconds (user, system) and wall seconds of one run of the ct2dem-shape executable, a fresh
+// process as a user runs it (start-up, page faults of fresh memory and all).
+struct ProcessRun {
+  int rc = -1;
+  double wall = 0, user = 0, sys = 0;
+};
+
+ProcessRun RunExecutable(const fs::path& exe, const std::vector<std::string>& args) {
+  std::vector<std::string> all = {exe.string()};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  ProcessRun r;
+  const double t0 = Now();
+  pid_t pid = 0;
+  if (posix_spawn(&pid, exe.c_str(), nullptr, nullptr, argv.data(), environ) != 0) return r;
+  int status = 0;
+  rusage ru{};
+  if (wait4(pid, &status, 0, &ru) != pid) return r;
+  r.wall = Now() - t0;
+  r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.user =
+      static_cast<double>(ru.ru_utime.tv_sec) + 1e-6 * static_cast<double>(ru.ru_utime.tv_usec);
+  r.sys = static_cast<double>(ru.ru_stime.tv_sec) + 1e-6 * static_cast<double>(ru.ru_stime.tv_usec);
+  return r;
+}
+
+std::string LoadAverage() {
+  std::ifstream f("/proc/loadavg");
+  std::string a, b, c;
+  f >> a >> b >> c;
+  return a + " " + b + " " + c;
+}
+
+// The whole command, as a user runs it, on 1,152 grains (12 × 12 × 8 cells of 36³; 432 × 432 ×
+// 288 voxels, 54 Mi voxels: two batches at the default read budget), `repeats` fresh processes
+// per thread count, `exe` = the ct2dem-shape next to this program unless SHAPE_BENCH_EXE names
+// another (for before/after runs of two builds on the same file). The labels file is kept in
+// OUT_DIR and reused by later runs.
+void ThroughputLarge(const fs::path& out, const fs::path& exe, int repeats) {
+  const fs::path labels_path = out / "throughput_large_labels.h5";
+  const size_t n = 12 * 12 * 8;
+  if (!fs::exists(labels_path)) {
+    const double t0 = Now();
+    WriteGrainGrid(labels_path, 12, 12, 8);
+    fmt::print(stderr, "wrote {} ({} grains) in {:.1f} s\n", labels_path.string(), n, Now() - t0);
+  }
+  const bool exists = fs::exists(out / "throughput_large.csv");
+  std::ofstream csv(out / "throughput_large.csv", std::ios::app);
+  if (!exists) {
+    csv << "exe,threads,repeat,grains,wall_s,user_s,sys_s,grains_per_second,cpu_ms_per_grain,"
+           "loadavg\n";
+  }
+  for (int threads : {2, 1}) {
+    std::vector<double> walls, cpus;
+    for (int rep = 0; rep < repeats; ++rep) {
+      const std::string load = LoadAverage();
+      const ProcessRun r = RunExecutable(
+          exe, {labels_path.string(), "-o", (out / "throughput_large_shapes.h5").string(),
+                "--threads", std::to_string(threads), "--progress=none", "-q", "--keep-border"});
+      if (r.rc != 0) {
+        fmt::print(stderr, "{} failed (exit {})\n", exe.string(), r.rc);
+        return;
+      }
+      walls.push_back(r.wall);
+      cpus.push_back(r.user + r.sys);
+      csv << fmt::format("{},{},{},{},{:.3f},{:.3f},{:.3f},{:.1f},{:.3f},{}\n", exe.string(),
+                         threads, rep, n, r.wall, r.user, r.sys, static_cast<double>(n) / r.wall,
+                         1e3 * (r.user + r.sys) / static_cast<double>(n), load);
+      csv.flush();
+    }
+    fmt::print(
+        stderr,
+        "whole command, {} grains, {} thread(s), {}: median {:.2f} s wall = {:.0f} grains/s; "
+        "median {:.2f} CPU s = {:.2f} CPU-ms per grain (load {})\n",
+        n, threads, exe.string(), Median(walls), static_cast<double>(n) / Median(walls),
+        Median(cpus), 1e3 * Median(cpus) / static_cast<double>(n), LoadAverage());
+  }
+}
+
 // Whole command on a labels.h5 of n grains (30 voxels across, one per 36³ cell).
 void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axis_z) {
   std::mt19937_64 rng(11);
@@ -1058,7 +1171,7 @@ int main(int argc, char** argv) {
   const char* usage =
       "usage: shape_bench OUT_DIR [--quick] [--tradeoff-csv FILE]\n"
       "       shape_bench OUT_DIR --profile|--evaluator|--hull|--throughput|--throughput-full|"
-      "--stress|--kernel\n";
+      "--stress|--kernel|--throughput-large\n";
   if (argc < 2 || argv[1][0] == '-') {
     fmt::print(stderr, "{}", usage);
     return 2;
@@ -1074,7 +1187,8 @@ int main(int argc, char** argv) {
     } else if (a == "--tradeoff-csv" && i + 1 < argc) {
       tradeoff_csv = argv[++i];
     } else if (a == "--profile" || a == "--evaluator" || a == "--hull" || a == "--throughput" ||
-               a == "--throughput-full" || a == "--stress" || a == "--kernel") {
+               a == "--throughput-full" || a == "--stress" || a == "--kernel" ||
+               a == "--throughput-large") {
       mode = a;
     } else {
       fmt::print(stderr, "shape_bench: unknown or incomplete option '{}'\n{}", a, usage);
@@ -1101,6 +1215,14 @@ int main(int argc, char** argv) {
   }
   if (mode == "--kernel") {
     Kernel(out);
+    return 0;
+  }
+  if (mode == "--throughput-large") {
+    const char* exe = std::getenv("SHAPE_BENCH_EXE");
+    const char* reps = std::getenv("SHAPE_BENCH_REPEATS");
+    ThroughputLarge(
+        out, exe ? fs::path(exe) : fs::absolute(fs::path(argv[0])).parent_path() / "ct2dem-shape",
+        reps ? std::max(1, std::atoi(reps)) : 3);
     return 0;
   }
   if (mode == "--evaluator") {
