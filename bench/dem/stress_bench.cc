@@ -16,6 +16,10 @@
 //   dem_stress_bench [--quick] --crush-sweep F1,F2,… [--speed V] [--damping A] [--series N]
 // runs only crush_1e4 at those step factors, with that platen speed (m/s, default 2), local
 // damping (0.7) and sampling interval (20 steps), to separate the causes of its strength error.
+//   dem_stress_bench [--quick] [--csv FILE] --only CASE   (wall_1e4, radius_10, bonds_1e4 or
+// crush_1e4) runs that case's rows of the table alone.
+// crush_1e4 compares the platen stress at the first bond break (the time step's error), not σ_f,
+// whose branch after the first break is reported as information (STRESS.md).
 #include <fmt/format.h>
 #include <omp.h>
 #include <sys/resource.h>
@@ -343,6 +347,39 @@ ct2dem::dem::CrushResult CrushStiff(double per_diameter, double factor,
   return ct2dem::dem::RunCrush(a, s, 1);
 }
 
+// The platen stress when the first bond breaks: the largest sampled stress up to and including
+// the first sample with a broken bond (that sample may already be a little past the peak), and
+// the strain there. {-1, -1} if no bond broke.
+struct FirstBreak {
+  double stress = -1, strain = -1;
+};
+FirstBreak FirstBreakPeak(const ct2dem::dem::CrushResult& res) {
+  FirstBreak fb;
+  const auto& broken_t = res.series.column("broken_tension");
+  const auto& broken_s = res.series.column("broken_shear");
+  const auto& stress = res.series.column("stress");
+  const auto& strain = res.series.column("strain");
+  double peak = -1, peak_strain = -1;
+  for (size_t row = 0; row < res.series.rows(); ++row) {
+    if (stress[row] > peak) {
+      peak = stress[row];
+      peak_strain = strain[row];
+    }
+    if (broken_t[row] + broken_s[row] > 0) {
+      fb.stress = peak;
+      fb.strain = peak_strain;
+      break;
+    }
+  }
+  return fb;
+}
+
+// crush_1e4 measures the time step's error on the crushing strength, so it compares the stress
+// at which the first bond breaks, not σ_f: with local damping 0.7 a run either cascades at the
+// first break (σ_f = that stress) or the damping arrests the cascade and the partly broken
+// sphere reloads to a second peak 6-7 % higher, and which branch a run takes is not monotonic
+// in the step (session 5's sweep, STRESS.md), so σ_f against the 0.1× run measures the branch.
+// σ_f and the branch are still printed, as information.
 void CrushCases(bool quick) {
   const double per_diameter = quick ? 6 : 8;
   const std::vector<double> factors =
@@ -351,11 +388,18 @@ void CrushCases(bool quick) {
   for (double f : factors) {
     const double c0 = CpuSeconds();
     const ct2dem::dem::CrushResult res = CrushStiff(per_diameter, f);
-    Row r{"crush_1e4", f, res.balls, res.steps, "", "strength rel. error vs 0.1x", 0, 0, 0, "ok"};
-    // Stated: 1 % (the crushing strength of the normal-bond sphere moves by < 1e-3 between
-    // 0.05× and 1.0×, bench/dem/RESULTS.md; stiff bonds make the platen contacts, not the
-    // bonds, set the loading, so the failure sampling every 20 steps stays the main scatter).
-    r.bound = 0.01;
+    Row r{"crush_1e4", f, res.balls, res.steps, "", "first-break stress rel. error vs 0.1x",
+          0,           0, 0,         "ok"};
+    // Stated: 0.3 %. The 20 runs of session 5's sweep (0.1-1.0x, two platen speeds, damping 0.3
+    // and 0.7, sampling every 1 or 20 steps) put the first sample after the first break at
+    // 13.765-13.783 MPa (one at 13.704, already past the peak, which this max avoids): 0.13 %,
+    // about what 20 steps move the stress at 1.0x (≈ 1e-5 strain at a slope of 1.3 GPa: 1e-3 of
+    // it), i.e. the sampling's resolution, not an integration error (with this max the table's
+    // five runs agree within 5e-5, STRESS.md). A loading error of the stiff bonds would grow as
+    // (dt/dt_c)²: their energy error is 3.1e-2 at 1.0x (bonds_1e4), 10x this bound. So 0.3 % is
+    // ~2x the measured 0.13 % and 3x one sampling interval, and far below the 6-7 % between the
+    // branches that the former σ_f comparison reported.
+    r.bound = 0.003;
     if (res.numerical_failure) {
       r.outcome = "stopped: " + res.failure_message.substr(0, 80);
       r.verdict = "FAIL: stopped below critical";
@@ -363,12 +407,21 @@ void CrushCases(bool quick) {
       r.outcome = "not crushed";
       r.verdict = "FAIL: not crushed";
     } else {
-      r.outcome = fmt::format("σ_f = {:.4g} MPa, {} bonds broken, {}", res.crushing_strength / 1e6,
-                              res.broken_tension + res.broken_shear, res.pattern);
-      if (reference == 0) reference = res.crushing_strength;
-      r.error = std::abs(res.crushing_strength - reference) / reference;
-      if (!std::isfinite(res.crushing_strength) || !std::isfinite(res.peak_force) ||
-          !std::isfinite(res.failure_strain) || !std::isfinite(r.error)) {
+      const FirstBreak fb = FirstBreakPeak(res);
+      // Information: the branch after the first break. Cascade: σ_f is the first-break peak
+      // (within 1 %); arrested: the sphere reloaded to a higher second peak.
+      const bool cascade = std::abs(res.crushing_strength - fb.stress) <= 0.01 * fb.stress;
+      r.outcome = fmt::format(
+          "first break {:.5g} MPa at strain {:.4g}; σ_f = {:.4g} MPa ({}), {} bonds broken, {}",
+          fb.stress / 1e6, fb.strain, res.crushing_strength / 1e6,
+          cascade ? "cascade" : "arrested, 2nd peak", res.broken_tension + res.broken_shear,
+          res.pattern);
+      if (reference == 0) reference = fb.stress;
+      r.error = std::abs(fb.stress - reference) / reference;
+      if (fb.stress <= 0) {
+        r.verdict = "FAIL: no bond broke";
+      } else if (!std::isfinite(res.crushing_strength) || !std::isfinite(res.peak_force) ||
+                 !std::isfinite(res.failure_strain) || !std::isfinite(r.error)) {
         r.verdict = "FAIL: non-finite";
       } else if (r.error > r.bound) {
         r.verdict = "FAIL: above the stated error";
@@ -429,6 +482,7 @@ int Main(int argc, char** argv) {
   int threads = 1;
   std::vector<double> sweep;
   CrushKnobs knobs;
+  std::string only;
   for (int k = 1; k < argc; ++k) {
     const std::string a = argv[k];
     if (a == "--quick") {
@@ -443,6 +497,11 @@ int Main(int argc, char** argv) {
       knobs.platen_speed = std::stod(argv[++k]);
     } else if (a == "--damping" && k + 1 < argc) {
       knobs.local_damping = std::stod(argv[++k]);
+    } else if (a == "--only" && k + 1 < argc) {
+      only = argv[++k];
+      if (only != "wall_1e4" && only != "radius_10" && only != "bonds_1e4" && only != "crush_1e4")
+        throw ct2dem::InvalidArgument(
+            fmt::format("dem_stress_bench: --only {}: no such case", only));
     } else if (a == "--series" && k + 1 < argc) {
       knobs.series_interval = std::stoi(argv[++k]);
     } else {
@@ -471,22 +530,29 @@ int Main(int argc, char** argv) {
       quick ? std::vector<double>{0.1, 0.9, 1.0} : std::vector<double>{0.1, 0.5, 0.9, 1.0};
   // Simulated time: wall_1e4 and bonds_1e4 3,000 critical steps (≈ 1.4 contact periods of the
   // soft contacts for the bed: every ball meets its neighbours and the walls); radius_10 1,500.
-  for (double f : factors) EnergyCase("wall_1e4", f, stated(f), 3000, 20, bed);
-  // A step chosen for the ball–ball contacts alone: 100× the walls' critical step.
-  SupercriticalCase("wall_1e4 (soft step)", 100, 20000, bed);
-  for (double f : factors) EnergyCase("radius_10", f, stated(f), 1500, 20, rad);
-  // The same without friction: separates the integration error from that of the incremental
-  // friction-work estimate (track_energy).
-  auto rad0 = [&](double f, double dt) { return RadiusRatioBox(quick, f, dt, 0.0); };
-  for (double f : factors) EnergyCase("radius_10 (μ = 0)", f, stated(f), 1500, 20, rad0);
-  // A step chosen for the big balls alone: √(m_big/k_big) = 10^{3/2}/√10 = 10× the small one's.
-  SupercriticalCase("radius_10 (big-ball step)", 10, 20000, rad);
-  for (double f : factors) EnergyCase("bonds_1e4", f, stated(f), 3000, 20, bonds);
-  // 0.05×: the conservation bound of the CI test (1e-3) at bench size.
-  EnergyCase("bonds_1e4", 0.05, 1e-3, 3000, 20, bonds);
-  // The contacts' own step: 100× the bonds' critical step.
-  SupercriticalCase("bonds_1e4 (contact step)", 100, 20000, bonds);
-  CrushCases(quick);
+  auto want = [&](const char* name) { return only.empty() || only == name; };
+  if (want("wall_1e4")) {
+    for (double f : factors) EnergyCase("wall_1e4", f, stated(f), 3000, 20, bed);
+    // A step chosen for the ball–ball contacts alone: 100× the walls' critical step.
+    SupercriticalCase("wall_1e4 (soft step)", 100, 20000, bed);
+  }
+  if (want("radius_10")) {
+    for (double f : factors) EnergyCase("radius_10", f, stated(f), 1500, 20, rad);
+    // The same without friction: separates the integration error from that of the incremental
+    // friction-work estimate (track_energy).
+    auto rad0 = [&](double f, double dt) { return RadiusRatioBox(quick, f, dt, 0.0); };
+    for (double f : factors) EnergyCase("radius_10 (μ = 0)", f, stated(f), 1500, 20, rad0);
+    // A step chosen for the big balls alone: √(m_big/k_big) = 10^{3/2}/√10 = 10× the small one's.
+    SupercriticalCase("radius_10 (big-ball step)", 10, 20000, rad);
+  }
+  if (want("bonds_1e4")) {
+    for (double f : factors) EnergyCase("bonds_1e4", f, stated(f), 3000, 20, bonds);
+    // 0.05×: the conservation bound of the CI test (1e-3) at bench size.
+    EnergyCase("bonds_1e4", 0.05, 1e-3, 3000, 20, bonds);
+    // The contacts' own step: 100× the bonds' critical step.
+    SupercriticalCase("bonds_1e4 (contact step)", 100, 20000, bonds);
+  }
+  if (want("crush_1e4")) CrushCases(quick);
 
   int failures = 0;
   for (const Row& r : rows) failures += r.verdict != "ok";
