@@ -18,6 +18,10 @@ namespace internal {
 struct FileState {
   Id id;
   std::string path;
+  // Opened read-only by File::Open: OpenDataset checks each dataset's declared size against its
+  // storage (CheckStorage). Files being written (Create, or Open writable) are not checked: their
+  // datasets may be created before they are filled.
+  bool check_storage = false;
 };
 }  // namespace internal
 
@@ -120,6 +124,22 @@ std::string JoinPath(const std::string& base, std::string_view name) {
 }
 
 std::string ShapeText(const Dims& dims) { return fmt::format("[{}]", fmt::join(dims, "][")); }
+
+// a × b, saturating at UINT64_MAX (a corrupt header can declare extents whose product overflows).
+uint64_t SaturatingMul(uint64_t a, uint64_t b) {
+  uint64_t r = 0;
+  return __builtin_mul_overflow(a, b, &r) ? UINT64_MAX : r;
+}
+
+// Reads that declare at most this many bytes are never refused by CheckStorage: allocating them
+// is harmless whatever the file holds, and it keeps readable a small dataset that a writer
+// created and left unwritten (its elements are the fill value, with no storage).
+constexpr uint64_t kUncheckedBytes = uint64_t{16} << 20;
+// Deflate cannot pack more than ~1032:1 (the longest match, 258 bytes, costs at least 2 bits:
+// 1 for its length code and 1 for its distance code), whatever the encoder; CheckStorage allows
+// twice that. Our own worst case, an all-zero 64³ uint32 chunk at level 4 with shuffle, packs
+// 1,009:1 (H5.ChunkedAllZeroLabelVolumeStillReads measures it).
+constexpr uint64_t kMaxDeflateRatio = 2 * 1032;
 
 }  // namespace
 
@@ -394,6 +414,52 @@ ChunkLayout Dataset::Layout() const {
   return layout;
 }
 
+uint64_t Dataset::StorageSize() const { return H5Dget_storage_size(id()); }
+
+void Dataset::CheckStorage() const {
+  const std::string where = Where();
+  Id stored(Check(H5Dget_type(id()), where, "H5Dget_type"), kKindType);
+  const size_t element_bytes = H5Tget_size(stored.get());
+  const Dims d = dims();
+  uint64_t declared = element_bytes;
+  for (uint64_t n : d) declared = SaturatingMul(declared, n);
+  if (declared <= kUncheckedBytes) return;
+
+  // How many bytes of elements the stored bytes can hold: as many for a contiguous or compact
+  // dataset (never written = no storage) or for chunks without filters (unwritten chunks hold
+  // no storage, so a dataset whose declared extent is far beyond its chunks is refused), the
+  // storage times the largest ratio of the filter pipeline otherwise.
+  Id dcpl(Check(H5Dget_create_plist(id()), where, "H5Dget_create_plist"), kKindPlist);
+  const H5D_layout_t layout = H5Pget_layout(dcpl.get());
+  if (layout == H5D_VIRTUAL) return;  // stored in other files; nothing to compare here
+  uint64_t ratio = 1;
+  std::string filters;
+  if (layout == H5D_CHUNKED) {
+    const int n = Check(H5Pget_nfilters(dcpl.get()), where, "H5Pget_nfilters");
+    for (int i = 0; i < n; ++i) {
+      unsigned flags = 0;
+      size_t nvalues = 0;
+      unsigned config = 0;
+      const H5Z_filter_t f = H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &nvalues,
+                                            nullptr, 0, nullptr, &config);
+      if (f == H5Z_FILTER_DEFLATE) {
+        ratio = SaturatingMul(ratio, kMaxDeflateRatio);
+        filters = " (deflate packs at most ~1032:1; allowed 2064:1)";
+      } else if (f != H5Z_FILTER_SHUFFLE && f != H5Z_FILTER_FLETCHER32) {
+        // szip, nbit, scale-offset or a plugin: no bound on the ratio is known (scale-offset
+        // stores a constant chunk in a few bytes), so the storage says nothing.
+        return;
+      }
+    }
+  }
+  const uint64_t storage = StorageSize();
+  if (declared <= SaturatingMul(storage, ratio)) return;
+  throw SchemaError(fmt::format(
+      "{}: dataset declares shape {} of {}-byte elements ({} bytes) but the file stores {} bytes "
+      "for it{}: the header is corrupt (or the data were never written)",
+      where, ShapeText(d), element_bytes, declared, storage, filters));
+}
+
 bool Dataset::ReadRawChunk(const Dims& offset, std::vector<uint8_t>& raw,
                            uint32_t& filter_mask) const {
   const std::string where = Where();
@@ -573,7 +639,11 @@ Dataset Group::OpenDataset(std::string_view path) const {
   Id ds(Check(H5Dopen2(file_->id.get(), full.c_str(), H5P_DEFAULT),
               fmt::format("{}:{}", file_->path, full), "opening dataset"),
         kKindDataset);
-  return Dataset(file_, std::move(ds), full);
+  Dataset dataset(file_, std::move(ds), full);
+  // Every reader sizes its buffers from dims(): refuse here, before any allocation, a header
+  // that declares more than the file can hold (fuzz_results: 1.1e9 rows in a 13 kB file).
+  if (file_->check_storage) dataset.CheckStorage();
+  return dataset;
 }
 
 void Group::CheckShape(const Dataset& ds, const Dims& expected) {
@@ -623,6 +693,7 @@ File File::Open(const std::filesystem::path& path, bool writable) {
   auto state = std::make_shared<internal::FileState>();
   state->id = Id(f, kKindFile);
   state->path = path.string();
+  state->check_storage = !writable;
   Id root(Check(H5Gopen2(f, "/", H5P_DEFAULT), path.string(), "opening root group"), kKindGroup);
   return File(std::move(state), std::move(root));
 }

@@ -187,6 +187,17 @@ class Dataset : public Object {
   uint64_t size() const { return ElementCount(dims()); }
   /// Chunk shape, filter pipeline and byte order of the stored elements.
   ChunkLayout Layout() const;
+  /// Throws SchemaError naming file, dataset, shape, declared bytes and stored bytes if the
+  /// dataset declares more bytes than its storage can hold: more than the storage of a
+  /// contiguous dataset or of unfiltered chunks, more than 2064× (twice deflate's limit) the
+  /// storage of deflated chunks. Declared sizes up to 16 MiB always pass, and so do virtual
+  /// datasets and filters of unknown ratio (szip, n-bit, scale-offset, plugins). A chunked
+  /// dataset above 16 MiB whose chunks were mostly never written (fill values) is refused too:
+  /// every writer of ct2dem writes all of its chunks. OpenDataset calls
+  /// it for every dataset of a file opened read-only, before any reader allocates from dims().
+  void CheckStorage() const;
+  /// Bytes the file stores for the elements (after filters; 0 if never written).
+  uint64_t StorageSize() const;
   /// Reads the stored bytes of the chunk whose first element is at `offset` (a multiple of the
   /// chunk shape) into `raw`, still filtered (H5Dread_chunk), and its filter mask into
   /// `filter_mask` (bit i set = filter i of the pipeline was skipped for this chunk). Returns
@@ -253,7 +264,8 @@ class Group : public Object {
                         const DatasetOptions& options = {}) {
     return CreateDatasetRaw(path, type, dims, options);
   }
-  /// Opens a dataset; throws SchemaError naming file and path when missing.
+  /// Opens a dataset; throws SchemaError naming file and path when missing. In a file opened
+  /// read-only, also when its header declares more than the file stores (Dataset::CheckStorage).
   Dataset OpenDataset(std::string_view path) const;
 
   /// Creates and writes a dataset in one call. `dims` defaults to {data.size()}.
@@ -299,7 +311,7 @@ class Group : public Object {
 class File : public Group {
  public:
   /// Opens an existing file read-only (or read-write). Throws IoError naming the path when it
-  /// is missing or not HDF5.
+  /// is missing or not HDF5. Read-only, every dataset opened is checked by CheckStorage.
   static File Open(const std::filesystem::path& path, bool writable = false);
   /// Creates a new file at a temporary name next to `path`; Commit() makes it `path`.
   /// Destroying an uncommitted File removes the temporary file.

@@ -2,11 +2,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
+#include <iostream>
 #include <limits>
 #include <numeric>
 
 #include "core/error.h"
+#include "core/labels_schema.h"
 #include "tests/support/test_support.h"
 
 namespace ct2dem {
@@ -188,6 +191,94 @@ TEST(H5, CommitReplacesExistingFileAtomically) {
 TEST(H5, CreateInMissingDirectoryIsAnIoError) {
   TempDir dir;
   EXPECT_THROW(h5::File::Create(dir / "no" / "such" / "dir.h5"), IoError);
+}
+
+// A corrupt header can declare any extent: found by fuzz_results, 1.1e9 rows in a 13 kB file made
+// a reader allocate 8.9 GB. These files declare huge extents with (almost) nothing stored, as
+// such a header does; reading them must be refused before anything is allocated.
+TEST(H5, HugeDeclaredExtentWithTinyStorageIsRefused) {
+  TempDir dir;
+  const auto path = dir / "huge.h5";
+  {
+    h5::File f = h5::File::Create(path);
+    // 2^30 doubles (8 GiB) in deflated chunks, of which one is written.
+    h5::DatasetOptions deflated;
+    deflated.chunk = {4096};
+    deflated.deflate = 4;
+    f.CreateDataset<double>("series/time", {uint64_t{1} << 30}, deflated)
+        .WriteSlab<double>({0}, {4096}, std::vector<double>(4096, 1.5));
+    // The same without filters, and a contiguous 2 GiB dataset never written (no storage).
+    h5::DatasetOptions plain;
+    plain.chunk = {4096};
+    f.CreateDataset<double>("series/force", {uint64_t{1} << 30}, plain)
+        .WriteSlab<double>({0}, {4096}, std::vector<double>(4096, 2.5));
+    f.CreateDataset<double>("series/gap", {uint64_t{1} << 28});
+    // Small datasets never written still read (fill values): at most 16 MiB is never refused.
+    f.CreateDataset<float>("small/unwritten", {1000, 1000});
+    f.Commit();
+  }
+  ASSERT_LT(std::filesystem::file_size(path), 1u << 20);
+  h5::File f = h5::File::Open(path);
+  auto refused = [&](const std::string& name, const std::string& declared) {
+    try {
+      (void)f.Read<double>(name);
+      ADD_FAILURE() << name << " was read";
+    } catch (const SchemaError& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("huge.h5:/" + name), std::string::npos) << what;
+      EXPECT_NE(what.find(declared + " bytes"), std::string::npos) << what;
+      EXPECT_NE(what.find("but the file stores "), std::string::npos) << what;
+      return what;
+    }
+    return std::string();
+  };
+  const std::string deflated = refused("series/time", "8589934592");
+  EXPECT_NE(deflated.find("deflate packs at most"), std::string::npos) << deflated;
+  refused("series/force", "8589934592");
+  EXPECT_NE(refused("series/gap", "2147483648").find("stores 0 bytes"), std::string::npos);
+  const std::vector<float> fill = f.Read<float>("small/unwritten");
+  EXPECT_EQ(fill.size(), 1000000u);
+  EXPECT_EQ(fill[123456], 0.0f);
+  // Opened for writing, datasets may be filled after they are created: not checked.
+  f.Close();
+  h5::File w = h5::File::Open(path, true);
+  EXPECT_EQ(w.OpenDataset("series/time").dims(), h5::Dims{uint64_t{1} << 30});
+}
+
+// The most compressible file our own writers make: an all-zero label volume (imaging's labels.h5
+// of a scan with no grains; mostly-empty volumes come close), chunked 64³ + shuffle + deflate 4
+// as CreateLabelVolume makes it, written by slabs that do not follow the chunks (as imaging does). It must read, and its compression ratio must stay
+// below CheckStorage's bound (2064:1) with room to spare.
+TEST(H5, ChunkedAllZeroLabelVolumeStillReads) {
+  TempDir dir;
+  const auto path = dir / "labels.h5";
+  constexpr uint64_t kN = 256;
+  {
+    h5::File f = h5::File::Create(path);
+    VolumeGeometry g;
+    g.shape = {kN, kN, kN};
+    g.voxel_size = {1e-5, 1e-5, 1e-5};
+    h5::Dataset ds = CreateLabelVolume(f, g);
+    const std::vector<uint32_t> slab(40 * kN * kN, 0);
+    for (uint64_t z = 0; z < kN; z += 40) {
+      const uint64_t dz = std::min<uint64_t>(40, kN - z);
+      ds.WriteSlab<uint32_t>({z, 0, 0}, {dz, kN, kN},
+                             std::span<const uint32_t>(slab.data(), dz * kN * kN));
+    }
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(path);
+  const h5::Dataset ds = f.OpenDataset("labels");
+  const double ratio =
+      static_cast<double>(kN * kN * kN * 4) / static_cast<double>(ds.StorageSize());
+  RecordProperty("compression_ratio", std::to_string(ratio));
+  std::cout << "all-zero 256^3 uint32 labels: " << ds.StorageSize() << " bytes stored, ratio "
+            << ratio << ":1\n";
+  EXPECT_LT(ratio, 1032.0);  // deflate's own limit; CheckStorage allows twice it
+  const std::vector<uint32_t> labels = ds.Read<uint32_t>();
+  ASSERT_EQ(labels.size(), kN * kN * kN);
+  EXPECT_EQ(std::count(labels.begin(), labels.end(), 0u), static_cast<ptrdiff_t>(labels.size()));
+  EXPECT_EQ(ReadVolumeGeometry(f).shape, (std::array<uint64_t, 3>{kN, kN, kN}));
 }
 
 }  // namespace
