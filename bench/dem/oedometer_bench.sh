@@ -14,7 +14,9 @@
 #   box              sample.container = "box" (four planes instead of the cylinder wall)
 #   reduced_outputs  output rows every 0.05 strain, no stress rows, no gradings, plots or VTK
 # SCENE defaults to samples/oedometer_scene.toml; GRAINS (comma-separated ids) selects the
-# agglomerates (default: all). Results go to a temporary directory.
+# agglomerates (default: all). Results go to a temporary directory. The last four columns are
+# the compression engine's timing breakdown (Engine::timings, as % of the compression's wall
+# time): what each variant's removed feature cost, e.g. the cylinder's share of "walls".
 set -eu
 bin=$1
 agg=$2
@@ -36,8 +38,8 @@ variant reduced_outputs 's/^strain_step = .*/strain_step = 0.05/; s/^stress_step
 
 echo "uptime: $(uptime)"
 echo "threads: $threads"
-printf '| variant | exit | settle CPU s | compression CPU s | compression steps | ball-steps per CPU s | CPU per ball-step vs full |\n'
-printf '| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n'
+printf '| variant | exit | settle CPU s | compression CPU s | compression steps | ball-steps per CPU s | CPU per ball-step vs full | pair %% | walls %% | integrate %% | outputs and control %% |\n'
+printf '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n'
 full_rate=
 for v in full unbreakable no_gravity box reduced_outputs; do
   set +e
@@ -56,14 +58,23 @@ path, name, rc, full = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
 try:
     s = json.load(open(path))
 except Exception:
-    print(f"| {name} | {rc} | n/a | n/a | n/a | n/a | n/a | 0")
+    print(f"| {name} | {rc} | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | 0")
     sys.exit()
 comp = s["run_cpu_s"] - s["settle_cpu_s"]
 steps = s["compression_steps"]
 rate = s["balls"] * steps / comp if comp > 0 else float("nan")
 ratio = f"{full / rate:.3f}" if full > 0 else "1"
+t = s.get("compression_engine_timings")
+wall = s.get("compression_wall_s", 0)
+if isinstance(t, str):
+    t = json.loads(t)
+if t and wall > 0:
+    pct = lambda v: f"{100 * v / wall:.1f}"
+    parts = f"{pct(t['pair'])} | {pct(t['walls'])} | {pct(t['integrate'])} | {pct(max(0.0, wall - t['total']))}"
+else:
+    parts = "n/a | n/a | n/a | n/a"
 print(f"| {name} | {rc} | {s['settle_cpu_s']:.1f} | {comp:.1f} | {steps} | {rate:.3g} | {ratio} |"
-      f" {rate}")
+      f" {parts} | {rate}")
 EOF
 )
   rate=${line##* }

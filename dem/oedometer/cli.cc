@@ -295,11 +295,15 @@ int RunOedometer(int argc, char** argv) {
   if (!grains.empty()) library = SelectGrains(library, grains, input);
 
   // Two tasks: settling, measured by the unbalanced force ratio falling (in decades) from its
-  // first value to deposition.equilibrium_ratio, then compression, by log stress up to the target.
+  // first value to deposition.equilibrium_ratio, then compression, by log stress from the first
+  // loaded row up to the target.
+  // Both measures go up and down on the way (a grain tips over, the platen stress drops as grains
+  // crush), so each bar shows the furthest point reached: it never runs backwards and its ETA
+  // stays meaningful.
   Progress progress(common.progress_mode());
   progress.Start("oedometer settling", 0);
   const double target = options.target_stress;
-  double first_ratio = 0;
+  double first_ratio = 0, furthest = 0, stress_from = 0;
   bool compressing = false;
   OedometerResult result = RunOedometerScene(
       library, options, common.seed,
@@ -307,20 +311,28 @@ int RunOedometer(int argc, char** argv) {
         if (!compressing) {
           progress.Start("oedometer compression", 0);
           compressing = true;
+          furthest = 0;
         }
+        // Decades of stress from the first loaded row (at least target/1e4) to the target: the
+        // platen's first contact is already several decades above 1 Pa.
+        if (stress_from == 0 && row.stress_top > 0)
+          stress_from = std::max(row.stress_top, target * 1e-4);
         const double f =
-            row.stress_top > 0 && target > 0
-                ? std::clamp(std::log10(std::max(row.stress_top, 1.0)) / std::log10(target), 0.0,
-                             1.0)
+            stress_from > 0 && target > stress_from
+                ? std::clamp(std::log(std::max(row.stress_top, stress_from) / stress_from) /
+                                 std::log(target / stress_from),
+                             0.0, 1.0)
                 : 0.0;
-        return progress.Update(f);
+        furthest = std::max(furthest, f);
+        return progress.Update(furthest);
       },
       [&](int64_t /*step*/, double ratio) {
-        if (!std::isfinite(ratio)) return progress.Update(0);
+        if (!std::isfinite(ratio)) return progress.Update(furthest);
         if (first_ratio == 0) first_ratio = std::max(ratio, options.equilibrium_ratio * 10);
         const double f = std::log(first_ratio / std::max(ratio, options.equilibrium_ratio)) /
                          std::log(first_ratio / options.equilibrium_ratio);
-        return progress.Update(std::clamp(f, 0.0, 1.0));
+        furthest = std::max(furthest, std::clamp(f, 0.0, 1.0));
+        return progress.Update(furthest);
       });
   progress.End();
 
