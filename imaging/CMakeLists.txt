@@ -4,7 +4,7 @@ if(CT2DEM_WITH_PHANTOM AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/phantom/CMakeLists
   add_subdirectory(phantom)
 endif()
 # ct2dem_imaging and ct2dem-imaging follow (owned by the imaging work).
-add_library(ct2dem_imaging passes.cc nlmeans.cc reader.cc segment.cc slab.cc output.cc evaluate.cc
+add_library(ct2dem_imaging passes.cc nlmeans.cc reader.cc rings.cc segment.cc slab.cc output.cc evaluate.cc
             watershed_ascent.cc cli.cc)
 add_library(ct2dem::imaging ALIAS ct2dem_imaging)
 target_link_libraries(ct2dem_imaging PUBLIC ct2dem_core

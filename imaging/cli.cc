@@ -112,6 +112,19 @@ int RunImaging(int argc, char** argv) {
                  "nlmeans strength h in grey levels of the input (0 = the estimated noise sigma)")
       ->capture_default_str();
   app.add_option("--sigma", seg.sigma, "Gaussian sigma (voxels)")->capture_default_str();
+  app.add_option("--rings", seg.rings,
+                 "Ring-artefact correction after denoising (polar median, Sijbers & Postnov "
+                 "2004): off (warns when the measured ring strength is >= 0.05 of the "
+                 "grain/pore contrast), on, or auto (corrects from that strength)")
+      ->capture_default_str();
+  app.add_option("--ring-centre", seg.ring_centre,
+                 "Rotation centre of the rings: slice (centre of the slices as read), fov "
+                 "(centre of the field of view) or cx,cy in pixels of the original slices")
+      ->capture_default_str();
+  app.add_option("--ring-window", seg.ring_window,
+                 "Radial median length of the ring estimate (pixels): longer than the rings are "
+                 "wide, shorter than the smooth trends (cupping) it must keep")
+      ->capture_default_str();
   app.add_option("--threshold", threshold, "Grey threshold (default: Otsu on the 3-D histogram)");
   app.add_option("--solid", seg.solid, "Which phase is solid: bright or dark")
       ->capture_default_str();
@@ -254,6 +267,10 @@ int RunImaging(int argc, char** argv) {
       "{}, solid fraction {:.3f}\n",
       result.grains.size(), result.dropped, seg.min_voxels, result.on_border, result.markers,
       result.threshold, result.binary_input ? " (binary input)" : "", result.solid_fraction);
+  if (!result.binary_input) {
+    text += fmt::format("  ring strength {:.3f} of the contrast, {}\n", result.ring_strength,
+                        result.rings_corrected ? "corrected" : "not corrected");
+  }
   if (result.slabs > 0) {
     text += fmt::format("  in {} slabs with a halo of {} slices\n", result.slabs, result.halo);
   }

@@ -20,7 +20,13 @@ void WriteLabels(h5::Group& file, const SegmentResult& result) {
     ds.WriteSlab<uint32_t>({z, 0, 0}, {dz, g.ny(), g.nx()},
                            std::span<const uint32_t>(result.labels.data() + z * plane, dz * plane));
   }
+  WriteRingAttributes(ds, result);
   WriteGrainTable(file, result.grains);
+}
+
+void WriteRingAttributes(h5::Object& labels, const SegmentResult& result) {
+  labels.SetAttribute("ring_strength", result.ring_strength);
+  labels.SetAttribute("ring_corrected", static_cast<uint8_t>(result.rings_corrected ? 1 : 0));
 }
 
 void WriteGray(h5::Group& file, const VolumeGeometry& g, const std::vector<float>& gray,

@@ -13,6 +13,11 @@ namespace ct2dem::imaging {
 /// Writes /labels in z-slabs of 64 slices (the chunk height) and /grains into `file`.
 void WriteLabels(h5::Group& file, const SegmentResult& result);
 
+/// Writes the ring measurement of `result` as attributes of the /labels dataset:
+/// `ring_strength` (double, RMS ring image / grain–pore contrast; imaging/rings.h) and
+/// `ring_corrected` (uint8 1/0). Additive to the ct2dem/labels schema; readers may ignore them.
+void WriteRingAttributes(h5::Object& labels, const SegmentResult& result);
+
 /// Writes /gray (float32 [z][y][x], chunked 64³ + deflate) with the geometry attributes and the
 /// attributes `threshold` (grey value of the solid/pore boundary) and `solid_is_bright` (1/0).
 void WriteGray(h5::Group& file, const VolumeGeometry& geometry, const std::vector<float>& gray,

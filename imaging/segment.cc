@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "imaging/internal/steps.h"
+#include "imaging/rings.h"
 
 namespace ct2dem::imaging {
 namespace {
@@ -52,6 +53,14 @@ void SegmentOptions::Validate() const {
     throw InvalidArgument(
         fmt::format("imaging: --nlm-h {}: must be >= 0 (grey levels; 0 = from the noise)", nlm_h));
   }
+  if (rings != "off" && rings != "on" && rings != "auto") {
+    throw InvalidArgument(fmt::format("imaging: --rings '{}': expected off, on or auto", rings));
+  }
+  ValidateRingCentre(ring_centre);
+  if (!(std::isfinite(ring_window) && ring_window >= 3 && ring_window <= 201)) {
+    throw InvalidArgument(
+        fmt::format("imaging: --ring-window {}: must be in [3, 201] pixels", ring_window));
+  }
   if (!(std::isfinite(sigma) && sigma >= 0 && sigma <= 20)) {
     throw InvalidArgument(fmt::format("imaging: --sigma {}: must be in [0, 20] voxels", sigma));
   }
@@ -91,6 +100,9 @@ Json SegmentOptions::ToJson() const {
   j["denoise"] = denoise;
   j["sigma"] = sigma;
   j["nlm_h"] = nlm_h;
+  j["rings"] = rings;
+  j["ring_centre"] = ring_centre;
+  j["ring_window"] = ring_window;
   j["threshold"] = threshold ? Json(*threshold) : Json("otsu");
   j["solid"] = solid;
   j["fill_holes"] = fill_holes;
@@ -111,6 +123,10 @@ Json SegmentResult::Summary() const {
   j["threshold"] = static_cast<double>(threshold);
   j["solid_is_bright"] = solid_is_bright;
   j["otsu_separability"] = separability;
+  j["ring_strength"] = ring_strength;
+  j["ring_rms"] = ring_rms;
+  j["ring_correction"] = rings_corrected;
+  j["ring_centre"] = std::vector<double>{ring_centre[0], ring_centre[1]};
   j["solid_fraction"] = solid_fraction;
   if (fov.active()) {
     j["fov"] = std::vector<double>{fov.cx, fov.cy, fov.r};
@@ -292,6 +308,35 @@ FieldOfView ParseFieldOfView(const std::string& fov, const std::array<uint64_t, 
   return {v[0] - static_cast<double>(offset[0]), v[1] - static_cast<double>(offset[1]), v[2]};
 }
 
+bool DecideRings(const RingMeasure& m, const SegmentOptions& o, SegmentResult& result) {
+  result.ring_strength = m.strength;
+  result.ring_rms = m.rms;
+  const bool strong = m.strength >= kRingStrengthThreshold;
+  const bool correct = o.rings == "on" || (o.rings == "auto" && strong);
+  result.rings_corrected = correct;
+  LogInfo(
+      "ring strength {:.3f} of the grain/pore contrast (RMS {:.3g} of {:.3g} grey levels; "
+      "centre ({:.1f}, {:.1f}) px): {}",
+      m.strength, m.rms, m.contrast, result.ring_centre[0], result.ring_centre[1],
+      correct ? "correcting" : "not correcting");
+  if (strong && o.rings == "off") {
+    LogWarning(
+        "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}) with "
+        "--rings off; rings this strong can cut grains along them: use --rings auto or on "
+        "(check --ring-centre)",
+        m.strength, kRingStrengthThreshold);
+  }
+  if (correct && m.strength >= kRingResidualWarning) {
+    LogWarning(
+        "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}): "
+        "corrected, but rings this strong are only partly removed (their slow part, and within "
+        "half of --ring-window of the field of view's edge) and may still cut grains: check the "
+        "result",
+        m.strength, kRingResidualWarning);
+  }
+  return correct;
+}
+
 void CheckSeparability(double separability, float threshold) {
   if (separability < kMinSeparability) {
     throw NumericalError(fmt::format(
@@ -410,6 +455,24 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
     return column_mask.empty() || column_mask[i % (grid.nx() * grid.ny())] != 0;
   };
 
+  // Ring artefacts: measured on sample slices of the input, corrected after the denoise step.
+  std::optional<RingEstimator> rings;
+  bool correct_rings = false;
+  if (!result.binary_input) {
+    PassTimer t(result.timings, "ring_detect");
+    result.ring_centre = RingCentre(o.ring_centre, grid.nx(), grid.ny(), input.offset, result.fov);
+    rings.emplace(grid.nx(), grid.ny(), result.ring_centre, column_mask, o.ring_window);
+    const uint64_t plane = grid.nx() * grid.ny();
+    std::vector<std::vector<float>> samples;
+    for (uint64_t z : RingSampleSlices(grid.nz())) {
+      Visit(input, [&](auto data) {
+        samples.emplace_back(data.begin() + static_cast<std::ptrdiff_t>(z * plane),
+                             data.begin() + static_cast<std::ptrdiff_t>((z + 1) * plane));
+      });
+    }
+    correct_rings = internal::DecideRings(MeasureRings(samples, *rings), o, result);
+  }
+
   std::vector<uint32_t> labels(n, 0);
   result.solid_is_bright = o.solid == "bright";
   if (result.binary_input) {
@@ -437,6 +500,10 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
       PassTimer t(result.timings, "denoise");
       grey = internal::Denoise(input, grid, o, &progress);
       input = InputVolume();
+    }
+    if (correct_rings) {
+      PassTimer t(result.timings, "ring_correct");
+      CorrectRings(grey, grid, 0, grid.nz(), *rings, &progress);
     }
     {
       PassTimer t(result.timings, "threshold");

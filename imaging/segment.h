@@ -25,16 +25,26 @@ struct SegmentOptions {
   std::string denoise = "gaussian";  ///< gaussian | median (3×3×3) | nlmeans (per slice) | none
   double sigma = 1.0;                ///< Gaussian sigma, in voxels (of the smallest voxel size)
   double nlm_h = 0;  ///< nlmeans filter strength h, grey levels of the input; 0 = from the noise
-  std::optional<double> threshold;   ///< grey value of the solid/pore boundary; unset = Otsu
-  std::string solid = "bright";      ///< bright | dark: which side of the threshold is solid
-  bool fill_holes = true;            ///< fill pores enclosed in the solid (3-D)
-  uint64_t min_speck = 27;           ///< remove solid components below this many voxels (0 = off)
-  std::string fov = "auto";          ///< auto | none | cx,cy,r (pixels of the original slices)
-  double h = 2.0;                    ///< h of the h-maxima markers, voxels
-  int connectivity = 6;              ///< 6 or 26: solid connectivity (watershed, specks)
-  std::string watershed = "ascent";  ///< ascent (raster order, fast) | flood (priority flooding)
-  double merge_ratio = 0.0;          ///< merge pairs with contact/smaller surface > ratio; 0 = off
-  uint64_t min_voxels = 50;          ///< drop grains with fewer voxels
+  /// Ring-artefact correction (imaging/rings.h), after the denoise step: off (never; warns when
+  /// the measured ring strength is at or above kRingStrengthThreshold), on (always), auto
+  /// (when the strength is at or above kRingStrengthThreshold). The strength is measured in
+  /// every mode on greyscale input. Default off: the detector cannot tell rings from
+  /// rotationally ordered structure in a small field (a 54³ 3×3×3 ball lattice measures 0.082,
+  /// and correcting it breaks 2 of its 27 grains), so a clean scan is never changed unasked;
+  /// strong rings get the warning instead.
+  std::string rings = "off";
+  std::string ring_centre = "slice";  ///< rotation centre: slice | fov | cx,cy (original pixels)
+  double ring_window = 15;            ///< radial median length of the ring estimate, pixels
+  std::optional<double> threshold;    ///< grey value of the solid/pore boundary; unset = Otsu
+  std::string solid = "bright";       ///< bright | dark: which side of the threshold is solid
+  bool fill_holes = true;             ///< fill pores enclosed in the solid (3-D)
+  uint64_t min_speck = 27;            ///< remove solid components below this many voxels (0 = off)
+  std::string fov = "auto";           ///< auto | none | cx,cy,r (pixels of the original slices)
+  double h = 2.0;                     ///< h of the h-maxima markers, voxels
+  int connectivity = 6;               ///< 6 or 26: solid connectivity (watershed, specks)
+  std::string watershed = "ascent";   ///< ascent (raster order, fast) | flood (priority flooding)
+  double merge_ratio = 0.0;           ///< merge pairs with contact/smaller surface > ratio; 0 = off
+  uint64_t min_voxels = 50;           ///< drop grains with fewer voxels
 
   /// Throws InvalidArgument naming the option and value.
   void Validate() const;
@@ -56,6 +66,10 @@ struct SegmentResult {
   bool binary_input = false;        ///< input was {0,1} or {0,255}: threshold skipped
   float threshold = 0;              ///< grey threshold used
   double separability = 0;          ///< Otsu's η of the grey histogram (0 when not Otsu)
+  double ring_strength = 0;         ///< RMS ring image / grain–pore contrast (0 on binary input)
+  double ring_rms = 0;              ///< RMS of the ring image, grey levels of the input
+  bool rings_corrected = false;     ///< the ring correction was applied
+  std::array<double, 2> ring_centre{};  ///< rotation centre used, voxels of the cropped volume
   bool solid_is_bright = true;
   FieldOfView fov;              ///< in voxels of the cropped volume (r = 0: none)
   double solid_fraction = 0;    ///< after threshold, of the voxels inside the FOV

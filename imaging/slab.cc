@@ -17,7 +17,9 @@
 #include "core/labels_schema.h"
 #include "core/log.h"
 #include "imaging/internal/steps.h"
+#include "imaging/output.h"
 #include "imaging/passes.h"
+#include "imaging/rings.h"
 
 namespace ct2dem::imaging {
 namespace {
@@ -132,8 +134,12 @@ SlabPlan PlanSlabs(const std::array<uint64_t, 3>& shape, uint64_t input_bytes,
   // the field-of-view pass, the Otsu histogram, and the per-grain sums and relabel map (taken
   // as 96 bytes per 1000 voxels: grains of a few thousand voxels, each counted in up to two
   // slabs).
+  // The ring detector and correction add its sample slices (8 floats per pixel), its polar
+  // tables (12 bytes per polar sample, at most ~π/2 · (the slice's diagonal)² samples ≈ 3.2 per
+  // pixel) and per-thread polar scratch (2 floats per sample, 2 threads): 128 bytes per pixel
+  // bounds them.
   const uint64_t fixed =
-      plane * (8 * o.halo + 8) + (uint64_t{8} << 20) + shape[0] * plane / 1000 * 96;
+      plane * (8 * o.halo + 8 + 128) + (uint64_t{8} << 20) + shape[0] * plane / 1000 * 96;
   const uint64_t per_slice = plane * (input_bytes + 8);
   if (o.core_slices > 0) {
     plan.core = std::min(o.core_slices, nz);
@@ -204,6 +210,9 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
     col_lo.assign(plane, std::numeric_limits<float>::infinity());
   }
   std::vector<double> noise;
+  // The ring detector's sample slices (global z), copied as float while scanning.
+  const std::vector<uint64_t> ring_z = RingSampleSlices(nz);
+  std::vector<std::vector<float>> ring_samples;
   {
     PassTimer t(timings, "scan");
     progress.Start("scan slabs", plan.count);
@@ -224,6 +233,12 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
             col_hi[c] = std::max(col_hi[c], static_cast<float>(v));
             col_lo[c] = std::min(col_lo[c], static_cast<float>(v));
           }
+        }
+        for (uint64_t z : ring_z) {
+          if (z < c0 || z >= c1) continue;
+          ring_samples.emplace_back(
+              data.begin() + static_cast<std::ptrdiff_t>((z - c0) * plane),
+              data.begin() + static_cast<std::ptrdiff_t>((z - c0 + 1) * plane));
         }
         if (o.denoise == "nlmeans" && o.nlm_h <= 0) {
           Grid gs;
@@ -257,6 +272,17 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
   const std::vector<uint8_t> column_mask = internal::ColumnMask(column_grid, result.fov);
   auto inside = [&](uint64_t i) { return column_mask.empty() || column_mask[i % plane] != 0; };
 
+  // Ring artefacts: the same sample slices, centre and decision as Segment().
+  std::optional<RingEstimator> rings;
+  bool correct_rings = false;
+  if (!result.binary_input) {
+    PassTimer t(timings, "ring_detect");
+    result.ring_centre = RingCentre(o.ring_centre, nx, ny, probe.offset, result.fov);
+    rings.emplace(nx, ny, result.ring_centre, column_mask, o.ring_window);
+    correct_rings = internal::DecideRings(MeasureRings(ring_samples, *rings), o, result);
+  }
+  ring_samples = {};
+
   // Pass 2: Otsu threshold of the denoised volume. A fine histogram (2^20 bins over the input
   // range, which contains every denoised value) is rebinned onto Otsu's 1024 bins over the
   // denoised range, as OtsuThreshold() bins the whole volume.
@@ -282,8 +308,10 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
       Grid gs;
       gs.shape = in.shape;
       gs.spacing = o.voxel_size;
-      const std::vector<float> grey = internal::Denoise(in, gs, o, nullptr);
+      std::vector<float> grey = internal::Denoise(in, gs, o, nullptr);
       in = InputVolume();
+      // Slices are corrected independently, so the core alone is what pass 3 will see there.
+      if (correct_rings) CorrectRings(grey, gs, c0 - d0, c1 - d0, *rings);
       for (uint64_t i = (c0 - d0) * plane; i < (c1 - d0) * plane; ++i) {
         if (!inside(i)) continue;
         const float v = grey[i];
@@ -320,6 +348,7 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
 
   // Pass 3: segment every slab with its halo, write its core with provisional ids.
   h5::Dataset labels_ds = CreateLabelVolume(file, geometry);
+  WriteRingAttributes(labels_ds, result);
   std::optional<h5::Dataset> gray_ds;
   if (keep_gray) {
     h5::DatasetOptions gopt;
@@ -373,6 +402,10 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
           PassTimer t(timings, "denoise");
           grey = internal::Denoise(in, gs, o, nullptr);
           in = InputVolume();
+        }
+        if (correct_rings) {
+          PassTimer t(timings, "ring_correct");
+          CorrectRings(grey, gs, 0, gs.nz(), *rings);
         }
         PassTimer t(timings, "threshold");
         if (gray_ds) {

@@ -40,6 +40,7 @@
 #include "imaging/output.h"
 #include "imaging/passes.h"
 #include "imaging/phantom/phantom.h"
+#include "imaging/rings.h"
 #include "imaging/segment.h"
 
 namespace {
@@ -163,6 +164,7 @@ struct StressCase {
   std::string name;
   double snr, rings;
   std::string denoise;
+  std::string ring_mode;                    // --rings: off | on | auto
   double min_matched, max_over, max_under;  // stated accuracy
   bool may_refuse;                          // a clear ct2dem::Error is an accepted outcome
   std::string why;                          // where the stated bound comes from
@@ -221,28 +223,42 @@ int Stress(bool quick, const std::string& csv_path) {
   // two (the rings' grey offsets add to noise the Gaussian only partly removes): stated 80 %.
   // Without denoising at SNR 2 the threshold mislabels ~16 % of the voxels (Φ(−1) of a
   // one-sigma margin), so a clear refusal (histogram not bimodal) or the SNR 2 bar are accepted.
-  const std::vector<StressCase> cases{
-      {"snr2_gaussian", 2, 0, "gaussian", 0.90, 0.05, 0.05, false, "CI test bound"},
-      {"snr2_nlmeans", 2, 0, "nlmeans", 0.90, 0.05, 0.05, false, "CI test bound"},
-      {"snr2_no_denoise", 2, 0, "none", 0.90, 0.05, 0.05, true, "SNR 2 bound or a clear error"},
-      {"rings0.5_snr5", 5, 0.5, "gaussian", 0.95, 0.05, 0.05, false, "issue 3's 95 % bar"},
-      {"rings1.0_snr5", 5, 1.0, "gaussian", 0.85, 0.05, 0.05, false, "CI test bound"},
-      {"rings1.0_snr2", 2, 1.0, "gaussian", 0.80, 0.05, 0.05, false, "combined, stated 80 %"},
+  // Each ring case runs with --rings off (the old behaviour: must then at least warn, see
+  // below) and with the default --rings auto. Bounds with the correction: issue 3's 95 % bar
+  // at SNR 5 and the SNR 2 bar (90 %) at SNR 2, the correction removing what made the rings
+  // cases weaker; without it, the old bounds, and a case outside them passes only when the
+  // stage measured a ring strength at or above the warning threshold (a clear warning).
+  std::vector<StressCase> cases{
+      {"snr2_gaussian", 2, 0, "gaussian", "auto", 0.90, 0.05, 0.05, false, "CI test bound"},
+      {"snr2_nlmeans", 2, 0, "nlmeans", "auto", 0.90, 0.05, 0.05, false, "CI test bound"},
+      {"snr2_no_denoise", 2, 0, "none", "auto", 0.90, 0.05, 0.05, true,
+       "SNR 2 bound or a clear error"},
   };
+  for (const char* mode : {"off", "auto"}) {
+    const bool corr = std::string(mode) != "off";
+    cases.push_back({"rings0.25_snr5", 5, 0.25, "gaussian", mode, 0.95, 0.05, 0.05, false,
+                     "issue 3's 95 % bar"});
+    cases.push_back(
+        {"rings0.5_snr5", 5, 0.5, "gaussian", mode, 0.95, 0.05, 0.05, false, "issue 3's 95 % bar"});
+    cases.push_back({"rings1.0_snr5", 5, 1.0, "gaussian", mode, corr ? 0.95 : 0.85, 0.05, 0.05,
+                     false, corr ? "issue 3's 95 % bar" : "CI test bound, or a warning"});
+    cases.push_back({"rings1.0_snr2", 2, 1.0, "gaussian", mode, corr ? 0.90 : 0.80, 0.05, 0.05,
+                     false, corr ? "SNR 2 bar" : "combined 80 %, or a warning"});
+  }
   std::ofstream csv;
   if (!csv_path.empty()) {
     csv.open(csv_path);
     if (!csv) throw ct2dem::IoError(fmt::format("accuracy_table: {}: cannot write", csv_path));
-    csv << "case,size,seed,snr,rings,denoise,outcome,truth_grains,found_grains,matched_fraction,"
-           "over_fraction,under_fraction,median_volume_error,cpu_s,threads,bound_min_matched,"
-           "verdict\n";
+    csv << "case,size,seed,snr,rings,denoise,ring_option,ring_strength,ring_corrected,outcome,"
+           "truth_grains,found_grains,matched_fraction,over_fraction,under_fraction,"
+           "median_volume_error,cpu_s,ring_correct_s,threads,bound_min_matched,verdict\n";
   }
   const int threads = omp_get_max_threads();
   int failures = 0, runs = 0;
   std::cout << fmt::format(
-      "| case | size | seed | outcome | grains true / found | matched @0.8 | over | under | "
-      "median abs dV/V | CPU s | stated | verdict "
-      "|\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+      "| case | --rings | size | seed | ring strength | outcome | grains true / found | matched "
+      "@0.8 | over | under | median abs dV/V | CPU s | stated | verdict "
+      "|\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const StressCase& c : cases) {
     for (uint64_t seed : seeds) {
       ct2dem::phantom::PhantomOptions po;
@@ -255,19 +271,36 @@ int Stress(bool quick, const std::string& csv_path) {
       const ct2dem::phantom::Phantom ph = ct2dem::phantom::GeneratePhantom(po);
       im::SegmentOptions o;
       o.denoise = c.denoise;
+      o.rings = c.ring_mode;
       o.voxel_size = ph.geometry.voxel_size;
       std::string outcome = "result";
       std::string verdict = "ok";
       im::MatchStats m;
+      double strength = 0, correct_s = 0;
+      bool corrected = false;
       const double t0 = CpuSeconds();
       try {
         const im::SegmentResult r = im::Segment(Input(ph), o, ct2dem::ProgressMode::kNone);
         m = im::MatchLabels(ph.labels, r.labels, 0.8);
+        strength = r.ring_strength;
+        corrected = r.rings_corrected;
+        for (const im::PassTime& p : r.timings) {
+          if (p.name == "ring_correct") correct_s += p.seconds;
+        }
         if (!AllFinite(r) || !WrittenFileIsFinite(r)) {
           verdict = "FAIL: non-finite number in the result";
         } else if (m.matched_fraction() < c.min_matched || m.over_fraction() > c.max_over ||
                    m.under_fraction() > c.max_under) {
-          verdict = "FAIL: outside the stated accuracy";
+          // Outside the bound is acceptable only as a warned case: --rings off with a measured
+          // strength at or above the warning threshold, or corrected rings above the residual
+          // warning (DecideRings in imaging/segment.cc warns in both).
+          if ((c.ring_mode == "off" && strength >= im::kRingStrengthThreshold) ||
+              (corrected && strength >= im::kRingResidualWarning)) {
+            outcome = "result + warning";
+            verdict = "ok (warned)";
+          } else {
+            verdict = "FAIL: outside the stated accuracy";
+          }
         }
       } catch (const ct2dem::Error& e) {
         const std::string msg = e.what();
@@ -276,18 +309,18 @@ int Stress(bool quick, const std::string& csv_path) {
       }
       const double cpu = CpuSeconds() - t0;
       ++runs;
-      if (verdict != "ok") ++failures;
+      if (verdict.rfind("ok", 0) != 0) ++failures;
       std::string shown = outcome;
       for (char& ch : shown) {
         if (ch == '|') ch = '/';
       }
       std::cout << fmt::format(
-                       "| {} | {}³ | {} | {} | {} / {} | {:.1f} % | {:.1f} % | {:.1f} % | {:.3f} | "
-                       "{:.1f} | ≥ {:.0f} %, ≤ {:.0f} % ({}) | {} |",
-                       c.name, size, seed, shown, m.truth_grains, m.found_grains,
-                       100 * m.matched_fraction(), 100 * m.over_fraction(),
-                       100 * m.under_fraction(), m.median_volume_error, cpu, 100 * c.min_matched,
-                       100 * c.max_over, c.why, verdict)
+                       "| {} | {} | {}³ | {} | {:.3f}{} | {} | {} / {} | {:.1f} % | {:.1f} % | "
+                       "{:.1f} % | {:.3f} | {:.1f} | ≥ {:.0f} %, ≤ {:.0f} % ({}) | {} |",
+                       c.name, c.ring_mode, size, seed, strength, corrected ? " (corrected)" : "",
+                       shown, m.truth_grains, m.found_grains, 100 * m.matched_fraction(),
+                       100 * m.over_fraction(), 100 * m.under_fraction(), m.median_volume_error,
+                       cpu, 100 * c.min_matched, 100 * c.max_over, c.why, verdict)
                 << std::endl;
       if (csv) {
         std::string quoted = outcome;
@@ -295,10 +328,13 @@ int Stress(bool quick, const std::string& csv_path) {
           if (ch == '"' || ch == ',') ch = ';';
         }
         csv << fmt::format(
-            "{},{},{},{},{},{},\"{}\",{},{},{:.6g},{:.6g},{:.6g},{:.6g},{:.4g},{},{},{}\n", c.name,
-            size, seed, c.snr, c.rings, c.denoise, quoted, m.truth_grains, m.found_grains,
-            m.matched_fraction(), m.over_fraction(), m.under_fraction(), m.median_volume_error, cpu,
-            threads, c.min_matched, verdict);
+            "{},{},{},{},{},{},{},{:.4g},{},\"{}\",{},{},{:.6g},{:.6g},{:.6g},{:.6g},{:.4g},{:.4g},"
+            "{},"
+            "{},{}\n",
+            c.name, size, seed, c.snr, c.rings, c.denoise, c.ring_mode, strength, corrected ? 1 : 0,
+            quoted, m.truth_grains, m.found_grains, m.matched_fraction(), m.over_fraction(),
+            m.under_fraction(), m.median_volume_error, cpu, correct_s, threads, c.min_matched,
+            verdict);
       }
     }
   }

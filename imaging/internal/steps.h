@@ -10,6 +10,7 @@
 #include "core/progress.h"
 #include "imaging/passes.h"
 #include "imaging/reader.h"
+#include "imaging/rings.h"
 #include "imaging/segment.h"
 
 namespace ct2dem::imaging::internal {
@@ -50,6 +51,10 @@ decltype(auto) Visit(const InputVolume& v, F&& f) {
 /// The denoise step of `o` on `input` (on `grid`) into float.
 std::vector<float> Denoise(const InputVolume& input, const Grid& grid, const SegmentOptions& o,
                            Progress* progress);
+
+/// Records the ring measurement `m` in `result` (ring_centre already set), logs it, warns when
+/// rings are strong and --rings is off; returns whether to correct.
+bool DecideRings(const RingMeasure& m, const SegmentOptions& o, SegmentResult& result);
 
 /// Throws NumericalError ("not bimodal", exit 1) when Otsu's separability is below
 /// kMinSeparability.

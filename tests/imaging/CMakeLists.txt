@@ -8,7 +8,7 @@ ct2dem_add_test(NAME imaging_tests
   LABELS unit)
 if(TARGET ct2dem_phantom)
   ct2dem_add_test(NAME imaging_phantom_tests
-    SOURCES phantom_accuracy_test.cc slab_test.cc stress_test.cc
+    SOURCES phantom_accuracy_test.cc slab_test.cc stress_test.cc rings_test.cc
     LIBS ct2dem_imaging ct2dem_phantom
     LABELS unit)
 endif()

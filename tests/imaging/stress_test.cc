@@ -133,15 +133,21 @@ TEST(Stress, Snr2MeetsTheStatedAccuracyWithGaussianAndNonLocalMeans) {
 
 // Strong rings (amplitude 1.0, the phantom's maximum: offsets of N(0, 1) × the grain/pore
 // contrast on 20 % of the radii around the rotation axis, so some rings shift a voxel across
-// the threshold) at SNR 5. The Gaussian spreads a ring's offset over its neighbours and the hole
-// fill and speck removal repair the rest. Stated accuracy: ≥ 85 % matched at IoU ≥ 0.8
-// (measured 88.6 %, no over- or under-segmentation; at amplitude 0.5: 100 %).
+// the threshold) at SNR 5, --rings auto (the default is off, which warns): it measures 0.15
+// (above kRingStrengthThreshold) and corrects them (imaging/rings.h). Stated accuracy: issue
+// 3's ≥ 95 % matched at IoU ≥ 0.8 (measured 97.1 %, no over- or under-segmentation; 88.6 %
+// without the correction, which met only the old 85 % bound, and at 256³ 50–74 %, see
+// bench/imaging/RESULTS.md). Corrected against uncorrected in detail: tests/imaging/rings_test.cc.
 TEST(Stress, StrongRingsMeetTheStatedAccuracy) {
   phantom::PhantomOptions po = Options128(5);
   po.ring_artifacts = 1.0;
   const phantom::Phantom ph = phantom::GeneratePhantom(po);
-  const MatchStats m = SegmentAndMatch(ph, SegmentOptions{});
-  EXPECT_GE(m.matched_fraction(), 0.85);
+  SegmentOptions o;
+  o.rings = "auto";
+  const MatchStats m = SegmentAndMatch(ph, o);
+  EXPECT_GE(m.matched_fraction(), 0.95);
+  EXPECT_LE(m.over_fraction(), 0.05);
+  EXPECT_LE(m.under_fraction(), 0.05);
 }
 
 // Noise only (no grains, σ = 40 grey levels): the histogram is unimodal (Otsu η ≈ 2/π < 0.65,

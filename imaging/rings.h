@@ -1,0 +1,116 @@
+#pragma once
+/// @file Ring artefacts of µCT slices: detection and correction.
+///
+/// A miscalibrated detector pixel adds the same offset to every point at one distance from the
+/// rotation axis: a ring in every reconstructed slice. The correction is the polar-coordinate
+/// method of Sijbers & Postnov, "Reduction of ring artefacts in high resolution micro-CT
+/// reconstructions", Phys. Med. Biol. 49 (2004) N247–N253 (as in tomopy's remove_ring), in our
+/// own implementation: each slice is resampled on a polar grid about the rotation centre (1 px
+/// radial step, 2⌈πR⌉ angles, bilinear), a median along the radius over `window` pixels removes
+/// the rings but keeps the structure (a median keeps steps and features wider than half its
+/// window), the median along the angle of the difference image − radial median is the ring
+/// profile p(r) (structure residuals have a random sign along the angle, a ring does not), and
+/// p(ρ) is subtracted from every pixel at radius ρ (linear between radii). The slow part of the
+/// rings (what the radial median follows) stays, as in every method of this family.
+///
+/// Detection: the ring strength of a volume is the RMS over the valid pixels of the estimated
+/// ring image p(ρ(x, y)) on a few evenly spaced slices of the input, divided by the grain/pore
+/// contrast (the difference of the two Otsu class means of the same pixels). What cuts grains
+/// is a ring offset comparable to half the contrast (the threshold margin), whatever the
+/// noise, hence the contrast, not the noise, as the scale.
+
+#include <array>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/progress.h"
+#include "imaging/passes.h"
+
+namespace ct2dem::imaging {
+
+/// Default of --ring-window: radial median length in pixels.
+inline constexpr double kDefaultRingWindow = 15;
+
+/// Ring strength (RMS ring image / contrast) from which `--rings auto` corrects and
+/// `--rings off` warns. Measured on the 128³ phantom (70 grains, seed 3; 8 sample slices):
+/// ring-free 0.011 / 0.017 / 0.025 at SNR 10 / 5 / 2 (the floor is the angular median's noise,
+/// ∝ σ/√R, plus the structure), and the phantom's ring amplitude a gives 0.043 (a = 0.25),
+/// 0.085 (0.5), 0.12–0.15 (1.0, SNR 2–5). Amplitude 1.0 cuts grains, 0.5 does not (issue 9's
+/// stress bench), so 0.05 sits at twice the noisiest ring-free floor and corrects from about
+/// a = 0.3 on: early, because a correction below harm costs time but no accuracy.
+inline constexpr double kRingStrengthThreshold = 0.05;
+
+/// Ring strength above which even corrected rings may still cut grains, so the correction
+/// warns too: the phantom's amplitude 1.0 (0.12–0.16) left one 256³ seed of three at 87.5–90 %
+/// matched (its rings within half a window of the field of view's edge and their slow part
+/// stay), amplitude 0.5 (0.085–0.10) none.
+inline constexpr double kRingResidualWarning = 0.115;
+
+/// The rotation centre (x, y) in voxels of the (cropped) slices, from --ring-centre: "slice"
+/// (the centre of the slices as read: ((nx − 1)/2, (ny − 1)/2)), "fov" (the centre of the field
+/// of view `fov`; the slice centre when there is none) or "cx,cy" (pixels of the original,
+/// uncropped slices, shifted by the crop `offset` (x, y, z)). Throws InvalidArgument naming
+/// --ring-centre for any other text.
+std::array<double, 2> RingCentre(const std::string& text, uint64_t nx, uint64_t ny,
+                                 const std::array<uint64_t, 3>& offset, const FieldOfView& fov);
+
+/// Throws InvalidArgument naming --ring-centre unless `text` is slice, fov or cx,cy (finite).
+void ValidateRingCentre(const std::string& text);
+
+/// The polar sampling of slices of nx × ny pixels about one centre, shared by all slices of a
+/// volume. Only the columns where `column_valid` [ny][nx] is non-zero (every column when empty)
+/// are read or changed.
+class RingEstimator {
+ public:
+  RingEstimator(uint64_t nx, uint64_t ny, std::array<double, 2> centre,
+                std::span<const uint8_t> column_valid, double window = kDefaultRingWindow);
+
+  /// Ring profile of one slice (nx × ny, row-major): p[k] at radius k pixels, k < radii();
+  /// 0 at radii under 2 pixels (too few pixels for a median) and where no sample is valid.
+  std::vector<float> Profile(const float* slice) const;
+  /// Subtracts p(ρ) (linear between radii) from the valid pixels of `slice`.
+  void Subtract(float* slice, std::span<const float> profile) const;
+  /// Σ p(ρ)² over the valid pixels, and their number.
+  std::pair<double, uint64_t> SumSquares(std::span<const float> profile) const;
+
+  size_t radii() const { return radii_; }
+  /// True if pixel i (y · nx + x) of a slice is read and corrected.
+  bool ValidPixel(uint64_t i) const { return valid_[i] != 0; }
+  std::array<double, 2> centre() const { return centre_; }
+
+ private:
+  uint64_t nx_, ny_;
+  std::array<double, 2> centre_;
+  std::vector<uint8_t> valid_;  // [ny][nx]
+  int half_;                    // radial median half-width, samples
+  size_t radii_ = 0, angles_ = 0;
+  // Polar sample (angle a, radius r) at a * radii_ + r: top-left pixel and bilinear weights;
+  // base = kInvalid when any of its 4 pixels is outside the image or invalid.
+  std::vector<uint64_t> base_;
+  std::vector<float> fx_, fy_;
+};
+
+/// Corrects slices [z0, z1) of the volume (z, y, x on `grid`) in place, each with its own
+/// profile. Slices are independent, so the result does not depend on the thread count or on
+/// which other slices are corrected in the same call (slab processing relies on this).
+void CorrectRings(std::span<float> volume, const Grid& grid, uint64_t z0, uint64_t z1,
+                  const RingEstimator& estimator, Progress* progress = nullptr);
+
+/// The z indices of the detector's sample slices in a volume of nz slices: min(nz, 8) slices at
+/// ⌊(k + ½) nz / K⌋.
+std::vector<uint64_t> RingSampleSlices(uint64_t nz);
+
+/// The detector's measurement.
+struct RingMeasure {
+  double rms = 0;       ///< RMS of the ring image over the valid pixels, grey levels
+  double contrast = 0;  ///< difference of the Otsu class means, grey levels
+  double strength = 0;  ///< rms / contrast (0 when the contrast is 0)
+};
+
+/// Measures the ring strength from `slices` (each nx × ny, in the input's grey levels).
+RingMeasure MeasureRings(const std::vector<std::vector<float>>& slices,
+                         const RingEstimator& estimator);
+
+}  // namespace ct2dem::imaging

@@ -1,0 +1,261 @@
+// Ring-artefact detection and correction (imaging/rings.h): a synthetic slice with a known ring
+// profile, the 128³ phantom with the phantom's rings corrected against uncorrected (matched
+// grains and grey error against the same phantom rendered without rings), a ring-free volume
+// changed by less than a stated amount, the detector and its warning, and the options.
+#include "imaging/rings.h"
+
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "core/error.h"
+#include "imaging/evaluate.h"
+#include "imaging/phantom/phantom.h"
+#include "imaging/segment.h"
+
+namespace ct2dem::imaging {
+namespace {
+
+phantom::Phantom Phantom128(double snr, double rings) {
+  phantom::PhantomOptions po;
+  po.size = 128;
+  po.grains = 70;
+  po.snr = snr;
+  po.blur = 1;
+  po.seed = 3;
+  po.ring_artifacts = rings;
+  return phantom::GeneratePhantom(po);
+}
+
+InputVolume Input(const phantom::Phantom& ph) {
+  InputVolume in;
+  in.shape = ph.geometry.shape;
+  in.dtype = Dtype::kUInt8;
+  in.u8.assign(ph.grey.begin(), ph.grey.end());
+  return in;
+}
+
+struct Outcome {
+  SegmentResult result;
+  std::vector<float> gray;  // the filtered (and corrected) grey volume
+  MatchStats match;
+};
+
+Outcome SegmentPhantom(const phantom::Phantom& ph, const std::string& rings) {
+  SegmentOptions o;
+  o.voxel_size = ph.geometry.voxel_size;
+  o.rings = rings;
+  Outcome run;
+  run.result = Segment(Input(ph), o, ProgressMode::kNone,
+                       [&](const std::vector<float>& g, float, bool) { run.gray = g; });
+  run.match = MatchLabels(ph.labels, run.result.labels, 0.8);
+  std::cerr << "  --rings " << rings << ": strength " << run.result.ring_strength
+            << (run.result.rings_corrected ? " (corrected)" : "") << ", "
+            << 100 * run.match.matched_fraction() << " % matched, over " << run.match.over
+            << ", under " << run.match.under << ", median |dV|/V " << run.match.median_volume_error
+            << "\n";
+  return run;
+}
+
+// RMS of a − b over the voxels within `r` of the slice centre (the phantom's field of view
+// has radius n/2 − 1.4; the outside is the noise-free fill value).
+double RmsInside(const std::vector<float>& a, const std::vector<float>& b, uint64_t n,
+                 double r = 62) {
+  double s = 0;
+  uint64_t count = 0;
+  const double c = 0.5 * (static_cast<double>(n) - 1);
+  for (uint64_t i = 0; i < a.size(); ++i) {
+    const double x = static_cast<double>(i % n) - c, y = static_cast<double>((i / n) % n) - c;
+    if (x * x + y * y > r * r) continue;
+    const double d = static_cast<double>(a[i]) - b[i];
+    s += d * d;
+    ++count;
+  }
+  return std::sqrt(s / static_cast<double>(count));
+}
+
+// A 200 × 200 slice of discs (grains, contrast 100 over a background with a smooth radial
+// trend, as cupping) plus a known ring profile: ±30 grey levels on 20 % of the radii (1-pixel
+// rings, linear in between), about a centre off the slice centre. Stated: the correction
+// removes at least half of the ring image's RMS outside the 2-pixel centre it leaves alone
+// (measured: 10.6 → 4.3 grey levels). The radial median (15 px) keeps discs of 16–30 px and the
+// trend, the angular median keeps little of the structure; what is left is the rings' slow
+// part (the median of a window holding ~3 ring radii of one sign moves with them), the
+// structure's leak where few discs cross a radius, and the slice's corners, where only some
+// angles have a complete window.
+TEST(Rings, CorrectionRemovesAKnownRingProfileFromASlice) {
+  const uint64_t n = 200;
+  const std::array<double, 2> centre{97.3, 103.6};
+  std::vector<float> clean(n * n), ringed(n * n);
+  std::vector<double> ring(300, 0.0);
+  uint64_t state = 7;
+  auto uniform = [&] {
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(state >> 11) / 9007199254740992.0;
+  };
+  for (double& a : ring) a = uniform() < 0.2 ? (uniform() < 0.5 ? -30.0 : 30.0) : 0.0;
+  std::vector<std::array<double, 3>> discs;
+  for (int k = 0; k < 40; ++k)
+    discs.push_back({10 + 180 * uniform(), 10 + 180 * uniform(), 8 + 7 * uniform()});
+  for (uint64_t y = 0; y < n; ++y) {
+    for (uint64_t x = 0; x < n; ++x) {
+      const double rho = std::hypot(x - centre[0], y - centre[1]);
+      double v = 60 + 20 * rho / 140;
+      for (const auto& d : discs) {
+        if (std::hypot(x - d[0], y - d[1]) <= d[2]) {
+          v += 100;
+          break;
+        }
+      }
+      const auto k = static_cast<size_t>(rho);
+      const double t = rho - static_cast<double>(k);
+      clean[y * n + x] = static_cast<float>(v);
+      ringed[y * n + x] = static_cast<float>(v + (1 - t) * ring[k] + t * ring[k + 1]);
+    }
+  }
+  const RingEstimator e(n, n, centre, {});
+  std::vector<float> corrected = ringed;
+  e.Subtract(corrected.data(), e.Profile(corrected.data()));
+  double before = 0, after = 0;
+  for (uint64_t i = 0; i < n * n; ++i) {
+    const double rho =
+        std::hypot(static_cast<double>(i % n) - centre[0], static_cast<double>(i / n) - centre[1]);
+    if (rho < 3) continue;
+    before += std::pow(ringed[i] - clean[i], 2);
+    after += std::pow(corrected[i] - clean[i], 2);
+  }
+  before = std::sqrt(before / (n * n));
+  after = std::sqrt(after / (n * n));
+  std::cerr << "RMS ring error " << before << " -> " << after << " grey levels\n";
+  EXPECT_LT(after, 0.5 * before);
+}
+
+// The phantom's strongest rings (amplitude 1.0: N(0, 1) × contrast on 20 % of the radii) at
+// SNR 5 and SNR 2, corrected (--rings on, and the default auto, which must detect them) against
+// uncorrected (--rings off). Stated: with the correction, the accuracy bars of the ring-free
+// stress cases (≥ 95 % matched at SNR 5 as issue 3 asks, ≥ 90 % at SNR 2 as
+// Stress.Snr2MeetsTheStatedAccuracyWithGaussianAndNonLocalMeans), over/under ≤ 5 % (measured
+// 97.1 % and 92.9 %, against 88.6 % and 84.3 % uncorrected). The RMS grey error to the same
+// phantom rendered without rings (same noise: the rings have their own random stream), after
+// the same Gaussian: where the correction applies (more than half a window, 8 px, inside the
+// field of view's edge: radius ≤ 54) at most 0.6 of the uncorrected error, and over the whole
+// field of view at most 0.9 (the outer band keeps its rings; measured below). Without the
+// correction the stage must warn: its measured strength is at or above the warning threshold.
+TEST(Rings, PhantomRingsCorrectedMeetTheRingFreeBarsAndReduceTheGreyError) {
+  for (const double snr : {5.0, 2.0}) {
+    std::cerr << "SNR " << snr << "\n";
+    const phantom::Phantom ringed = Phantom128(snr, 1.0);
+    const phantom::Phantom clean = Phantom128(snr, 0.0);
+    const Outcome reference = SegmentPhantom(clean, "off");
+    const Outcome off = SegmentPhantom(ringed, "off");
+    const Outcome on = SegmentPhantom(ringed, "on");
+    const Outcome automatic = SegmentPhantom(ringed, "auto");
+    EXPECT_FALSE(off.result.rings_corrected);
+    EXPECT_GE(off.result.ring_strength, kRingStrengthThreshold);
+    EXPECT_TRUE(automatic.result.rings_corrected);
+    EXPECT_EQ(automatic.result.labels, on.result.labels);
+    const double bar = snr >= 5 ? 0.95 : 0.90;
+    EXPECT_GE(on.match.matched_fraction(), bar) << "SNR " << snr;
+    EXPECT_LE(on.match.over_fraction(), 0.05);
+    EXPECT_LE(on.match.under_fraction(), 0.05);
+    EXPECT_GT(on.match.matched_fraction(), off.match.matched_fraction());
+    const double e_off = RmsInside(off.gray, reference.gray, 128);
+    const double e_on = RmsInside(on.gray, reference.gray, 128);
+    const double i_off = RmsInside(off.gray, reference.gray, 128, 54);
+    const double i_on = RmsInside(on.gray, reference.gray, 128, 54);
+    std::cerr << "  RMS grey error to the ring-free rendering: whole field of view off " << e_off
+              << ", on " << e_on << " (ratio " << e_on / e_off << "); radius <= 54 off " << i_off
+              << ", on " << i_on << " (ratio " << i_on / i_off << ")\n";
+    EXPECT_LT(i_on, 0.6 * i_off);
+    EXPECT_LT(e_on, 0.9 * e_off);
+  }
+}
+
+// A ring-free volume: the detector stays below the threshold (so the default auto leaves it
+// bit-identical to --rings off), and forcing the correction changes it little. Stated: RMS
+// grey change ≤ 2 % of the contrast (the correction subtracts the angular median of the
+// structure residual, measured ~0.6 %), labels matched to the uncorrected ones at IoU ≥ 0.95
+// for ≥ 97 % of the grains, and the same matched fraction against the truth within 2 points.
+TEST(Rings, RingFreeVolumeIsLeftAloneByAutoAndChangedLittleByOn) {
+  const phantom::Phantom ph = Phantom128(2, 0.0);
+  const Outcome off = SegmentPhantom(ph, "off");
+  const Outcome automatic = SegmentPhantom(ph, "auto");
+  const Outcome on = SegmentPhantom(ph, "on");
+  EXPECT_LT(off.result.ring_strength, kRingStrengthThreshold);
+  EXPECT_FALSE(automatic.result.rings_corrected);
+  EXPECT_EQ(automatic.result.labels, off.result.labels);
+  EXPECT_EQ(automatic.gray, off.gray);
+  const double contrast = static_cast<double>(ph.solid_grey) - ph.pore_grey;
+  const double change = RmsInside(on.gray, off.gray, 128);
+  std::cerr << "  --rings on changes the ring-free grey by " << change << " grey levels RMS ("
+            << 100 * change / contrast << " % of the contrast)\n";
+  EXPECT_LE(change, 0.02 * contrast);
+  const MatchStats same = MatchLabels(off.result.labels, on.result.labels, 0.95);
+  EXPECT_GE(same.matched_fraction(), 0.97);
+  EXPECT_NEAR(on.match.matched_fraction(), off.match.matched_fraction(), 0.02);
+}
+
+// --rings off on strong rings warns, naming the stage, the measured value and the option.
+TEST(Rings, StrongRingsWithCorrectionOffWarnClearly) {
+  const phantom::Phantom ph = Phantom128(5, 1.0);
+  SegmentOptions o;
+  o.voxel_size = ph.geometry.voxel_size;
+  o.rings = "off";
+  ::testing::internal::CaptureStderr();
+  const SegmentResult r = Segment(Input(ph), o, ProgressMode::kNone);
+  const std::string log = ::testing::internal::GetCapturedStderr();
+  EXPECT_NE(log.find("imaging: ring artefacts: ring strength"), std::string::npos) << log;
+  EXPECT_NE(log.find("--rings"), std::string::npos) << log;
+  EXPECT_NE(log.find(fmt::format("{:.3f}", r.ring_strength)), std::string::npos) << log;
+  EXPECT_NE(r.Summary().Dump().find("\"ring_strength\""), std::string::npos);
+}
+
+// Slices are corrected independently: correcting slices [z0, z1) of a volume gives those
+// slices exactly what correcting the whole volume gives (slab processing relies on it), and
+// the result does not depend on the thread count.
+TEST(Rings, SliceRangesAndThreadCountsGiveTheSameCorrection) {
+  const phantom::Phantom ph = Phantom128(5, 1.0);
+  Grid g;
+  g.shape = ph.geometry.shape;
+  std::vector<float> whole(ph.grey.begin(), ph.grey.end());
+  const RingEstimator e(128, 128, {63.5, 63.5}, {});
+  std::vector<float> part = whole;
+  CorrectRings(whole, g, 0, g.nz(), e);
+  CorrectRings(part, g, 40, 90, e);
+  const uint64_t plane = 128 * 128;
+  EXPECT_TRUE(
+      std::equal(part.begin() + 40 * plane, part.begin() + 90 * plane, whole.begin() + 40 * plane));
+  EXPECT_TRUE(std::equal(part.begin(), part.begin() + 40 * plane, ph.grey.begin()));
+}
+
+TEST(Rings, CentreOptionAndValidation) {
+  FieldOfView fov;
+  EXPECT_EQ(RingCentre("slice", 100, 80, {0, 0, 0}, fov), (std::array<double, 2>{49.5, 39.5}));
+  EXPECT_EQ(RingCentre("fov", 100, 80, {0, 0, 0}, fov), (std::array<double, 2>{49.5, 39.5}));
+  fov = {40.25, 41.5, 30};
+  EXPECT_EQ(RingCentre("fov", 100, 80, {0, 0, 0}, fov), (std::array<double, 2>{40.25, 41.5}));
+  // Pixels of the original slices, shifted by the crop (x, y, z offset).
+  EXPECT_EQ(RingCentre("512.5,500", 100, 80, {400, 450, 7}, fov),
+            (std::array<double, 2>{112.5, 50}));
+  for (const char* bad : {"centre", "1,2,3", "1,", "nan,2", ""}) {
+    try {
+      ValidateRingCentre(bad);
+      FAIL() << bad;
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("--ring-centre"), std::string::npos) << e.what();
+    }
+  }
+  SegmentOptions o;
+  o.rings = "yes";
+  EXPECT_THROW(o.Validate(), InvalidArgument);
+  o.rings = "on";
+  o.ring_window = 2;
+  EXPECT_THROW(o.Validate(), InvalidArgument);
+  o.ring_window = 15;
+  EXPECT_NO_THROW(o.Validate());
+}
+
+}  // namespace
+}  // namespace ct2dem::imaging
