@@ -1740,7 +1740,8 @@ void Engine::Step() {
   const double max_d = std::sqrt(max_d2);
   double t_last = Now();
   timings_.integrate += t_last - t_drift;
-  if (2 * max_d > skin_ || max_d + wall_d > skin_) {
+  if (rebuild_pending_ || 2 * max_d > skin_ || max_d + wall_d > skin_) {
+    rebuild_pending_ = false;
     BuildNeighbors();
     const double t = Now();
     timings_.neighbor += t - t_last;
@@ -1848,6 +1849,27 @@ void Engine::SaveGood() {
   good_.w = w_;
   good_.planes = planes_;
   good_.energy = acc_energy_;
+  good_.f = f_;
+  good_.t = t_;
+  good_.plane_force = plane_force_;
+  good_.cyl_force = cyl_force_;
+  good_.cyl_normal_sum = cyl_normal_sum_;
+  good_.bs = bs_;
+  good_.bstate = bstate_;
+  good_.bbreak = bbreak_;
+  good_.broken_tension = broken_tension_;
+  good_.broken_shear = broken_shear_;
+  good_.first_break_step = first_break_step_;
+  // The pair list with its contact history, and the wall lists (restored as a whole: the list
+  // may be rebuilt between checks).
+  good_.pi = pi_;
+  good_.pj = pj_;
+  good_.row = row_;
+  good_.row_of = row_of_;
+  good_.pshear = pshear_;
+  good_.pfn = pfn_;
+  good_.plane_lists = plane_lists_;
+  good_.cyl_lists = cyl_lists_;
 }
 
 void Engine::RestoreGood() {
@@ -1859,6 +1881,35 @@ void Engine::RestoreGood() {
   w_ = good_.w;
   planes_ = good_.planes;
   acc_energy_ = good_.energy;
+  // Forces, wall forces and the bond state of that step too, so that nothing written after a
+  // NumericalError holds the diverged values.
+  f_ = good_.f;
+  t_ = good_.t;
+  plane_force_ = good_.plane_force;
+  cyl_force_ = good_.cyl_force;
+  cyl_normal_sum_ = good_.cyl_normal_sum;
+  bs_ = good_.bs;
+  bstate_ = good_.bstate;
+  bbreak_ = good_.bbreak;
+  broken_tension_ = good_.broken_tension;
+  broken_shear_ = good_.broken_shear;
+  first_break_step_ = good_.first_break_step;
+  // The pair list and contact history of that step; the per-pair arrays derived from the list
+  // (constants, bond links, output slots) are made again by the rebuild at the next step, and
+  // nothing reads them before it.
+  pi_ = good_.pi;
+  pj_ = good_.pj;
+  row_ = good_.row;
+  row_of_ = good_.row_of;
+  pshear_ = good_.pshear;
+  pfn_ = good_.pfn;
+  plane_lists_ = good_.plane_lists;
+  cyl_lists_ = good_.cyl_lists;
+  std::fill(acc_f_.begin(), acc_f_.end(), Vec3{});
+  std::fill(acc_t_.begin(), acc_t_.end(), Vec3{});
+  for (OutJ& o : cross_out_) o = {};
+  for (Out& o : bout_) o = {};
+  rebuild_pending_ = true;
 }
 
 void Engine::Check() {
@@ -1878,7 +1929,34 @@ void Engine::Check() {
           bad_step, id_[i], what, dt_, dt_crit_, step_));
     }
   }
+  // What a writer reads besides the balls: bond forces, wall forces and the energies (a state
+  // can overflow to inf there while the balls are still finite).
+  auto fail = [&](std::string_view what) {
+    const int64_t bad_step = step_;
+    RestoreGood();
+    throw NumericalError(fmt::format(
+        "dem: step {}: {} is not finite (time step {:.4g} s, critical {:.4g} s); state restored "
+        "to step {}",
+        bad_step, what, dt_, dt_crit_, step_));
+  };
+  for (size_t b = 0; b < bs_.size(); ++b) {
+    const BondForce& st = bs_[b];
+    if (bstate_[b] == 0 &&
+        !(std::isfinite(st.fn) && std::isfinite(st.mt) && Finite(st.fs) && Finite(st.mb))) {
+      fail(fmt::format("bond {} (balls {}, {}): force", b, id_[bi_[b]], id_[bj_[b]]));
+    }
+  }
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    if (!Finite(plane_force_[k])) fail(fmt::format("plane wall {}: force", k));
+  }
+  for (size_t k = 0; k < cylinders_.size(); ++k) {
+    if (!Finite(cyl_force_[k])) fail(fmt::format("cylinder wall {}: force", k));
+  }
   const Energy e = ComputeEnergy();
+  if (!std::isfinite(e.kinetic) || !std::isfinite(e.contact_strain) ||
+      !std::isfinite(e.bond_strain)) {
+    fail("energy (kinetic, contact or bond strain)");
+  }
   const double put_in = energy_in_ + std::abs(acc_energy_.boundary_work) +
                         std::abs(acc_energy_.gravity_work) + 1e-300;
   if (e.kinetic > options_.blowup_factor * put_in) {

@@ -207,8 +207,10 @@ class Engine {
   void Initialize(uint64_t seed);
 
   /// Advances `steps` steps. Every check_interval steps it checks for NaN and energy blow-up
-  /// and keeps a copy of the last good state; on failure it restores that state and throws
-  /// NumericalError naming step, ball and quantity.
+  /// and keeps a copy of the last good state; on failure it restores that state (positions,
+  /// velocities, ω, forces, torques, wall forces, bond forces and states, break counts,
+  /// energies, the pair and wall lists with their contact history; the lists are rebuilt at the
+  /// next step) and throws NumericalError naming step, ball (or bond, wall) and quantity.
   void Run(int64_t steps);
 
   // --- state ---
@@ -440,7 +442,18 @@ class Engine {
     std::vector<Vec3> x, v, w;
     std::vector<PlaneWall> planes;
     Energy energy;
+    std::vector<Vec3> f, t, plane_force, cyl_force;
+    std::vector<double> cyl_normal_sum;
+    std::vector<BondForce> bs;
+    std::vector<uint8_t> bstate;
+    std::vector<int64_t> bbreak;
+    int64_t broken_tension = 0, broken_shear = 0, first_break_step = -1;
+    std::vector<uint32_t> pi, pj, row, row_of;
+    std::vector<Vec3> pshear;
+    std::vector<double> pfn;
+    std::vector<WallList> plane_lists, cyl_lists;
   } good_;
+  bool rebuild_pending_ = false;  // after RestoreGood: rebuild the lists at the next step
 };
 
 }  // namespace ct2dem::dem

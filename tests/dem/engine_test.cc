@@ -354,10 +354,15 @@ TEST_P(BondTest, SupercriticalStepBlowsUpWithANumericalError) {
 
 // A small bonded cube of 4×4×4 balls hit by a platen, long enough to rebuild the lists.
 Engine Cube(double skin, ContactModel model = ContactModel::kLinear, double strength = 2e6,
-            bool track_energy = false) {
+            bool track_energy = false, double time_step = 0, int check_interval = 1000,
+            double blowup_factor = 100) {
   EngineOptions o;
   o.skin = skin;
   o.track_energy = track_energy;
+  o.time_step = time_step;
+  o.allow_supercritical = time_step > 0;
+  o.check_interval = check_interval;
+  o.blowup_factor = blowup_factor;
   o.local_damping = 0.3;
   BondParams b = Bond(strength);
   b.shear.mean = 2 * strength;
@@ -513,6 +518,67 @@ TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {
                free.timings().check + free.timings().other) /
                   free.timings().total,
               1.0, 1e-9);
+}
+
+TEST(EngineTest, NumericalErrorLeavesTheLastGoodStateWithFiniteForces) {
+  // 20× the critical step diverges to NaN within a few dozen steps (the kinetic blow-up test is
+  // switched off, so the NaN check stops it). After the NumericalError every
+  // array a writer reads (positions, velocities, ω, forces, torques, wall forces, bond forces and
+  // states) holds the last good step's values: finite, and the same bits as a twin engine run to
+  // that step.
+  double dt = 0;
+  {
+    Engine probe = Cube(0.1);
+    probe.Initialize(1);
+    dt = 20 * probe.critical_time_step();
+  }
+  constexpr int kCheck = 5;
+  Engine e = Cube(0.1, ContactModel::kLinear, 2e6, false, dt, kCheck, 1e300);
+  e.Initialize(1);
+  try {
+    e.Run(20000);
+    ADD_FAILURE() << "no NumericalError";
+  } catch (const NumericalError& err) {
+    // Diverged to NaN (not only the kinetic blow-up test): the live arrays held NaN.
+    EXPECT_NE(std::string(err.what()).find("is not finite"), std::string::npos) << err.what();
+  }
+  const int64_t good = e.step();
+  EXPECT_GT(good, 0);  // a step after Initialize's state was checked good
+  auto finite = [](const Vec3& v) {
+    return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z);
+  };
+  for (size_t i = 0; i < e.num_balls(); ++i) {
+    ASSERT_TRUE(finite(e.positions()[i]) && finite(e.velocities()[i]) &&
+                finite(e.angular_velocities()[i]))
+        << "ball " << i;
+    ASSERT_TRUE(finite(e.forces()[i]) && finite(e.torques()[i])) << "ball " << i;
+  }
+  for (size_t b = 0; b < e.num_bonds(); ++b) {
+    ASSERT_TRUE(std::isfinite(e.bond_normal_force(b)) && finite(e.bond_shear_force(b)) &&
+                std::isfinite(e.bond_twist_moment(b)) && finite(e.bond_bending_moment(b)))
+        << "bond " << b;
+  }
+  for (size_t k = 0; k < e.num_planes(); ++k) EXPECT_TRUE(finite(e.plane_force(k)));
+  EXPECT_TRUE(std::isfinite(e.ComputeEnergy().contact_strain));
+  Engine twin = Cube(0.1, ContactModel::kLinear, 2e6, false, dt, kCheck, 1e300);
+  twin.Initialize(1);
+  twin.Run(good);
+  for (size_t i = 0; i < e.num_balls(); ++i) {
+    for (int c = 0; c < 3; ++c) {
+      ASSERT_EQ(e.positions()[i][c], twin.positions()[i][c]) << "ball " << i;
+      ASSERT_EQ(e.forces()[i][c], twin.forces()[i][c]) << "ball " << i;
+      ASSERT_EQ(e.torques()[i][c], twin.torques()[i][c]) << "ball " << i;
+    }
+  }
+  for (size_t b = 0; b < e.num_bonds(); ++b) {
+    ASSERT_EQ(e.bond_normal_force(b), twin.bond_normal_force(b)) << "bond " << b;
+    ASSERT_EQ(e.bond_status(b), twin.bond_status(b)) << "bond " << b;
+  }
+  EXPECT_EQ(e.broken_tension() + e.broken_shear(), twin.broken_tension() + twin.broken_shear());
+  // Stepping on rebuilds the lists for the restored positions first (the step still diverges).
+  const int64_t rebuilds = e.rebuilds();
+  EXPECT_THROW(e.Run(20000), NumericalError);
+  EXPECT_GT(e.rebuilds(), rebuilds);
 }
 
 TEST(EngineTest, ContactHistorySurvivesListRebuilds) {
