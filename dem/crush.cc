@@ -263,6 +263,32 @@ CrushResult RunCrush(const Agglomerate& agg, const CrushScene& scene, uint64_t s
       std::string_view msg = err.what();
       if (msg.starts_with("dem: ")) msg.remove_prefix(5);
       LogError("grain {}: {}", res.label, msg);
+      // The engine went back to its last good state; rows and snapshots sampled after it hold
+      // the diverging run (finite but meaningless forces, e.g. 1e107 N): drop them, and take
+      // the peak and the crushing detection from what is left.
+      const double t_good = e.time();
+      size_t keep = 0;
+      while (keep < s.rows() && s.columns[0][keep] <= t_good) ++keep;
+      for (auto& c : s.columns) c.resize(keep);
+      while (!res.snapshots.empty() && res.snapshots.back().time > t_good) res.snapshots.pop_back();
+      peak = 0;
+      peak_strain = 0;
+      res.crushed = false;
+      res.crushing_force = 0;
+      res.failure_strain = 0;
+      for (size_t k = 0; k < keep; ++k) {
+        const double fk = s.columns[6][k], strain_k = s.columns[3][k];
+        if (fk > peak) {
+          peak = fk;
+          peak_strain = strain_k;
+        }
+        const bool broken_k = s.columns[9][k] + s.columns[10][k] > 0;
+        if (!res.crushed && broken_k && peak > 0 && fk < (1 - scene.drop_fraction) * peak) {
+          res.crushed = true;
+          res.crushing_force = peak;
+          res.failure_strain = peak_strain;
+        }
+      }
       break;
     }
     const double f = sample();

@@ -221,6 +221,12 @@ TEST_F(CrushCliTest, SupercriticalStepAllowedBlowsUpAndWritesLastGoodState) {
   EXPECT_EQ(Run({"--grain", "5", "--allow-supercritical"}), 1);
   h5::File f = OpenResultsFile(dir_ / "results.h5");
   EXPECT_EQ(f.OpenGroup("summary").Get<uint8_t>("numerical_failure"), 1);
+  // The series stops at the restored state (step 0 here: the first check already failed), so no
+  // row of the diverging steps (forces of 1e107 N before the fix) reaches the file or the summary.
+  const SeriesTable series = ReadSeries(f);
+  for (const double v : series.column("force")) EXPECT_LT(std::abs(v), 1.0);
+  for (const double v : series.column("time")) EXPECT_EQ(v, 0.0);
+  EXPECT_LT(std::abs(f.OpenGroup("summary").Get<double>("peak_force")), 1.0);
 }
 
 }  // namespace
