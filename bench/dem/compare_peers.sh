@@ -45,6 +45,9 @@ if [ "$no_yade" = 1 ]; then YADE=0; fi
 mkdir -p "$out/runs"
 cd "$peers"
 [ -f data/bed_dense.lmp ] || { echo "compare_peers: $peers/data/bed_dense.lmp missing (run the peers' prep)" >&2; exit 2; }
+# LIGGGHTS's bed reads a copy with a second atom type (the lid); the peers' run_peers.sh makes it
+# the same way. Without it a peer copy made by hand or passed in from elsewhere fails in LIGGGHTS.
+[ -f data/bed_dense_2t.lmp ] || sed 's/^1 atom types/2 atom types/' data/bed_dense.lmp > data/bed_dense_2t.lmp
 
 one() {  # one TAG cmd...
   local tag=$1
