@@ -389,6 +389,23 @@ Type Dataset::type() const {
   throw SchemaError(fmt::format("{}: dataset has an unsupported element type", Where()));
 }
 
+namespace {
+// The filter ids of a chunked dataset's creation property list, in pipeline order.
+std::vector<int> FilterPipeline(hid_t dcpl, const std::string& where) {
+  std::vector<int> ids;
+  const int n = Check(H5Pget_nfilters(dcpl), where, "H5Pget_nfilters");
+  for (int i = 0; i < n; ++i) {
+    unsigned flags = 0;
+    size_t nvalues = 0;
+    unsigned config = 0;
+    const H5Z_filter_t f = H5Pget_filter2(dcpl, static_cast<unsigned>(i), &flags, &nvalues, nullptr,
+                                          0, nullptr, &config);
+    ids.push_back(Check(static_cast<int>(f), where, "H5Pget_filter2"));
+  }
+  return ids;
+}
+}  // namespace
+
 ChunkLayout Dataset::Layout() const {
   const std::string where = Where();
   ChunkLayout layout;
@@ -398,15 +415,7 @@ ChunkLayout Dataset::Layout() const {
     std::vector<hsize_t> c(static_cast<size_t>(rank));
     Check(H5Pget_chunk(dcpl.get(), rank, c.data()), where, "H5Pget_chunk");
     layout.chunk.assign(c.begin(), c.end());
-    const int n = Check(H5Pget_nfilters(dcpl.get()), where, "H5Pget_nfilters");
-    for (int i = 0; i < n; ++i) {
-      unsigned flags = 0;
-      size_t nvalues = 0;
-      unsigned config = 0;
-      const H5Z_filter_t f = H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &nvalues,
-                                            nullptr, 0, nullptr, &config);
-      layout.filters.push_back(Check(static_cast<int>(f), where, "H5Pget_filter2"));
-    }
+    layout.filters = FilterPipeline(dcpl.get(), where);
   }
   const Type t = type();
   Id stored(Check(H5Dget_type(id()), where, "H5Dget_type"), kKindType);
@@ -435,13 +444,7 @@ void Dataset::CheckStorage() const {
   uint64_t ratio = 1;
   std::string filters;
   if (layout == H5D_CHUNKED) {
-    const int n = Check(H5Pget_nfilters(dcpl.get()), where, "H5Pget_nfilters");
-    for (int i = 0; i < n; ++i) {
-      unsigned flags = 0;
-      size_t nvalues = 0;
-      unsigned config = 0;
-      const H5Z_filter_t f = H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &nvalues,
-                                            nullptr, 0, nullptr, &config);
+    for (const int f : FilterPipeline(dcpl.get(), where)) {
       if (f == H5Z_FILTER_DEFLATE) {
         ratio = SaturatingMul(ratio, kMaxDeflateRatio);
         filters = " (deflate packs at most ~1032:1; allowed 2064:1)";

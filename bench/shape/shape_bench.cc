@@ -665,28 +665,8 @@ void ThroughputLarge(const fs::path& out, const fs::path& exe, int repeats) {
 
 // Whole command on a labels.h5 of n grains (30 voxels across, one per 36³ cell).
 void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axis_z) {
-  std::mt19937_64 rng(11);
-  const int cell = 36;
-  const std::array<uint64_t, 3> shape{static_cast<uint64_t>(per_axis_z * cell),
-                                      static_cast<uint64_t>(per_axis_y * cell),
-                                      static_cast<uint64_t>(per_axis_x * cell)};
-  std::vector<testing::SyntheticGrain> grains;
-  uint32_t id = 1;
-  for (int z = 0; z < per_axis_z; ++z)
-    for (int y = 0; y < per_axis_y; ++y)
-      for (int x = 0; x < per_axis_x; ++x) {
-        testing::SyntheticGrain g;
-        g.id = id++;
-        g.coefficients = TruthCoefficients(15.0, rng);
-        g.coefficients.resize(static_cast<size_t>(sh::CoefficientCount(16)));
-        g.centre = {x * cell + 17.5, y * cell + 17.5, z * cell + 17.5};
-        g.rotation = RandomRotation(rng);
-        grains.push_back(std::move(g));
-      }
-  std::vector<float> gray;
-  const auto labels = testing::Rasterize(shape, grains, &gray);
   const fs::path labels_path = out / "throughput_labels.h5";
-  testing::WriteLabels(labels_path, shape, labels, kVoxel, &gray);
+  const size_t grain_count = WriteGrainGrid(labels_path, per_axis_x, per_axis_y, per_axis_z);
   std::ofstream csv(out / "throughput.csv");
   csv << "threads,variant,grains,seconds,grains_per_second,cpu_seconds,grains_per_cpu_second\n";
   struct Variant {
@@ -719,13 +699,13 @@ void Throughput(const fs::path& out, int per_axis_x, int per_axis_y, int per_axi
       const int rc = RunMain("shape", static_cast<int>(args.size()), argv.data(), RunShape);
       const double s = Now() - t0;
       const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
-      const double n = static_cast<double>(grains.size());
-      csv << fmt::format("{},{},{},{:.3f},{:.1f},{:.3f},{:.1f}\n", threads, v.name, grains.size(),
-                         s, n / s, cpu, n / cpu);
+      const double n = static_cast<double>(grain_count);
+      csv << fmt::format("{},{},{},{:.3f},{:.1f},{:.3f},{:.1f}\n", threads, v.name, grain_count, s,
+                         n / s, cpu, n / cpu);
       fmt::print(stderr,
                  "threads {} {}: rc {} {} grains in {:.2f} s = {:.0f} grains/s ({:.2f} CPU s, "
                  "{:.0f} grains per CPU s)\n",
-                 threads, v.name, rc, grains.size(), s, n / s, cpu, n / cpu);
+                 threads, v.name, rc, grain_count, s, n / s, cpu, n / cpu);
     }
   }
   if (!std::getenv("SHAPE_BENCH_KEEP")) {
