@@ -30,9 +30,11 @@
 ///     The gyroscopic term ω × Iω is left out: it vanishes as the grains come to rest, which is
 ///     all this phase needs.
 ///   - time step: safety × the smallest of √(M_k/ΣK_k) and √(I_min,k/(ΣK_k ρ_k²)) over grains,
-///     with ΣK_k the normal stiffness of every ball pair and wall within the Verlet skin of grain
-///     k (an upper bound of its contacts until the next list rebuild; ρ_k the largest distance
-///     of its balls from X_k). Recomputed at each rebuild.
+///     with ΣK_k the normal stiffness of every ball pair and wall within the time-step skin
+///     (`skin`) of grain k (an upper bound of its contacts until a ball has moved half that
+///     skin; ρ_k the largest distance of its balls from X_k). Recomputed then. The pair list
+///     has a wider skin (`skin` + `list_skin`) and is rebuilt less often; it never changes the
+///     result.
 ///   - optional seating platen (seat_stress > 0): a frictionless plane above the column, moved by
 ///     a proportional servo towards the seating stress (PFC style: speed = G·(σ_seat − σ) with
 ///     G = 0.5·A/(k_c·Δt), k_c the stiffness of the balls touching it, and the speed capped by

@@ -22,6 +22,8 @@ namespace {
 
 using dem::Vec3;
 constexpr double kPi = std::numbers::pi;
+// Below this many balls the output rows' overlap search runs serially (fork/join costs more).
+constexpr uint32_t kParallelOverlapBalls = 8192;
 
 // Thrown inside the run to stop it with a failure that still writes the state reached.
 struct RunFailure {
@@ -96,18 +98,19 @@ std::vector<Overlap> FindOverlaps(const std::vector<Vec3>& x, const std::vector<
   if (x.empty() || !(rmax > 0)) return {};
   const BallGrid grid(x, 2 * rmax);
   // Per ball i its overlaps with j > i, sorted by j: the whole list sorted by (i, j).
-  return CollectByBall<Overlap>(
-      static_cast<uint32_t>(x.size()), 8192, [&](uint32_t i, std::vector<Overlap>& out) {
-        const size_t first = out.size();
-        const Vec3 xi = x[i];
-        grid.ForEachNear(i, [&](uint32_t j, const Vec3& xj) {
-          if (j <= i) return;
-          const double delta = r[i] + r[j] - dem::Norm(xj - xi);
-          if (delta > 0) out.push_back({i, j, delta});
-        });
-        std::sort(out.begin() + static_cast<std::ptrdiff_t>(first), out.end(),
-                  [](const Overlap& a, const Overlap& b) { return a.j < b.j; });
-      });
+  return CollectByBall<Overlap>(static_cast<uint32_t>(x.size()), kParallelOverlapBalls,
+                                [&](uint32_t i, std::vector<Overlap>& out) {
+                                  const size_t first = out.size();
+                                  const Vec3 xi = x[i];
+                                  grid.ForEachNear(i, [&](uint32_t j, const Vec3& xj) {
+                                    if (j <= i) return;
+                                    const double delta = r[i] + r[j] - dem::Norm(xj - xi);
+                                    if (delta > 0) out.push_back({i, j, delta});
+                                  });
+                                  std::sort(
+                                      out.begin() + static_cast<std::ptrdiff_t>(first), out.end(),
+                                      [](const Overlap& a, const Overlap& b) { return a.j < b.j; });
+                                });
 }
 
 // Elastic normal force of an overlap, with the engine's laws (dem/contact.h).
