@@ -481,6 +481,13 @@ bool Dataset::ReadRawChunk(const Dims& offset, std::vector<uint8_t>& raw,
   return true;
 }
 
+void Dataset::WriteRawChunk(const Dims& offset, std::span<const uint8_t> raw,
+                            uint32_t filter_mask) {
+  std::vector<hsize_t> off(offset.begin(), offset.end());
+  Check(H5Dwrite_chunk(id(), H5P_DEFAULT, filter_mask, off.data(), raw.size(), raw.data()), Where(),
+        fmt::format("H5Dwrite_chunk at {}", ShapeText(offset)));
+}
+
 void Dataset::SlabRaw(bool write, const Dims& offset, const Dims& count, Type type, void* data,
                       size_t size) {
   const std::string where = Where();

@@ -204,6 +204,11 @@ class Dataset : public Object {
   /// false, with `raw` empty, if the chunk was never written (its elements are the fill value;
   /// read them with ReadSlab). Throws IoError naming file, dataset and chunk.
   bool ReadRawChunk(const Dims& offset, std::vector<uint8_t>& raw, uint32_t& filter_mask) const;
+  /// The mirror of ReadRawChunk (H5Dwrite_chunk): stores `raw`, the chunk at `offset` already
+  /// filtered by the caller (so filters can run on several threads), with `filter_mask` (bit i
+  /// set = filter i was not applied). A chunk at the dataset's edge is the whole chunk shape
+  /// before filtering, as HDF5 stores it. Throws IoError naming file, dataset and chunk.
+  void WriteRawChunk(const Dims& offset, std::span<const uint8_t> raw, uint32_t filter_mask);
 
   /// Writes `data` (row-major, ElementCount(count) elements) into the block at `offset`.
   template <typename T>

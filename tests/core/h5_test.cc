@@ -247,8 +247,9 @@ TEST(H5, HugeDeclaredExtentWithTinyStorageIsRefused) {
 
 // The most compressible file our own writers make: an all-zero label volume (imaging's labels.h5
 // of a scan with no grains; mostly-empty volumes come close), chunked 64³ + shuffle + deflate 4
-// as CreateLabelVolume makes it, written by slabs that do not follow the chunks (as imaging does). It must read, and its compression ratio must stay
-// below CheckStorage's bound (2064:1) with room to spare.
+// as CreateLabelVolume makes it, written by slabs that do not follow the chunks (as imaging does).
+// It must read, and its compression ratio must stay below CheckStorage's bound (2064:1) with room
+// to spare.
 TEST(H5, ChunkedAllZeroLabelVolumeStillReads) {
   TempDir dir;
   const auto path = dir / "labels.h5";
@@ -279,6 +280,68 @@ TEST(H5, ChunkedAllZeroLabelVolumeStillReads) {
   ASSERT_EQ(labels.size(), kN * kN * kN);
   EXPECT_EQ(std::count(labels.begin(), labels.end(), 0u), static_cast<ptrdiff_t>(labels.size()));
   EXPECT_EQ(ReadVolumeGeometry(f).shape, (std::array<uint64_t, 3>{kN, kN, kN}));
+}
+
+// WriteRawChunk stores filtered bytes as given: chunks read raw from a dataset HDF5 filtered
+// (shuffle + deflate), written raw into a twin, read back as the same values; a chunk written with
+// its deflate marked as skipped (mask bit 1) reads back from its plain shuffled bytes; an edge
+// chunk is the whole chunk shape; an offset off the chunk grid is an IoError naming the dataset.
+TEST(H5, RawChunksWrittenBackReadAsTheSameValues) {
+  TempDir dir;
+  const auto path = dir / "raw.h5";
+  const h5::Dims dims{10, 3};  // chunks {4, 3}: two whole and one edge chunk
+  std::vector<int32_t> values(30);
+  for (size_t i = 0; i < values.size(); ++i) values[i] = static_cast<int32_t>(i * i) - 100;
+  h5::DatasetOptions opt;
+  opt.chunk = {4, 3};
+  opt.deflate = 4;
+  {
+    h5::File f = h5::File::Create(path);
+    h5::Dataset a = f.Write<int32_t>("a", values, dims, opt);
+    h5::Dataset b = f.CreateDataset<int32_t>("b", dims, opt);
+    h5::Dataset c = f.CreateDataset<int32_t>("c", dims, opt);
+    for (uint64_t z = 0; z < 10; z += 4) {
+      std::vector<uint8_t> raw;
+      uint32_t mask = 0;
+      ASSERT_TRUE(a.ReadRawChunk({z, 0}, raw, mask));
+      b.WriteRawChunk({z, 0}, raw, mask);
+      // The same chunk shuffled by hand (byte plane j holds byte j of each element; elements
+      // past the edge are zero) and stored with deflate (filter 1 of {shuffle, deflate}) skipped.
+      std::vector<uint8_t> shuffled(4 * 3 * 4, 0);
+      for (size_t e = 0; e < 12; ++e) {
+        const size_t i = z * 3 + e;
+        const int32_t v = i < values.size() ? values[i] : 0;
+        for (size_t j = 0; j < 4; ++j) {
+          shuffled[j * 12 + e] = static_cast<uint8_t>(static_cast<uint32_t>(v) >> (8 * j));
+        }
+      }
+      c.WriteRawChunk({z, 0}, shuffled, 1u << 1);
+    }
+    EXPECT_THROW(
+        {
+          try {
+            c.WriteRawChunk({1, 0}, std::vector<uint8_t>(48, 0), 0);
+          } catch (const IoError& e) {
+            EXPECT_NE(std::string(e.what()).find("raw.h5"), std::string::npos) << e.what();
+            EXPECT_NE(std::string(e.what()).find("/c"), std::string::npos) << e.what();
+            throw;
+          }
+        },
+        IoError);
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(path);
+  EXPECT_EQ(f.Read<int32_t>("b"), values);
+  EXPECT_EQ(f.Read<int32_t>("c"), values);
+  std::vector<uint8_t> raw_a, raw_b;
+  uint32_t mask_a = 9, mask_b = 9;
+  ASSERT_TRUE(f.OpenDataset("a").ReadRawChunk({8, 0}, raw_a, mask_a));
+  ASSERT_TRUE(f.OpenDataset("b").ReadRawChunk({8, 0}, raw_b, mask_b));
+  EXPECT_EQ(raw_a, raw_b);
+  EXPECT_EQ(mask_a, mask_b);
+  uint32_t mask_c = 0;
+  ASSERT_TRUE(f.OpenDataset("c").ReadRawChunk({0, 0}, raw_b, mask_c));
+  EXPECT_EQ(mask_c, 1u << 1);
 }
 
 }  // namespace
