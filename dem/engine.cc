@@ -913,7 +913,11 @@ void Engine::WallPass() {
         const double fs_mag = Norm(fs);
         bool sliding = false;
         if (fs_mag > lim) {
-          if (energy && ks > 0) e_fric += (fs_mag - lim) / ks * lim;
+          // Friction work as for ball–ball contacts (derivation in PairPass), T = fs the trial:
+          // (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s).
+          if (energy && ks > 0) {
+            e_fric += (fs_mag - lim) * (fs_mag + lim + ks * dt * Dot(vs, fs) / fs_mag) / (2 * ks);
+          }
           fs = fs_mag > 0 ? fs * (lim / fs_mag) : Vec3{};
           sliding = true;
         }
@@ -1106,7 +1110,30 @@ void Engine::PairPass() {
           bool sliding = false;
           if (fs2 > lim * lim) {
             const double fs_mag = std::sqrt(fs2);
-            if constexpr (kEnergy) e_fric += (fs_mag - lim) / ks * lim;
+            // Friction work of this step, consistent with the stored shear energy |s|²/(2 k_s)
+            // (ComputeEnergy) and with the work velocity Verlet does. The spring goes from s0
+            // (last step's, turned into this plane by ToPlane: same |s0|, same energy) by the
+            // increment −k_s du, du = v_s dt, to the trial T = s0 − k_s du, returned to
+            // s1 = lim T/|T|. The work the relative motion puts into the contact over the step,
+            // by the trapezoid in du (velocity Verlet's: the kinetic energy changes by the mean
+            // of the forces at both ends of the step times the displacement), is
+            //   W = −½ (s0 + s1)·du,
+            // and the dissipation is what is not stored, D = W − (|s1|² − |s0|²)/(2 k_s); with
+            // s0 = T + k_s du and s1 = lim T/|T| this is
+            //   D = (|T| − lim) (|T| + lim + k_s dt v_s·T/|T|) / (2 k_s),
+            // exact for the spring (a stuck step, |T| ≤ lim, gives W = ΔE: D = 0), so the
+            // energy budget closes to the integrator's own O(dt²). The estimate used until
+            // session 6, (|T| − lim) lim / k_s (slip distance × the end-of-step limit), is D
+            // only when s0 = lim T/|T| (steady sliding at a constant normal force); where lim
+            // or the slip direction changes, or at the onset of sliding, it is off by
+            // (|T| − lim)(s0·T/|T| − lim)/(2 k_s), O(dt²) a step, O(dt) over a run: 0.7 % of
+            // the energy at 0.1× critical and 31 % at 1.0× on radius_10 (bench/dem/STRESS.md).
+            // Nor is the energy the return mapping releases, (|T|² − lim²)/(2 k_s): it takes the
+            // spring as loaded elastically all the way to T, counting the triangle
+            // ½ (|T| − lim)(−v_s·T/|T| dt) of work the balls did not do (measured: 20× worse).
+            if constexpr (kEnergy) {
+              e_fric += (fs_mag - lim) * (fs_mag + lim + ks * dt * Dot(vs, fs) / fs_mag) / (2 * ks);
+            }
             fs *= lim / fs_mag;
             sliding = true;
           }
@@ -1398,10 +1425,11 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
       const D4 sliding = Gt(fs2, lim * lim);
       const D4 fs_mag = _mm256_sqrt_pd(fs2);
       if constexpr (kEnergy) {
-        // As PairPass: (|fs| − lim)/k_s · lim when sliding, and (c_n vn² + c_s |vs|² when
-        // sticking) dt when touching; a lane that adds nothing in PairPass stores +0 here,
-        // which leaves the sum exactly as it is.
-        const D4 fric = (fs_mag - lim) / ks * lim;
+        // As PairPass: (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s) when sliding (T = fs,
+        // the trial force), and (c_n vn² + c_s |vs|² when sticking) dt when touching; a lane
+        // that adds nothing in PairPass stores +0 here, which leaves the sum exactly as it is.
+        const D4 fric =
+            (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot4(vs, fs) / fs_mag) / (Splat(2) * ks);
         Store4(Sel(And(touching, sliding), fric, zero), &out[9][o]);
         const D4 visc = (cnv * vn * vn + Sel(sliding, zero, csv * Dot4(vs, vs))) * vdt;
         Store4(Sel(touching, visc, zero), &out[10][o]);
