@@ -6,35 +6,41 @@
 //
 //   bench_dem agg [N=10000] [steps=2000] [threads=1]
 //   bench_dem bed [prep_steps=27000] [steps=2500] [threads=1]
+//   bench_dem bedfile DATA LID [steps=2500] [threads=1]
+//   bench_dem stream [threads=1]
 //   bench_dem tradeoff [--quick] [--tradeoff-csv FILE] [--plot PNG]
 //     crushing strength of a sphere agglomerate against resolution (balls per diameter) and
-//     time-step factor; CSV as bench/TRADEOFF.md, one JSON line per run on stdout.
+//     time-step factor; CSV as bench/TRADEOFF.md, one JSON line per run on stdout. Runs
+//     bench_dem_tradeoff (tradeoff_bench.cc) from bench_dem's directory.
+//
+// The peers are timed as whole processes, so bench_dem's set-up counts: it links only the engine
+// (no HDF5, VTK or OpenCV: the crushing scene behind `tradeoff` lives in the other executable),
+// and its JSON gives `setup_cpu_s`, the process's CPU time before the timed steps.
 #include <fmt/format.h>
 #include <omp.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <cerrno>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <ctime>
 #include <fstream>
-#include <map>
 #include <random>
-#include <sstream>
 #include <string>
 #include <vector>
 
+#include "bench/dem/cpu_seconds.h"
 #include "core/cli.h"
 #include "core/error.h"
-#include "dem/crush.h"
 #include "dem/engine.h"
-#include "tests/dem/agglomerate_fixture.h"
-#ifdef CT2DEM_BENCH_HAVE_PLOT
-#include "core/plot.h"
-#endif
 
 using namespace ct2dem::dem;
+using ct2dem::bench::CpuSeconds;
 
 namespace {
 
@@ -49,12 +55,6 @@ ContactParams PeerContact(double restitution) {
   c.friction = kMu;
   c.restitution = restitution;
   return c;
-}
-
-double CpuSeconds() {
-  timespec t{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
 }
 
 double PeakRssMb() {
@@ -98,30 +98,55 @@ Vec3 Rotate(Vec3 p) {
   return {x, y, p.z};
 }
 
-std::vector<std::array<int, 3>> FccBall(double rc) {
-  const double a = 2 * std::sqrt(2.0) * kR;
-  const int n = static_cast<int>(rc / a) + 2;
+// Squared distance from the origin of the FCC lattice point h (in units of a/2), m².
+double FccDistance2(const std::array<int, 3>& h, double a) {
+  const double x = h[0] * a / 2, y = h[1] * a / 2, z = h[2] * a / 2;
+  return x * x + y * y + z * z;
+}
+
+// The FCC lattice points of the box |i|, |j|, |k| ≤ n cells (it holds every point within n·a of
+// the origin), in the order k, j, i, basis: the order of the agglomerate's balls.
+std::vector<std::array<int, 3>> FccBox(int n) {
   std::vector<std::array<int, 3>> pts;
   const int basis[4][3] = {{0, 0, 0}, {1, 1, 0}, {1, 0, 1}, {0, 1, 1}};
   for (int k = -n; k <= n; ++k) {
     for (int j = -n; j <= n; ++j) {
       for (int i = -n; i <= n; ++i) {
-        for (const auto& b : basis) {
-          const std::array<int, 3> h{2 * i + b[0], 2 * j + b[1], 2 * k + b[2]};
-          const double x = h[0] * a / 2, y = h[1] * a / 2, z = h[2] * a / 2;
-          if (x * x + y * y + z * z <= rc * rc * (1 + 1e-12)) pts.push_back(h);
-        }
+        for (const auto& b : basis) pts.push_back({2 * i + b[0], 2 * j + b[1], 2 * k + b[2]});
       }
     }
   }
   return pts;
 }
 
-int Agg(int target, int64_t steps, int threads) {
+std::vector<std::array<int, 3>> FccBall(double rc) {
+  const double a = 2 * std::sqrt(2.0) * kR;
+  std::vector<std::array<int, 3>> pts;
+  for (const auto& h : FccBox(static_cast<int>(rc / a) + 2)) {
+    if (FccDistance2(h, a) <= rc * rc * (1 + 1e-12)) pts.push_back(h);
+  }
+  return pts;
+}
+
+// The radius whose FCC ball has the count nearest `target`: the first best of rc = 2r, 2.05r, …,
+// stopping past 1.1 × target. Counted from the sorted squared distances of one box of points with
+// the same comparison as FccBall, so the radius is the one FccBall(rc) at each step would give
+// (that took ≈ 440 lattice sweeps for 10,000 balls, ≈ 0.03 CPU s of the set-up).
+double FccRadiusNear(int target) {
+  const double a = 2 * std::sqrt(2.0) * kR;
+  int n = 0;  // the sorted box holds every point within n·a of the origin
+  std::vector<double> d2;
   double rc = 2 * kR, best_rc = rc;
   size_t best = 0;
   for (;; rc += 0.05 * kR) {
-    const size_t c = FccBall(rc).size();
+    if (rc * (1 + 1e-6) >= n * a) {
+      n = std::max(2 * n, static_cast<int>(rc / a) + 2);
+      d2.clear();
+      for (const auto& h : FccBox(n)) d2.push_back(FccDistance2(h, a));
+      std::sort(d2.begin(), d2.end());
+    }
+    const size_t c = static_cast<size_t>(
+        std::upper_bound(d2.begin(), d2.end(), rc * rc * (1 + 1e-12)) - d2.begin());
     if (best == 0 ||
         std::abs(static_cast<double>(c) - target) < std::abs(static_cast<double>(best) - target)) {
       best = c;
@@ -129,7 +154,53 @@ int Agg(int target, int64_t steps, int threads) {
     }
     if (c > 1.1 * target) break;
   }
-  const auto pts = FccBall(best_rc);
+  return best_rc;
+}
+
+// Bonds between touching balls of the FCC ball `pts` (lattice offsets (±1, ±1, 0) and its
+// permutations), as pairs (i, j), i < j, in the order of the all-pairs loop (i, then j
+// ascending), found through a dense grid of the lattice: O(N) instead of O(N²) (the all-pairs
+// loop took ≈ 0.05 CPU s for 10,000 balls).
+std::vector<std::pair<uint32_t, uint32_t>> FccBonds(const std::vector<std::array<int, 3>>& pts) {
+  std::array<int, 3> lo{0, 0, 0}, hi{0, 0, 0};
+  for (const auto& h : pts) {
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], h[k]);
+      hi[k] = std::max(hi[k], h[k]);
+    }
+  }
+  const int64_t sx = hi[0] - lo[0] + 1, sy = hi[1] - lo[1] + 1, sz = hi[2] - lo[2] + 1;
+  auto cell = [&](int x, int y, int z) -> int64_t {
+    if (x < lo[0] || x > hi[0] || y < lo[1] || y > hi[1] || z < lo[2] || z > hi[2]) return -1;
+    return (static_cast<int64_t>(z - lo[2]) * sy + (y - lo[1])) * sx + (x - lo[0]);
+  };
+  std::vector<int64_t> index(static_cast<size_t>(sx * sy * sz), -1);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    index[static_cast<size_t>(cell(pts[i][0], pts[i][1], pts[i][2]))] = static_cast<int64_t>(i);
+  }
+  static constexpr int kNeighbour[12][3] = {{1, 1, 0}, {1, -1, 0}, {-1, 1, 0}, {-1, -1, 0},
+                                            {1, 0, 1}, {1, 0, -1}, {-1, 0, 1}, {-1, 0, -1},
+                                            {0, 1, 1}, {0, 1, -1}, {0, -1, 1}, {0, -1, -1}};
+  std::vector<std::pair<uint32_t, uint32_t>> bonds;
+  bonds.reserve(pts.size() * 6);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    uint32_t js[12];  // the neighbours after i, kept ascending (insertion)
+    int m = 0;
+    for (const auto& d : kNeighbour) {
+      const int64_t c = cell(pts[i][0] + d[0], pts[i][1] + d[1], pts[i][2] + d[2]);
+      if (c < 0 || index[static_cast<size_t>(c)] <= static_cast<int64_t>(i)) continue;
+      const auto j = static_cast<uint32_t>(index[static_cast<size_t>(c)]);
+      int p = m++;
+      for (; p > 0 && js[p - 1] > j; --p) js[p] = js[p - 1];
+      js[p] = j;
+    }
+    for (int k = 0; k < m; ++k) bonds.emplace_back(static_cast<uint32_t>(i), js[k]);
+  }
+  return bonds;
+}
+
+int Agg(int target, int64_t steps, int threads) {
+  const auto pts = FccBall(FccRadiusNear(target));
   EngineOptions o;
   o.time_step = kDt;
   o.allow_supercritical = true;  // the peers' step; our √(m/Σk) bound is conservative
@@ -153,12 +224,7 @@ int Agg(int target, int64_t steps, int threads) {
     zmin = std::min(zmin, x.z - kR);
     zmax = std::max(zmax, x.z + kR);
   }
-  for (uint32_t i = 0; i < pts.size(); ++i) {
-    for (uint32_t j = i + 1; j < pts.size(); ++j) {
-      const int dx = pts[i][0] - pts[j][0], dy = pts[i][1] - pts[j][1], dz = pts[i][2] - pts[j][2];
-      if (dx * dx + dy * dy + dz * dz == 2 && std::abs(dz) <= 1) e.AddBond(i, j);
-    }
-  }
+  for (const auto& [i, j] : FccBonds(pts)) e.AddBond(i, j);
   PlaneWall bot, top;
   // The peers' platens have k_n = 1e5 N/m; ct2dem's wall contact is E* π r = 2 k_n at factor 1.
   bot.stiffness_factor = top.stiffness_factor = 0.5;
@@ -170,7 +236,9 @@ int Agg(int target, int64_t steps, int threads) {
   e.AddPlane(bot);
   e.AddPlane(top);
   omp_set_num_threads(threads);
+  const double init0 = CpuSeconds();
   e.Initialize(1);
+  const double init_cpu = CpuSeconds() - init0;
   const int64_t bonds0 = static_cast<int64_t>(e.num_bonds());
   double peak = 0;
   int64_t peak_step = 0;
@@ -192,12 +260,14 @@ int Agg(int target, int64_t steps, int threads) {
       "\"ball_steps_per_s\":{:.4g},\"bonds_initial\":{},\"bonds_final\":{},\"contacts\":{},"
       "\"peak_force_top\":{:.5g},\"peak_step\":{},\"first_break_step\":{},\"rebuilds\":{},"
       "\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},\"hash\":\"{}\","
-      "\"kernel\":\"{}\",\"track_energy\":{},\"timings\":{}}}\n",
+      "\"kernel\":\"{}\",\"track_energy\":{},\"setup_cpu_s\":{:.3f},\"initialize_cpu_s\":{:.3f},"
+      "\"timings\":{}}}\n",
       pts.size(), steps, threads, wall, cpu, static_cast<double>(pts.size()) * steps / cpu,
       static_cast<double>(pts.size()) * steps / wall, bonds0,
       bonds0 - e.broken_tension() - e.broken_shear(), e.CountContacts(), peak, peak_step,
       e.first_break_step(), e.rebuilds(), PeakRssMb(), e.num_pairs(), e.num_cross_pairs(),
-      e.num_slabs(), StateHash(e), e.kernel(), o.track_energy, e.timings().ToJson().Dump());
+      e.num_slabs(), StateHash(e), e.kernel(), o.track_energy, c0, init_cpu,
+      e.timings().ToJson().Dump());
   fmt::print(stderr, "{}", e.timings().Table());
   return 0;
 }
@@ -206,6 +276,84 @@ int Agg(int target, int64_t steps, int threads) {
 double BedSkin() {
   const char* e = std::getenv("CT2DEM_BENCH_SKIN");
   return e ? std::atof(e) : 0.4;
+}
+
+// A LAMMPS data file (write_data, atom_style sphere): the Atoms ("id type d rho x y z ...") and
+// Velocities ("id vx vy vz wx wy wz") sections, each sorted by id (the last line of an id wins).
+struct LammpsSphereData {
+  std::vector<std::pair<int64_t, Vec3>> positions;
+  std::vector<std::pair<int64_t, std::array<double, 6>>> velocities;
+};
+
+// Whitespace-separated numbers of one line [p, end). std::from_chars rounds correctly, as the
+// strtod behind operator>> does (the same doubles, so the same hashes), at a fraction of the
+// istringstream-per-line cost (≈ 0.05 CPU s of the 20,000-ball file).
+struct LineNumbers {
+  const char* p;
+  const char* end;
+  template <typename T>
+  bool Next(T& v) {
+    while (p < end && (*p == ' ' || *p == '\t' || *p == '\r')) ++p;
+    const auto [q, ec] = std::from_chars(p, end, v);
+    if (ec != std::errc() || (q < end && *q != ' ' && *q != '\t' && *q != '\r')) return false;
+    p = q;
+    return true;
+  }
+};
+
+template <typename T>
+void SortById(std::vector<std::pair<int64_t, T>>& rows) {
+  std::stable_sort(rows.begin(), rows.end(),
+                   [](const auto& x, const auto& y) { return x.first < y.first; });
+  size_t m = 0;
+  for (size_t k = 0; k < rows.size(); ++k) {
+    if (m > 0 && rows[m - 1].first == rows[k].first) {
+      rows[m - 1] = rows[k];
+    } else {
+      rows[m++] = rows[k];
+    }
+  }
+  rows.resize(m);
+}
+
+LammpsSphereData ReadLammpsSphereData(const std::string& path) {
+  // Line by line into one reused buffer: reading the whole 2.6 MB file first cost ~650 fresh
+  // pages (page faults are a large part of the set-up on this VM).
+  std::ifstream in(path);
+  LammpsSphereData out;
+  enum class Section { kOther, kAtoms, kVelocities } section = Section::kOther;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("Atoms", 0) == 0) {
+      section = Section::kAtoms;
+      continue;
+    }
+    if (line.rfind("Velocities", 0) == 0) {
+      section = Section::kVelocities;
+      continue;
+    }
+    LineNumbers ln{line.data(), line.data() + line.size()};
+    int64_t id = 0;
+    if (!ln.Next(id)) continue;
+    if (section == Section::kAtoms) {
+      int type = 0;
+      double d = 0, rho = 0;
+      Vec3 x;
+      if (ln.Next(type) && ln.Next(d) && ln.Next(rho) && ln.Next(x.x) && ln.Next(x.y) &&
+          ln.Next(x.z)) {
+        out.positions.emplace_back(id, x);
+      }
+    } else if (section == Section::kVelocities) {
+      std::array<double, 6> v{};
+      if (ln.Next(v[0]) && ln.Next(v[1]) && ln.Next(v[2]) && ln.Next(v[3]) && ln.Next(v[4]) &&
+          ln.Next(v[5])) {
+        out.velocities.emplace_back(id, v);
+      }
+    }
+  }
+  SortById(out.positions);
+  SortById(out.velocities);
+  return out;
 }
 
 int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
@@ -223,30 +371,13 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
   std::mt19937_64 rng(12345);
   std::uniform_real_distribution<double> u(-jit, jit);
   double z_lid = nz * sp;
-  std::map<int64_t, std::array<double, 6>> vel;
+  std::vector<std::pair<int64_t, std::array<double, 6>>> vel;
   if (!data.empty()) {
     // The peers' dense start (LAMMPS write_data, atom_style sphere): "id type d rho x y z ...",
     // then "Velocities": "id vx vy vz wx wy wz".
-    std::ifstream in(data);
-    std::string line, section;
-    std::map<int64_t, Vec3> pos;
-    while (std::getline(in, line)) {
-      if (line.rfind("Atoms", 0) == 0 || line.rfind("Velocities", 0) == 0) {
-        section = line.substr(0, 5);
-        continue;
-      }
-      std::istringstream ls(line);
-      int64_t id;
-      if (!(ls >> id)) continue;
-      if (section == "Atoms") {
-        int type;
-        double d, rho, x, y, z;
-        if (ls >> type >> d >> rho >> x >> y >> z) pos[id] = {x, y, z};
-      } else if (section == "Veloc") {
-        std::array<double, 6> v{};
-        if (ls >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5]) vel[id] = v;
-      }
-    }
+    const LammpsSphereData file = ReadLammpsSphereData(data);
+    const auto& pos = file.positions;
+    vel = file.velocities;
     if (pos.empty()) {
       throw ct2dem::InvalidArgument(fmt::format(
           "bench_dem bedfile: {}: no balls read (expected a LAMMPS data file with an Atoms "
@@ -289,7 +420,9 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
   const double v_lid = data.empty() ? 2.0 : 0.5;
   const size_t lid = plane({0, 0, z_lid}, {0, 0, -1}, {0, 0, -v_lid});
   omp_set_num_threads(threads);
+  const double init0 = CpuSeconds();
   e.Initialize(1);
+  const double init_cpu = CpuSeconds() - init0;
   if (!vel.empty()) {
     size_t i = 0;
     for (const auto& [id, v] : vel) {
@@ -299,6 +432,7 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
       ++i;
     }
   }
+  const double setup_cpu = CpuSeconds();  // the process so far: loading, the bed, Initialize
   e.Run(prep);       // as the peers' dense start: the lid has compressed the loose lattice
   e.ResetTimings();  // the timed steps only
   const auto t0 = std::chrono::steady_clock::now();
@@ -313,11 +447,12 @@ int Bed(int64_t prep, int64_t steps, int threads, const std::string& data = "",
       "\"wall_s\":{:.3f},\"cpu_s\":{:.3f},\"ball_steps_per_cpu_s\":{:.4g},"
       "\"ball_steps_per_s\":{:.4g},\"contacts\":{},\"lid_force\":{:.5g},"
       "\"rebuilds\":{},\"peak_rss_mb\":{:.1f},\"pairs\":{},\"cross_pairs\":{},\"slabs\":{},"
-      "\"hash\":\"{}\",\"kernel\":\"{}\",\"timings\":{}}}\n",
+      "\"hash\":\"{}\",\"kernel\":\"{}\",\"setup_cpu_s\":{:.3f},\"initialize_cpu_s\":{:.3f},"
+      "\"timings\":{}}}\n",
       n, prep, steps, threads, wall, cpu, static_cast<double>(n) * steps / cpu,
       static_cast<double>(n) * steps / wall, e.CountContacts(), e.plane_force(lid).z, e.rebuilds(),
       PeakRssMb(), e.num_pairs(), e.num_cross_pairs(), e.num_slabs(), StateHash(e), e.kernel(),
-      e.timings().ToJson().Dump());
+      setup_cpu, init_cpu, e.timings().ToJson().Dump());
   fmt::print(stderr, "{}", e.timings().Table());
   return 0;
 }
@@ -341,115 +476,33 @@ int Stream(int threads) {
   return 0;
 }
 
-// One crushing test of an FCC sphere agglomerate of diameter 2 mm with `per_diameter` balls
-// across it: the linear model with E* = 1 GPa, bonds Ē = 1 GPa, λ = 1, σ̄c = τ̄c = 10 MPa
-// (constant), local damping 0.7, platens closing at 0.2 m/s. Returns σ_f (Pa) and
-// the CPU time; prints one JSON line.
-struct CrushPoint {
-  double per_diameter = 0, dt_factor = 0, strength = 0, cpu_s = 0;
-  size_t balls = 0;
-  int64_t steps = 0;
-};
-CrushPoint CrushSphere(double per_diameter, double dt_factor) {
-  const double diameter = 2e-3;
-  const double r = diameter / (2 * per_diameter);
-  const ct2dem::Agglomerate a = ct2dem::testing::FccSphere(1, diameter / 2, r);
-  CrushScene s;
-  s.engine.safety_factor = dt_factor;
-  s.platen_speed = 0.2;  // inertial number ≤ 5e-4 at 6 balls per diameter, less when finer
-  s.bond.tensile.mean = 1e7;
-  s.bond.shear.mean = 1e7;
-  s.series_interval = 20;
-  s.post_failure_strain = 0.01;
-  s.vtk = false;
-  s.plots = false;
-  const double c0 = CpuSeconds();
-  const CrushResult res = RunCrush(a, s, 1);
-  CrushPoint pt{per_diameter,      dt_factor,      res.crushing_strength,
-                CpuSeconds() - c0, a.radii.size(), res.steps};
-  fmt::print(
-      "{{\"code\":\"ct2dem\",\"scene\":\"crush_sphere\",\"balls_per_diameter\":{},\"dt_factor\":{},"
-      "\"balls\":{},\"bonds\":{},\"steps\":{},\"crushed\":{},\"strength_MPa\":{:.5g},"
-      "\"peak_force_N\":{:.5g},\"first_break_step\":{},\"pattern\":\"{}\",\"cpu_s\":{:.3f}}}\n",
-      per_diameter, dt_factor, a.radii.size(), a.bonds.size(), res.steps, res.crushed,
-      res.crushing_strength / 1e6, res.peak_force, res.first_break_step, res.pattern, pt.cpu_s);
-  std::fflush(stdout);
-  return pt;
-}
-
-int Tradeoff(bool quick, const std::string& csv, const std::string& png) {
-  omp_set_num_threads(1);
-  const std::vector<double> res =
-      quick ? std::vector<double>{6, 8, 10} : std::vector<double>{6, 8, 10, 14};
-  const std::vector<double> dts = quick ? std::vector<double>{0.1, 0.5, 0.9}
-                                        : std::vector<double>{0.05, 0.1, 0.25, 0.5, 0.9, 1.0};
-  const double dt_res = 8;  // resolution of the time-step sweep
-  std::vector<CrushPoint> by_res, by_dt;
-  for (double n : res) by_res.push_back(CrushSphere(n, 0.25));
-  for (double f : dts) by_dt.push_back(CrushSphere(dt_res, f));
-  if (!csv.empty()) {
-    std::ofstream out(csv);
-    out << "stage,case,knob,knob_value,error_name,error,error_unit,time_s,time_kind,threads,"
-           "repeats\n";
-    const double ref_res = by_res.back().strength, ref_dt = by_dt.front().strength;
-    for (const CrushPoint& p : by_res) {
-      out << fmt::format(
-          "dem,sphere_agglomerate_2mm,resolution_ratio,{},strength_rel_error,{:.6g},1,"
-          "{:.4g},cpu,1,1\n",
-          p.per_diameter, std::abs(p.strength - ref_res) / ref_res, p.cpu_s);
-    }
-    for (const CrushPoint& p : by_dt) {
-      out << fmt::format(
-          "dem,sphere_agglomerate_2mm_d{},dt_factor,{},strength_rel_error,{:.6g},1,"
-          "{:.4g},cpu,1,1\n",
-          dt_res, p.dt_factor, std::abs(p.strength - ref_dt) / ref_dt, p.cpu_s);
-    }
-    if (!out) throw std::runtime_error("bench_dem: cannot write " + csv);
+// `bench_dem tradeoff [--quick] [--tradeoff-csv FILE] [--plot PNG]` (bench/report.sh's command)
+// runs bench_dem_tradeoff from bench_dem's own directory with the same arguments.
+int RunTradeoff(int argc, char** argv) {
+  std::string self(4096, '\0');
+  const ssize_t len = readlink("/proc/self/exe", self.data(), self.size() - 1);
+  if (len <= 0) {
+    fmt::print(stderr, "bench_dem tradeoff: cannot find bench_dem's directory: {}\n",
+               std::strerror(errno));
+    return 1;
   }
-#ifdef CT2DEM_BENCH_HAVE_PLOT
-  if (!png.empty()) {
-    ct2dem::plot::Figure f;
-    f.title = "Sphere agglomerate (2 mm): crushing strength against resolution";
-    f.x_label = "balls per diameter";
-    f.y_label = "crushing strength (MPa)";
-    ct2dem::plot::Series sr;
-    sr.label = "dt = 0.25 x critical";
-    sr.style = ct2dem::plot::Style::kLineMarkers;
-    for (const CrushPoint& p : by_res) {
-      sr.x.push_back(p.per_diameter);
-      sr.y.push_back(p.strength / 1e6);
-    }
-    f.series.push_back(sr);
-    ct2dem::plot::WritePng(png, f);
-  }
-#else
-  (void)png;
-#endif
-  return 0;
+  self.resize(static_cast<size_t>(len));
+  const std::string exe = self.substr(0, self.rfind('/') + 1) + "bench_dem_tradeoff";
+  std::vector<char*> args{const_cast<char*>(exe.c_str())};
+  for (int k = 2; k < argc; ++k) args.push_back(argv[k]);
+  args.push_back(nullptr);
+  execv(exe.c_str(), args.data());
+  fmt::print(stderr,
+             "bench_dem tradeoff: cannot run {}: {} (build the bench_dem_tradeoff target)\n", exe,
+             std::strerror(errno));
+  return 2;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
   const std::string scene = argc > 1 ? argv[1] : "agg";
-  if (scene == "tradeoff") {
-    bool quick = false;
-    std::string csv, png;
-    for (int k = 2; k < argc; ++k) {
-      const std::string a = argv[k];
-      if (a == "--quick") {
-        quick = true;
-      } else if (a == "--tradeoff-csv" && k + 1 < argc) {
-        csv = argv[++k];
-      } else if (a == "--plot" && k + 1 < argc) {
-        png = argv[++k];
-      } else {
-        fmt::print(stderr, "bench_dem tradeoff: unknown argument '{}'\n", a);
-        return 2;
-      }
-    }
-    return Tradeoff(quick, csv, png);
-  }
+  if (scene == "tradeoff") return RunTradeoff(argc, argv);
   auto arg = [&](int k, int64_t def) { return argc > k ? std::atoll(argv[k]) : def; };
   if (scene == "agg")
     return Agg(static_cast<int>(arg(2, 10000)), arg(3, 2000), static_cast<int>(arg(4, 1)));
@@ -467,6 +520,9 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  fmt::print(stderr, "usage: bench_dem agg [N] [steps] [threads] | bed [prep] [steps] [threads]\n");
+  fmt::print(stderr,
+             "usage: bench_dem agg [N] [steps] [threads] | bed [prep] [steps] [threads] | bedfile "
+             "DATA LID [steps] [threads] | stream [threads] | tradeoff [--quick] [--tradeoff-csv "
+             "FILE] [--plot PNG]\n");
   return 2;
 }
