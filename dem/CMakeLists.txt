@@ -9,6 +9,7 @@ add_library(ct2dem_dem
   contact.cc
   crush.cc
   engine.cc
+  pair_avx512.cc
   scene.cc
 )
 add_library(ct2dem::dem ALIAS ct2dem_dem)

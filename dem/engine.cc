@@ -194,11 +194,39 @@ Engine::Engine(const ContactParams& contact, const BondParams& bond, const Engin
   bond_.Validate();
   options_.Validate();
 #if CT2DEM_DEM_X86
-  // The AVX2 pair pass when the CPU has it (results are identical; CT2DEM_DEM_SIMD=0 forces the
-  // scalar one, for comparing the two).
+  // The widest SIMD pair pass the CPU has (results are identical; CT2DEM_DEM_SIMD=0 forces the
+  // scalar one and CT2DEM_DEM_SIMD=avx2 the AVX2 one, for comparing them).
   const char* env = std::getenv("CT2DEM_DEM_SIMD");
-  simd_ = __builtin_cpu_supports("avx2") && !(env && std::string_view(env) == "0");
+  const std::string_view want = env ? env : "";
+  if (want != "0" && __builtin_cpu_supports("avx2")) simd_ = 1;
+  if (simd_ == 1 && want != "avx2" && __builtin_cpu_supports("avx512f") &&
+      __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") &&
+      __builtin_cpu_supports("avx512bw")) {
+    simd_ = 2;
+  }
 #endif
+}
+
+Engine::PairKernel Engine::ChoosePairKernel() const {
+  if (contact_.model != ContactModel::kLinear) return PairKernel::kScalar;
+  const bool bonds = !bi_.empty();
+  // AVX-512: without energy accounting (its energy lanes wait for the friction-work estimate
+  // being revised); AVX2: only with bonds (a contact-only pair is too little arithmetic for
+  // the four-lane transposes to pay: bench/dem/RESULTS.md session 4).
+  if (simd_ >= 2 && !options_.track_energy) return PairKernel::kAvx512;
+  if (simd_ >= 1 && bonds) return PairKernel::kAvx2;
+  return PairKernel::kScalar;
+}
+
+std::string_view Engine::kernel() const {
+  switch (ChoosePairKernel()) {
+    case PairKernel::kAvx512:
+      return "avx512";
+    case PairKernel::kAvx2:
+      return "avx2";
+    default:
+      return "scalar";
+  }
 }
 
 uint32_t Engine::AddBall(const Vec3& position, double radius, double density) {
@@ -1024,11 +1052,22 @@ void Engine::PairPass() {
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
 #if CT2DEM_DEM_X86
+  if constexpr (kModel == ContactModel::kLinear && !kEnergy) {
+    if (ChoosePairKernel() == PairKernel::kAvx512) {
+#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
+      for (size_t sl = 0; sl < ns; ++sl) {
+        newly_broken += bonds ? PairSlabAvx512<true, false>(sl, dt, mu, breakable)
+                              : PairSlabAvx512<false, false>(sl, dt, mu, breakable);
+      }
+      if (newly_broken > 0) FinishBreaks();
+      return;
+    }
+  }
   if constexpr (kModel == ContactModel::kLinear) {
     // Only with bonds: a contact-only pair is too little arithmetic for the four-lane
     // transposes and the compaction to pay (bed 20k: 0.93x the speed of the scalar pass,
     // bench/dem/RESULTS.md session 4).
-    if (simd_ && bonds) {
+    if (ChoosePairKernel() == PairKernel::kAvx2) {
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
       for (size_t sl = 0; sl < ns; ++sl) {
         newly_broken += PairSlabAvx2<true, kEnergy>(sl, dt, mu, breakable);

@@ -285,13 +285,12 @@ class Engine {
   const EngineOptions& options() const { return options_; }
   const ContactParams& contact() const { return contact_; }
   const BondParams& bond_params() const { return bond_; }
-  /// The pair-pass kernel in use: "avx2" (linear model with bonds, with or without energy
-  /// tracking, when the CPU has AVX2 and the environment variable CT2DEM_DEM_SIMD is not "0"
-  /// at construction) or "scalar" (otherwise). Results, energies included, are bit-identical
-  /// either way.
-  std::string_view kernel() const {
-    return simd_ && !bi_.empty() && contact_.model == ContactModel::kLinear ? "avx2" : "scalar";
-  }
+  /// The pair-pass kernel in use: "avx512" (linear model without energy tracking, when the CPU
+  /// has AVX-512 F/DQ/VL/BW), "avx2" (linear model with bonds, when the CPU has AVX2; also the
+  /// energy-tracking scenes on an AVX-512 CPU) or "scalar" (otherwise, or when the environment
+  /// variable CT2DEM_DEM_SIMD is "0" at construction; "avx2" there caps the choice at the AVX2
+  /// pass, for comparing the two). Results, energies included, are bit-identical either way.
+  std::string_view kernel() const;
   /// Time spent in Run since construction or the last ResetTimings(), per pass (Timings).
   const Timings& timings() const { return timings_; }
   void ResetTimings() { timings_ = {}; }
@@ -313,6 +312,10 @@ class Engine {
   // variant is kept correct but not used). Returns bonds broken.
   template <bool kBonds, bool kEnergy>
   int64_t PairSlabAvx2(size_t sl, double dt, double mu, bool breakable);
+  // The same on eight lanes in AVX-512 (dem/pair_avx512.cc), without energy accounting (the
+  // energy-tracking scenes take PairSlabAvx2); kBonds = false is the contact-only bed's pass.
+  template <bool kBonds, bool kEnergy>
+  int64_t PairSlabAvx512(size_t sl, double dt, double mu, bool breakable);
   template <bool kEnergy>
   void BondPass();
   void FinishBreaks();
@@ -329,7 +332,11 @@ class Engine {
   EngineOptions options_;
   bool initialized_ = false;
   bool rebaseline_ = false;
-  bool simd_ = false;  // AVX2 pair pass (see kernel())
+  // The widest SIMD pair pass the CPU has and the environment allows: 0 scalar, 1 AVX2,
+  // 2 AVX-512 (see kernel()).
+  int simd_ = 0;
+  enum class PairKernel { kScalar, kAvx2, kAvx512 };
+  PairKernel ChoosePairKernel() const;
 
   // Ball state (SoA).
   std::vector<Vec3> x_, v_, w_, f_, t_, acc_f_, acc_t_, x_build_;

@@ -355,7 +355,7 @@ TEST_P(BondTest, SupercriticalStepBlowsUpWithANumericalError) {
 // A small bonded cube of 4×4×4 balls hit by a platen, long enough to rebuild the lists.
 Engine Cube(double skin, ContactModel model = ContactModel::kLinear, double strength = 2e6,
             bool track_energy = false, double time_step = 0, int check_interval = 1000,
-            double blowup_factor = 100) {
+            double blowup_factor = 100, bool bonds = true) {
   EngineOptions o;
   o.skin = skin;
   o.track_energy = track_energy;
@@ -374,7 +374,9 @@ Engine Cube(double skin, ContactModel model = ContactModel::kLinear, double stre
   }
   for (uint32_t i = 0; i < 64; ++i) {
     for (uint32_t j = i + 1; j < 64; ++j) {
-      if (std::abs(Norm(e.positions()[i] - e.positions()[j]) - 2 * kR) < 1e-9) e.AddBond(i, j);
+      if (bonds && std::abs(Norm(e.positions()[i] - e.positions()[j]) - 2 * kR) < 1e-9) {
+        e.AddBond(i, j);
+      }
     }
   }
   PlaneWall bottom;
@@ -410,62 +412,105 @@ TEST(EngineTest, SameResultForAnyThreadCount) {
 }
 
 TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
-  // The AVX2 pair pass (chosen at run time) performs the scalar pass's IEEE operations lane by
-  // lane, so the two must agree exactly, through contacts, sliding, bonds breaking and
-  // rebuilds, with and without energy tracking (then the friction, dashpot and damping work
-  // too). CT2DEM_DEM_SIMD=0 selects the scalar pass when an engine is constructed.
-  omp_set_num_threads(1);
-  for (bool energy : {false, true}) {
-    SCOPED_TRACE(energy ? "energy tracked" : "no energy tracking");
-    std::vector<Vec3> x[2], v[2], w[2];
-    int64_t broken[2] = {0, 0};
-    Energy en[2];
-    std::string kernel[2];
-    for (int k = 0; k < 2; ++k) {
-      setenv("CT2DEM_DEM_SIMD", k == 0 ? "0" : "1", 1);
-      Engine e = Cube(0.1, ContactModel::kLinear, 3e5, energy);  // weak bonds: some break
-      kernel[k] = std::string(e.kernel());
-      e.Initialize(1);
-      // Random (seeded) velocities and spins pull bonds apart and shear them as well.
-      std::mt19937_64 rng(7);
-      std::uniform_real_distribution<double> u(-0.2, 0.2);
-      for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
-      for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
-      e.Run(3000);
-      x[k] = e.positions();
-      v[k] = e.velocities();
-      w[k] = e.angular_velocities();
-      broken[k] = e.broken_tension() + e.broken_shear();
-      en[k] = e.ComputeEnergy();
+  // The SIMD pair passes (AVX2, AVX-512, chosen at run time) perform the scalar pass's IEEE
+  // operations lane by lane, so each must agree exactly with the scalar one, through contacts,
+  // sliding, bonds breaking and rebuilds, with and without energy tracking (then the friction,
+  // dashpot and damping work too), with bonds and contact-only (AVX-512 only: the AVX2 pass
+  // leaves contact-only scenes to the scalar one), with short rows (skin 0.1 r: lanes from
+  // several balls i) and long ones (skin 1.5 r: eight lanes of one ball i, and pairs that do
+  // not touch). CT2DEM_DEM_SIMD=0 selects the scalar pass and =avx2 caps it at AVX2 when an
+  // engine is constructed; unset, the widest the CPU has (AVX-512 without energy tracking).
+  struct Result {
+    std::string kernel;
+    std::vector<Vec3> x, v, w;
+    int64_t broken = 0;
+    Energy en;
+  };
+  auto run = [](const char* simd, bool bonds, double skin, bool energy) {
+    if (simd) {
+      setenv("CT2DEM_DEM_SIMD", simd, 1);
+    } else {
+      unsetenv("CT2DEM_DEM_SIMD");
     }
+    // Weak bonds: some break.
+    Engine e = Cube(skin, ContactModel::kLinear, 3e5, energy, 0, 1000, 100, bonds);
     unsetenv("CT2DEM_DEM_SIMD");
-    EXPECT_EQ(kernel[0], "scalar");
-    if (kernel[1] != "avx2") GTEST_SKIP() << "this CPU has no AVX2";
-    EXPECT_GT(broken[0], 0) << "broken";  // the failure path is exercised
-    EXPECT_LT(broken[0], 144) << "broken";
-    EXPECT_EQ(broken[0], broken[1]);
-    for (size_t i = 0; i < x[0].size(); ++i) {
-      for (int c = 0; c < 3; ++c) {
-        ASSERT_EQ(x[0][i][c], x[1][i][c]) << "ball " << i;
-        ASSERT_EQ(v[0][i][c], v[1][i][c]) << "ball " << i;
-        ASSERT_EQ(w[0][i][c], w[1][i][c]) << "ball " << i;
+    Result r;
+    r.kernel = std::string(e.kernel());
+    e.Initialize(1);
+    // Random (seeded) velocities and spins pull bonds apart and shear them as well.
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> u(-0.2, 0.2);
+    for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
+    for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
+    e.Run(3000);
+    r.x = e.positions();
+    r.v = e.velocities();
+    r.w = e.angular_velocities();
+    r.broken = e.broken_tension() + e.broken_shear();
+    r.en = e.ComputeEnergy();
+    return r;
+  };
+  omp_set_num_threads(1);
+  const bool have_avx2 = __builtin_cpu_supports("avx2");
+  const bool have_avx512 = __builtin_cpu_supports("avx512f") &&
+                           __builtin_cpu_supports("avx512dq") &&
+                           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw");
+  int compared = 0;
+  for (bool bonds : {true, false}) {
+    for (double skin : {0.1, 1.5}) {
+      for (bool energy : {false, true}) {
+        SCOPED_TRACE(fmt::format("{}, skin {}, {}", bonds ? "bonded" : "contact-only", skin,
+                                 energy ? "energy tracked" : "no energy tracking"));
+        const Result ref = run("0", bonds, skin, energy);
+        EXPECT_EQ(ref.kernel, "scalar");
+        if (bonds) {
+          EXPECT_GT(ref.broken, 0) << "broken";  // the failure path is exercised
+          EXPECT_LT(ref.broken, 144) << "broken";
+        }
+        if (energy) {
+          // Both dissipation terms of the pair pass are exercised (sliding, dashpots: e = 0.5).
+          EXPECT_GT(ref.en.friction, 0.0);
+          EXPECT_GT(ref.en.viscous, 0.0);
+        }
+        // The kernel each setting must choose on this CPU.
+        const std::string avx2 = have_avx2 && bonds ? "avx2" : "scalar";
+        const std::string widest = have_avx512 && !energy ? "avx512" : avx2;
+        for (const char* simd : {"avx2", static_cast<const char*>(nullptr)}) {
+          const Result r = run(simd, bonds, skin, energy);
+          EXPECT_EQ(r.kernel, simd ? avx2 : widest);
+          if (r.kernel == "scalar") continue;
+          SCOPED_TRACE(r.kernel);
+          ++compared;
+          EXPECT_EQ(ref.broken, r.broken);
+          for (size_t i = 0; i < ref.x.size(); ++i) {
+            for (int c = 0; c < 3; ++c) {
+              ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
+              ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
+              ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
+            }
+          }
+          EXPECT_EQ(ref.en.friction, r.en.friction);
+          EXPECT_EQ(ref.en.viscous, r.en.viscous);
+          EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
+          EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
+          EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
+          EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
+          EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
+          EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+        }
       }
     }
-    if (energy) {
-      // Both dissipation terms of the pair pass are exercised (sliding, dashpots: e = 0.5).
-      EXPECT_GT(en[0].friction, 0.0);
-      EXPECT_GT(en[0].viscous, 0.0);
-    }
-    EXPECT_EQ(en[0].friction, en[1].friction);
-    EXPECT_EQ(en[0].viscous, en[1].viscous);
-    EXPECT_EQ(en[0].local_damping, en[1].local_damping);
-    EXPECT_EQ(en[0].boundary_work, en[1].boundary_work);
-    EXPECT_EQ(en[0].bond_released, en[1].bond_released);
-    EXPECT_EQ(en[0].contact_strain, en[1].contact_strain);
-    EXPECT_EQ(en[0].bond_strain, en[1].bond_strain);
-    EXPECT_EQ(en[0].kinetic, en[1].kinetic);
   }
   omp_set_num_threads(omp_get_num_procs());
+  if (!have_avx2) GTEST_SKIP() << "this CPU has no AVX2: no SIMD pair pass was checked";
+  if (!have_avx512) {
+    GTEST_SKIP() << "this CPU has no AVX-512 (F, DQ, VL, BW): only the AVX2 pass was checked ("
+                 << compared << " runs)";
+  }
+  // AVX2 (capped): bonded × 4; unset: AVX-512 without energy (bonded and contact-only × 2
+  // skins), AVX2 with energy (bonded × 2).
+  EXPECT_EQ(compared, 4 + 4 + 2);
 }
 
 TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {

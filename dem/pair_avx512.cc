@@ -1,0 +1,400 @@
+/// @file The linear model's pair pass in AVX-512 (Engine::PairSlabAvx512), eight pairs per
+/// instruction. Chosen at run time (dem/engine.cc: __builtin_cpu_supports, no -march flag: the
+/// binary runs on any x86-64); the same structure and the same IEEE operations per pair, in the
+/// same order, as PairPass and PairSlabAvx2 in dem/engine.cc, so the three give bit-identical
+/// results (see the rules there: no FMA, ct2dem_dem is compiled with -ffp-contract=off; a
+/// select picks the value the scalar branch computes and never adds a zero the scalar code
+/// does not add). What AVX-512 changes against the AVX2 pass: eight lanes, 32 registers (the
+/// four-lane pass spills), mask registers for the branches (no blend masks in vector
+/// registers), masked loads and stores of the 24-byte Vec3 records, and 8×8 transposes of the
+/// bond records with vpermt2pd / vshuff64x2.
+
+#include "dem/engine.h"
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+
+#include <algorithm>
+#include <cstdint>
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx512bw")
+// GCC 12 warns about the undefined first operand some AVX-512 intrinsics pass to their
+// builtins (a header false positive, not this file's code).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+namespace ct2dem::dem {
+namespace {
+
+using D8 = __m512d;
+using M8 = __mmask8;
+struct V8 {
+  D8 x, y, z;
+};
+
+inline D8 Splat(double v) { return _mm512_set1_pd(v); }
+inline D8 Zero() { return _mm512_setzero_pd(); }
+inline V8 Add8(const V8& a, const V8& b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+inline V8 Sub8(const V8& a, const V8& b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+// a * s, componentwise (as Vec3 * double and double * Vec3: a.x * s).
+inline V8 Mul8(const V8& a, D8 s) { return {a.x * s, a.y * s, a.z * s}; }
+inline D8 Dot8(const V8& a, const V8& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline V8 Cross8(const V8& a, const V8& b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+// m ? a : b per lane.
+inline D8 Sel(M8 m, D8 a, D8 b) { return _mm512_mask_blend_pd(m, b, a); }
+inline V8 Sel8(M8 m, const V8& a, const V8& b) {
+  return {Sel(m, a.x, b.x), Sel(m, a.y, b.y), Sel(m, a.z, b.z)};
+}
+// m ? a : 0 per lane.
+inline D8 SelZ(M8 m, D8 a) { return _mm512_maskz_mov_pd(m, a); }
+inline V8 SelZ8(M8 m, const V8& a) { return {SelZ(m, a.x), SelZ(m, a.y), SelZ(m, a.z)}; }
+inline M8 Lt(D8 a, D8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_LT_OQ); }
+inline M8 Le(D8 a, D8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_LE_OQ); }
+inline M8 Gt(D8 a, D8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_GT_OQ); }
+inline M8 Ge(D8 a, D8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_GE_OQ); }
+inline M8 Eq(D8 a, D8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_EQ_OQ); }
+inline D8 Abs(D8 a) {
+  return _mm512_castsi512_pd(
+      _mm512_andnot_si512(_mm512_castpd_si512(Splat(-0.0)), _mm512_castpd_si512(a)));
+}
+
+// ToPlane (dem/engine.cc) on eight lanes: every branch computed, the scalar branch's result
+// selected.
+inline V8 ToPlane8(const V8& s, const V8& n) {
+  const D8 s2 = Dot8(s, s);
+  const D8 c = Dot8(s, n);
+  const V8 p = Sub8(s, Mul8(n, c));
+  const D8 x = c * c / s2;
+  const V8 series = Mul8(p, Splat(1) + x * (Splat(0.5) + Splat(0.375) * x));
+  const D8 p2 = Dot8(p, p);
+  const V8 exact = Mul8(p, _mm512_sqrt_pd(s2 / p2));
+  V8 r = SelZ8(static_cast<M8>(~Eq(p2, Zero())), exact);
+  r = Sel8(Lt(x, Splat(1e-6)), series, r);
+  return Sel8(Eq(s2, Zero()), s, r);
+}
+
+// Index vectors of vpermt2pd: the even / odd pairs of 128-bit halves of two sources.
+inline __m512i PermLo() { return _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13); }
+inline __m512i PermHi() { return _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15); }
+
+// Eight records of four doubles (lane l at rec[l], the fourth double read only when `four`,
+// otherwise masked off: no access past an array) to four vectors of one field each.
+template <bool kFour>
+inline void LoadRecords4(const double* const rec[8], D8& a, D8& b, D8& c, D8& d) {
+  constexpr __mmask8 m = kFour ? 0xf : 0x7;
+  D8 z[4];
+  for (int l = 0; l < 4; ++l) {
+    z[l] = _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_maskz_loadu_pd(m, rec[l])),
+                              _mm256_maskz_loadu_pd(m, rec[l + 4]), 1);
+  }
+  // t0 = [r0.0 r1.0 r0.2 r1.2 | r4.0 r5.0 r4.2 r5.2], t1 the same with fields 1 and 3, t2/t3
+  // for records 2, 3, 6, 7.
+  const D8 t0 = _mm512_unpacklo_pd(z[0], z[1]), t1 = _mm512_unpackhi_pd(z[0], z[1]);
+  const D8 t2 = _mm512_unpacklo_pd(z[2], z[3]), t3 = _mm512_unpackhi_pd(z[2], z[3]);
+  a = _mm512_permutex2var_pd(t0, PermLo(), t2);
+  b = _mm512_permutex2var_pd(t1, PermLo(), t3);
+  c = _mm512_permutex2var_pd(t0, PermHi(), t2);
+  if constexpr (kFour) d = _mm512_permutex2var_pd(t1, PermHi(), t3);
+}
+inline V8 LoadV8(const double* base, const int32_t idx3[8]) {
+  const double* rec[8];
+  for (int l = 0; l < 8; ++l) rec[l] = base + idx3[l];
+  V8 v;
+  D8 unused;
+  LoadRecords4<false>(rec, v.x, v.y, v.z, unused);
+  return v;
+}
+// The inverse of LoadV8: lane l's (x, y, z) to base + idx3[l] for the lanes in `m` (masked
+// stores of three doubles; the other lanes write nothing).
+inline void StoreV8(double* base, const int32_t idx3[8], const V8& v, M8 m) {
+  const D8 t0 = _mm512_unpacklo_pd(v.x, v.y), t1 = _mm512_unpackhi_pd(v.x, v.y);
+  const D8 t2 = _mm512_unpacklo_pd(v.z, v.z), t3 = _mm512_unpackhi_pd(v.z, v.z);
+  // r02 = [x0 y0 z0 z0 | x2 y2 z2 z2], and so on.
+  const __m512i lo = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11);
+  const __m512i hi = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
+  const D8 r02 = _mm512_permutex2var_pd(t0, lo, t2), r46 = _mm512_permutex2var_pd(t0, hi, t2);
+  const D8 r13 = _mm512_permutex2var_pd(t1, lo, t3), r57 = _mm512_permutex2var_pd(t1, hi, t3);
+  const __m256d r[8] = {_mm512_castpd512_pd256(r02),    _mm512_castpd512_pd256(r13),
+                        _mm512_extractf64x4_pd(r02, 1), _mm512_extractf64x4_pd(r13, 1),
+                        _mm512_castpd512_pd256(r46),    _mm512_castpd512_pd256(r57),
+                        _mm512_extractf64x4_pd(r46, 1), _mm512_extractf64x4_pd(r57, 1)};
+  for (int l = 0; l < 8; ++l) {
+    _mm256_mask_storeu_pd(base + idx3[l], static_cast<__mmask8>((m >> l) & 1 ? 0x7 : 0), r[l]);
+  }
+}
+
+// 8×8 transpose (its own inverse): r[l] = the eight doubles of lane l's record in, one field
+// of the eight lanes out. Moves only.
+inline void Transpose8(D8 r[8]) {
+  D8 t[8], u[8];
+  for (int k = 0; k < 4; ++k) {
+    t[2 * k] = _mm512_unpacklo_pd(r[2 * k], r[2 * k + 1]);
+    t[2 * k + 1] = _mm512_unpackhi_pd(r[2 * k], r[2 * k + 1]);
+  }
+  // u[0] = [r0.0 r1.0 r0.4 r1.4 r2.0 r3.0 r2.4 r3.4], u[1] fields 1/5, u[2] 2/6, u[3] 3/7;
+  // u[4..7] the same for records 4..7.
+  for (int h = 0; h < 2; ++h) {
+    u[4 * h + 0] = _mm512_shuffle_f64x2(t[4 * h + 0], t[4 * h + 2], 0x88);
+    u[4 * h + 1] = _mm512_shuffle_f64x2(t[4 * h + 1], t[4 * h + 3], 0x88);
+    u[4 * h + 2] = _mm512_shuffle_f64x2(t[4 * h + 0], t[4 * h + 2], 0xdd);
+    u[4 * h + 3] = _mm512_shuffle_f64x2(t[4 * h + 1], t[4 * h + 3], 0xdd);
+  }
+  for (int k = 0; k < 4; ++k) {
+    r[k] = _mm512_shuffle_f64x2(u[k], u[k + 4], 0x88);
+    r[k + 4] = _mm512_shuffle_f64x2(u[k], u[k + 4], 0xdd);
+  }
+}
+
+}  // namespace
+
+template <bool kBonds, bool kEnergy>
+int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) {
+  static_assert(!kEnergy, "energy lanes: the AVX2 pass (PairSlabAvx2) until B's formula lands");
+  constexpr uint32_t kChunk = 64;  // pairs per buffer (a multiple of 8)
+  constexpr int kRows = 9;         // force, torque on i, torque on j
+  alignas(64) double out[kRows][kChunk];
+  uint8_t skip[kChunk];
+  int64_t newly_broken = 0;
+  uint32_t slot = slab_cross_[sl];
+  const uint32_t first = row_[slab_row_[sl]], last = row_[slab_row_[sl + 1]];
+  const double* X = &x_.data()->x;
+  const double* V = &v_.data()->x;
+  const double* W = &w_.data()->x;
+  const double* R = r_.data();
+  double* SH = pshear_.empty() ? nullptr : &pshear_.data()->x;
+  const double* PC = pc_.empty() ? nullptr : &pc_.data()->a;
+  const double* BC = reinterpret_cast<const double*>(bc_.data());
+  double* BS = reinterpret_cast<double*>(bs_.data());
+  static_assert(sizeof(BondConst) == 9 * sizeof(double) && sizeof(BondForce) == 8 * sizeof(double));
+  static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
+  const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
+  Vec3 scratch_shear;
+  double scratch_fn = 0;
+  constexpr uint32_t kNone = 0xffffffffu;
+  uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
+  Vec3 fi, ti_sum;
+  for (uint32_t c0 = first; c0 < last; c0 += kChunk) {
+    const uint32_t cn = std::min(kChunk, last - c0);
+    // The pairs that do anything (touching, or an intact bond), by the same test as the
+    // vector code below; the others get their history cleared and are skipped (as in
+    // PairSlabAvx2).
+    uint32_t act[kChunk];
+    uint32_t na = 0;
+    for (uint32_t o = 0; o < cn; ++o) {
+      const uint32_t p = c0 + o;
+      const uint32_t i = pi_[p], j = pj_[p];
+      bool on = false;
+      if constexpr (kBonds) {
+        // Bond records fetched ahead (see PairSlabAvx2).
+        constexpr uint32_t kAhead = 24;
+        if (p + kAhead < last) {
+          const uint32_t b = pbond_[p + kAhead];
+          if (b != kNoBond) {
+            const char* c = reinterpret_cast<const char*>(&bc_[b]);
+            const char* f = reinterpret_cast<const char*>(&bs_[b]);
+            _mm_prefetch(c, _MM_HINT_T0);
+            _mm_prefetch(c + sizeof(BondConst) - 1, _MM_HINT_T0);
+            _mm_prefetch(f, _MM_HINT_T0);
+            _mm_prefetch(f + sizeof(BondForce) - 1, _MM_HINT_T0);
+          }
+        }
+        const uint32_t b = pbond_[p];
+        on = b != kNoBond && bstate_[b] == 0;
+      }
+      const double rs = r_[i] + r_[j];
+      on = on | (Norm2(x_[j] - x_[i]) < rs * rs);
+      skip[o] = !on;
+      act[na] = o;
+      na += on;
+      Vec3* sh = on ? &scratch_shear : &pshear_[p];
+      double* fn = on ? &scratch_fn : &pfn_[p];
+      *fn = 0;
+      *sh = {};
+    }
+    for (uint32_t o = 0; o < na; o += 8) {
+      const uint32_t lanes = std::min(8u, na - o);
+      const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+      alignas(32) int32_t i1[8], j1[8], i3[8], j3[8], q1[8], q3[8];
+      uint32_t bond[8];
+      const double* crec[8];
+      double* frec[8];
+      M8 mbonded = 0;
+      for (uint32_t l = 0; l < 8; ++l) {
+        const uint32_t q = c0 + act[o + std::min(l, lanes - 1)];  // padding: the last again
+        const uint32_t i = pi_[q], j = pj_[q];
+        i1[l] = static_cast<int32_t>(i);
+        j1[l] = static_cast<int32_t>(j);
+        i3[l] = static_cast<int32_t>(3 * i);
+        j3[l] = static_cast<int32_t>(3 * j);
+        q1[l] = static_cast<int32_t>(q);
+        q3[l] = static_cast<int32_t>(3 * q);
+        bond[l] = kNoBond;
+        if constexpr (kBonds) {
+          const uint32_t b = pbond_[q];
+          const bool on = l < lanes && b != kNoBond && bstate_[b] == 0;
+          bond[l] = on ? b : kNoBond;
+          mbonded |= static_cast<M8>(on ? 1u << l : 0u);
+          crec[l] = BC + 9 * static_cast<size_t>(on ? b : 0);
+          frec[l] = BS + 8 * static_cast<size_t>(on ? b : 0);
+        }
+      }
+      const __m256i vi1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(i1));
+      const __m256i vj1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(j1));
+      // (Eight active pairs of one ball i are rare, 5.6 pairs per row in the agglomerate: no
+      // broadcast shortcut, unlike PairSlabAvx2.)
+      const V8 xi = LoadV8(X, i3), xj = LoadV8(X, j3);
+      const D8 ri = _mm512_i32gather_pd(vi1, R, 8);
+      const D8 rj = _mm512_i32gather_pd(vj1, R, 8);
+      const V8 d = Sub8(xj, xi);
+      const D8 rs = ri + rj;
+      const D8 dist2 = Dot8(d, d);
+      const M8 touching = mvalid & Lt(dist2, rs * rs);
+      const D8 dist = _mm512_sqrt_pd(dist2);
+      const V8 n = Mul8(d, Splat(1.0) / dist);
+      const D8 delta = rs - dist;
+      const D8 li = ri - half * delta, lj = rj - half * delta;
+      const V8 vi = LoadV8(V, i3), vj = LoadV8(V, j3);
+      const V8 wi = LoadV8(W, i3), wj = LoadV8(W, j3);
+      const V8 vrel = Sub8(Sub8(vj, Cross8(wj, Mul8(n, lj))), Add8(vi, Cross8(wi, Mul8(n, li))));
+      const D8 vn = Dot8(vrel, n);
+      const V8 vs = Sub8(vrel, Mul8(n, vn));
+      // Contact law (linear): k_n, k_s, c_n, c_s of the pair.
+      D8 kn, ks, cnv, csv;
+      {
+        const double* rec[8];
+        for (uint32_t l = 0; l < 8; ++l) rec[l] = PC + 4 * static_cast<size_t>(q1[l]);
+        LoadRecords4<true>(rec, kn, ks, cnv, csv);
+      }
+      const D8 fne = kn * delta;
+      V8 fs = Sub8(ToPlane8(LoadV8(SH, q3), n), Mul8(vs, ks * vdt));
+      const D8 lim = vmu * fne;
+      const D8 fs2 = Dot8(fs, fs);
+      const M8 sliding = Gt(fs2, lim * lim);
+      const D8 fs_mag = _mm512_sqrt_pd(fs2);
+      fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
+      const V8 fs_total = Sel8(sliding, fs, Sub8(fs, Mul8(vs, csv)));
+      const D8 fn_total = fne - cnv * vn;
+      const V8 nxf = Cross8(n, fs_total);
+      V8 force = SelZ8(touching, Add8(Mul8(n, fn_total), fs_total));
+      V8 ti = SelZ8(touching, Mul8(nxf, -li));
+      V8 tj = SelZ8(touching, Mul8(nxf, -lj));
+      // History: the shear spring and elastic normal force, zero when not touching.
+      StoreV8(SH, q3, SelZ8(touching, fs), mvalid);
+      _mm512_mask_i32scatter_pd(pfn_.data(), mvalid,
+                                _mm256_load_si256(reinterpret_cast<const __m256i*>(q1)),
+                                SelZ(touching, fne), 8);
+      if constexpr (kBonds) {
+        if (mbonded != 0) {
+          // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c (tau_c).
+          D8 c[8], f[8];
+          for (int l = 0; l < 8; ++l) {
+            c[l] = _mm512_loadu_pd(crec[l]);
+            f[l] = _mm512_loadu_pd(frec[l]);
+          }
+          Transpose8(c);
+          // BondForce: fn, mt, fs, mb.
+          Transpose8(f);
+          const D8 kn_a = c[0], ks_a = c[1], kn_i = c[2], ks_j = c[3];
+          const V8 sfs{f[2], f[3], f[4]}, smb{f[5], f[6], f[7]};
+          const V8 dth = Mul8(Sub8(wj, wi), vdt);
+          const D8 bfn = f[0] + kn_a * vn * vdt;
+          const V8 bfs = Sub8(ToPlane8(sfs, n), Mul8(vs, ks_a * vdt));
+          const D8 dtt = Dot8(dth, n);
+          const V8 dtb = Sub8(dth, Mul8(n, dtt));
+          const D8 bmt = f[1] - ks_j * dtt;
+          const V8 bmb = Sub8(ToPlane8(smb, n), Mul8(dtb, kn_i));
+          M8 tension = 0, shear = 0;
+          if (breakable) {
+            const D8 inv_area = c[4], r_over_i = c[5], r_over_j = c[6], sigma_c = c[7];
+            const D8 tau_c = _mm512_setr_pd(crec[0][8], crec[1][8], crec[2][8], crec[3][8],
+                                            crec[4][8], crec[5][8], crec[6][8], crec[7][8]);
+            const D8 rsg = sigma_c - bfn * inv_area;
+            tension = Le(rsg, Zero()) | Ge(Dot8(bmb, bmb) * (r_over_i * r_over_i), rsg * rsg);
+            const D8 rt = tau_c - Abs(bmt) * r_over_j;
+            shear = Le(rt, Zero()) | Ge(Dot8(bfs, bfs) * (inv_area * inv_area), rt * rt);
+          }
+          const M8 intact = mbonded & static_cast<M8>(~(tension | shear));
+          const V8 moment = Add8(Mul8(n, bmt), bmb);
+          const V8 bnxf = Cross8(n, bfs);
+          const V8 bforce = Add8(Mul8(n, -bfn), bfs);
+          force = Sel8(intact, Add8(force, bforce), force);
+          ti = Sel8(intact, Add8(ti, Sub8(Mul8(bnxf, -li), moment)), ti);
+          tj = Sel8(intact, Add8(tj, Add8(Mul8(bnxf, -lj), moment)), tj);
+          // The new bond state (stored even when the bond broke: FinishBreaks reads it).
+          D8 s[8] = {bfn, bmt, bfs.x, bfs.y, bfs.z, bmb.x, bmb.y, bmb.z};
+          Transpose8(s);
+          for (int l = 0; l < 8; ++l) {
+            _mm512_mask_storeu_pd(frec[l], static_cast<__mmask8>((mbonded >> l) & 1 ? 0xff : 0),
+                                  s[l]);
+          }
+          const M8 broke = mbonded & (tension | shear);
+          if (broke != 0) {
+            for (uint32_t l = 0; l < lanes; ++l) {
+              if (!((broke >> l) & 1)) continue;
+              const uint32_t b = bond[l];
+              bstate_[b] = static_cast<uint8_t>((tension >> l) & 1 ? 1 : 2);
+              bbreak_[b] = step_;
+              ++newly_broken;
+            }
+          }
+        }
+      }
+      _mm512_store_pd(&out[0][o], force.x);
+      _mm512_store_pd(&out[1][o], force.y);
+      _mm512_store_pd(&out[2][o], force.z);
+      _mm512_store_pd(&out[3][o], ti.x);
+      _mm512_store_pd(&out[4][o], ti.y);
+      _mm512_store_pd(&out[5][o], ti.z);
+      _mm512_store_pd(&out[6][o], tj.x);
+      _mm512_store_pd(&out[7][o], tj.y);
+      _mm512_store_pd(&out[8][o], tj.z);
+    }
+    // Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot).
+    for (uint32_t o = 0, k = 0; o < cn; ++o) {
+      const uint32_t p = c0 + o;
+      const uint32_t j = pj_[p];
+      const bool cross = slab_of_[j] != sl;
+      if (skip[o]) {
+        if (cross) cross_out_[slot++] = {};
+        continue;
+      }
+      const uint32_t a = k++;  // its outputs (in the order of act)
+      const uint32_t i = pi_[p];
+      if (i != row_ball) {
+        if (row_ball != kNone) {
+          acc_f_[row_ball] = fi;
+          acc_t_[row_ball] = ti_sum;
+        }
+        row_ball = i;
+        fi = acc_f_[i];
+        ti_sum = acc_t_[i];
+      }
+      const Vec3 force{out[0][a], out[1][a], out[2][a]};
+      const Vec3 tj{out[6][a], out[7][a], out[8][a]};
+      fi -= force;
+      ti_sum += Vec3{out[3][a], out[4][a], out[5][a]};
+      if (cross) {
+        cross_out_[slot++] = {force, tj};
+      } else {
+        acc_f_[j] += force;
+        acc_t_[j] += tj;
+      }
+    }
+  }
+  if (row_ball != kNone) {
+    acc_f_[row_ball] = fi;
+    acc_t_[row_ball] = ti_sum;
+  }
+  return newly_broken;
+}
+template int64_t Engine::PairSlabAvx512<true, false>(size_t, double, double, bool);
+template int64_t Engine::PairSlabAvx512<false, false>(size_t, double, double, bool);
+
+}  // namespace ct2dem::dem
+
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+#endif  // x86-64 with GCC
