@@ -9,9 +9,6 @@ find_package(tomlplusplus REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
 pkg_check_modules(FFTW3 REQUIRED IMPORTED_TARGET fftw3)
 pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
-# Optional: libdeflate (Debian's libdeflate-dev, a dependency of libtiff-dev) inflates 2-3x faster
-# than zlib; the shape stage's labels.h5 reader uses it when present, zlib otherwise.
-pkg_check_modules(LIBDEFLATE QUIET IMPORTED_TARGET libdeflate)
 # OpenCVConfig.cmake ships only in libopencv-dev, which pulls every OpenCV module (contrib,
 # dnn, viz, ...). We need four (photo: non-local means in imaging), so the set-up installs only
 # their -dev packages and this falls back to finding headers and libraries directly, as imported

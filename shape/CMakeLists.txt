@@ -15,10 +15,6 @@ add_library(ct2dem::shape ALIAS ct2dem_shape)
 target_link_libraries(ct2dem_shape
   PUBLIC ct2dem_core
   PRIVATE PkgConfig::FFTW3 CGAL::CGAL ZLIB::ZLIB ct2dem_vtkio ct2dem_warnings)
-if(TARGET PkgConfig::LIBDEFLATE)
-  target_link_libraries(ct2dem_shape PRIVATE PkgConfig::LIBDEFLATE)
-  target_compile_definitions(ct2dem_shape PRIVATE CT2DEM_HAVE_LIBDEFLATE)
-endif()
 
 add_executable(ct2dem-shape main.cc)
 target_link_libraries(ct2dem-shape PRIVATE ct2dem_shape ct2dem_warnings)

@@ -2,9 +2,6 @@
 
 #include <fmt/format.h>
 #include <zlib.h>
-#ifdef CT2DEM_HAVE_LIBDEFLATE
-#include <libdeflate.h>
-#endif
 
 #include <algorithm>
 #include <cstring>
@@ -137,26 +134,11 @@ void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& 
   for (size_t i = filters_.size(); i-- > 0;) {
     if (mask & (1u << i)) continue;
     if (filters_[i] == kDeflate) {
-      // HDF5's deflate filter writes zlib streams (compress2); both decoders check the Adler-32.
+      // HDF5's deflate filter writes zlib streams (compress2); uncompress checks the Adler-32.
       scratch.inflated.resize(bytes);
-#ifdef CT2DEM_HAVE_LIBDEFLATE
-      if (!scratch.inflater) {
-        libdeflate_decompressor* d = libdeflate_alloc_decompressor();
-        if (!d) throw Error("shape: out of memory for a libdeflate decompressor");
-        scratch.inflater.reset(d, [](void* p) {
-          libdeflate_free_decompressor(static_cast<libdeflate_decompressor*>(p));
-        });
-      }
-      size_t len = 0;
-      const int rc =
-          libdeflate_zlib_decompress(static_cast<libdeflate_decompressor*>(scratch.inflater.get()),
-                                     cur, cur_size, scratch.inflated.data(), bytes, &len);
-      if (rc != LIBDEFLATE_SUCCESS || len != bytes) {
-#else
       uLongf len = static_cast<uLongf>(bytes);
       const int rc = uncompress(scratch.inflated.data(), &len, cur, static_cast<uLong>(cur_size));
       if (rc != Z_OK || len != bytes) {
-#endif
         throw IoError(
             fmt::format("{}: chunk at [{}][{}][{}] does not inflate to {} bytes (error {})",
                         ds_->Where(), origin[0], origin[1], origin[2], bytes, rc));

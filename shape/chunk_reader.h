@@ -6,15 +6,13 @@
 /// labels.h5 read of ct2dem-shape (labels deflate 4 + shuffle, /gray deflate 1 + shuffle, both
 /// chunked 64³; core/labels_schema.cc, imaging/output.cc) ran on one core only. Here the stored
 /// bytes of one chunk are fetched with H5Dread_chunk (Dataset::ReadRawChunk; a short call, a
-/// `pread` of the compressed bytes) and inflated (libdeflate when the build has it, 2-3× faster
-/// than zlib; else zlib) and un-shuffled by the calling thread,
+/// `pread` of the compressed bytes) and inflated (zlib) and un-shuffled by the calling thread,
 /// straight into the box. The values are bit for bit those H5Dread returns: the same filters
 /// undone (deflate is lossless; shuffle is a byte transpose), the stored type being the memory
 /// type (`ChunkLayout::native`). Chunks never written (fill value) are read with H5Dread.
 
 #include <array>
 #include <cstdint>
-#include <memory>
 #include <mutex>
 #include <vector>
 
@@ -33,7 +31,6 @@ struct VoxelBox {
 /// Per-thread buffers of ChunkReader::Decode (kept, so no allocation per chunk).
 struct ChunkScratch {
   std::vector<uint8_t> raw, inflated, slab;
-  std::shared_ptr<void> inflater;  ///< libdeflate's decompressor, when built with it
 };
 
 /// Decodes the chunks of one 3-D dataset whose elements are `element_size` bytes.
