@@ -6,7 +6,9 @@
 // NaN.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <string>
 
 #include "core/error.h"
@@ -197,6 +199,136 @@ TEST(StressTest, BondOutsideTheVerletListActsAsInside) {
   const double kn_a = kE / (2 * kR) * M_PI * kR * kR;
   EXPECT_NEAR(force(0) / kn_a, 1.0, 1e-9);
   EXPECT_NEAR(force(3 * kR) / kn_a, 1.0, 1e-9);
+}
+
+// --- friction work (track_energy) ---
+//
+// The energy budget with sliding: stored (kinetic + contact strain) + dissipated (friction,
+// dashpots, damping) − work put in (walls, gravity) is constant up to the integrator's own
+// error, which for velocity Verlet is second order in the step. The engine's friction work
+// (dem/engine.cc, PairPass) is the trapezoid of the shear spring's increment minus its stored
+// energy; the estimate it replaced (slip distance × the end-of-step limit) was first order: it
+// fails every bound below by 10–10⁴×.
+
+double Budget(const Engine& e) {
+  const Energy en = e.ComputeEnergy();
+  return en.kinetic + en.contact_strain + en.bond_strain + en.friction + en.viscous +
+         en.local_damping + en.bond_released - en.boundary_work - en.gravity_work;
+}
+
+// Largest |budget − budget₀| over `chunks` checkpoints of a run of `steps` steps.
+double BudgetError(Engine& e, int64_t steps, int chunks) {
+  const double b0 = Budget(e);
+  double worst = 0;
+  for (int k = 0; k < chunks; ++k) {
+    e.Run(std::max<int64_t>(1, steps / chunks));
+    worst = std::max(worst, std::abs(Budget(e) - b0));
+  }
+  return worst;
+}
+
+constexpr double kG = 9.81;  // m/s²
+
+// A ball (r = 1 mm, no dashpot, no damping) launched at v0 along a floor with friction μ under
+// gravity, without spin; it starts at half its equilibrium overlap, so the normal force
+// oscillates between 0.5 and 1.5 m g while it slides (the limit μ F_n changes every step:
+// where the old estimate went wrong).
+Engine SlidingBall(double safety, double mu, double v0) {
+  ContactParams c = Elastic();
+  c.friction = mu;
+  EngineOptions o = Undamped(safety);
+  o.gravity = {0, 0, -kG};
+  o.track_energy = true;
+  o.allow_wall_overlap = true;
+  o.check_interval = 1000;
+  Engine e(c, BondParams{}, o);
+  const double m = kRho * 4.0 / 3.0 * M_PI * kR * kR * kR;
+  const double kn = kE * M_PI * kR;  // ball–plane k_n of the linear model (factor 1)
+  e.AddBall({0, 0, kR - 0.5 * m * kG / kn}, kR, kRho);
+  e.AddPlane(PlaneWall{});
+  e.Initialize(1);
+  e.mutable_velocities()[0] = {v0, 0, 0};
+  return e;
+}
+
+TEST(StressTest, SlidingOnAPlaneDissipatesCoulombWorkAndTheBudgetCloses) {
+  // Coulomb: the friction μ m g decelerates the ball and spins it up (I = 2/5 m r²) until it
+  // rolls, at t* = 2 v0/(7 μ g) and v = 5/7 v0; the contact point slips v0²/(7 μ g), so the
+  // friction dissipates D = μ m g · v0²/(7 μ g) = m v0²/7, whatever μ (here t* = 29 ms).
+  const double mu = 0.5, v0 = 0.5;
+  const double m = kRho * 4.0 / 3.0 * M_PI * kR * kR * kR;
+  const double kn = kE * M_PI * kR, ks = kn;  // κ* = 1
+  const double k0 = 0.5 * m * v0 * v0, d_exact = m * v0 * v0 / 7;
+  // The budget's error is the integrator's on the contact's stiff modes: velocity Verlet's
+  // energy in a mode of frequency ω oscillates by (ω dt)²/4 of it. The modes are the normal
+  // bounce (energy ½ k_n (δ_eq/2)²) and the tangential spring against the ball's inertia
+  // (at most (μ · 1.5 m g)²/(2 k_s)), whose ω² = k_s (1/m + r²/I) = 3.5 k_s/m is above the
+  // ω² = k/m the critical step is set from: ω dt ≤ ~2 f at f × critical. So the bound is
+  // (2 f)²/4 = f² of those energies (measured 0.2–0.25 of it at 0.1–0.8×); the old estimate
+  // was off by 1e-5 K0 at 0.2× (first order: twice that at 0.4×), 10⁴× this bound.
+  const double delta_eq = m * kG / kn;
+  const double e_modes =
+      0.5 * kn * (0.25 * delta_eq * delta_eq) + std::pow(mu * 1.5 * m * kG, 2) / (2 * ks);
+  for (double f : {0.2, 0.4}) {
+    SCOPED_TRACE(f);
+    Engine e = SlidingBall(f, mu, v0);
+    const int64_t steps = std::llround(0.06 / e.time_step());  // 2 t*: slides, then rolls
+    const double err = BudgetError(e, steps, 60);
+    EXPECT_LT(err, f * f * e_modes) << err / k0;
+    // The dissipated energy against Coulomb's: the normal force's mean over the slip is m g
+    // up to the unfinished last bounce (period 37 µs against t* = 29 ms, amplitude 0.5 m g):
+    // ≤ 0.5 · 37e-6/(π · 29e-3) = 2e-4 relative, measured 5.5e-7 at every step; 5e-6 (the
+    // old estimate: 3e-5 at 0.2×, 6e-5 at 0.4×).
+    const Energy en = e.ComputeEnergy();
+    EXPECT_NEAR(en.friction / d_exact, 1, 5e-6);
+    EXPECT_NEAR(e.velocities()[0].x / v0, 5.0 / 7.0, 1e-4);  // rolling
+    EXPECT_NEAR(e.angular_velocities()[0].y * kR / v0, 5.0 / 7.0, 1e-4);
+    EXPECT_TRUE(AllFinite(e));
+  }
+}
+
+// Ball j (spinning) strikes ball i (at rest, spinning about another axis) obliquely, 30°
+// off the line of centres: the contact slides, the slip direction and the normal force change
+// through the contact (free balls, no walls, no damping).
+Engine Oblique(double safety, double mu) {
+  ContactParams c = Elastic();
+  c.friction = mu;
+  EngineOptions o = Undamped(safety);
+  o.track_energy = true;
+  Engine e(c, BondParams{}, o);
+  e.AddBall({0, 0, 0}, kR, kRho);
+  e.AddBall({-1.75 * kR, 1.0 * kR, 0}, kR, kRho);
+  e.Initialize(1);
+  e.mutable_velocities()[1] = {0.5, 0, 0};
+  e.mutable_angular_velocities()[1] = {0, 0, 300};
+  e.mutable_angular_velocities()[0] = {0, 100, 0};
+  return e;
+}
+
+TEST(StressTest, ObliqueFrictionalCollisionClosesItsBudget) {
+  // Stated f²/4 of the energy (the shadow-energy error of velocity Verlet at f × critical,
+  // the bench's bound without its 1e-3 allowance for contacts opening mid-step). Measured
+  // 2.5e-4, 6.4e-4 and 2.6e-3 at 0.05, 0.1 and 0.2×: the same as the frictionless twin of
+  // this collision (1.3e-4, 6.4e-4, 1.9e-3), i.e. the integration's error, not the friction
+  // accounting's. The old estimate gave 4.1e-3, 8.3e-3, 1.8e-2 (first order).
+  for (double f : {0.05, 0.1, 0.2}) {
+    SCOPED_TRACE(f);
+    for (double mu : {0.5, 0.0}) {
+      Engine e = Oblique(f, mu);
+      const double k0 = e.ComputeEnergy().kinetic;
+      const int64_t steps = std::llround(2e-4 / e.time_step());  // in at 40 µs, out at 60 µs
+      const double err = BudgetError(e, steps, 100) / k0;
+      EXPECT_LT(err, f * f / 4) << "mu " << mu;
+      const Energy en = e.ComputeEnergy();
+      if (mu > 0) {
+        EXPECT_GT(en.friction, 0.1 * k0);  // it slid (14 % of the energy dissipated)
+      } else {
+        EXPECT_LT(std::abs(en.friction), 1e-12 * k0);  // μ = 0: nothing (rounding only)
+      }
+      EXPECT_EQ(e.CountContacts(), 0);  // apart again
+      EXPECT_TRUE(AllFinite(e));
+    }
+  }
 }
 
 }  // namespace
