@@ -8,6 +8,7 @@ add_library(ct2dem_shape
   mesh.cc
   mesh_io.cc
   sh_transform.cc
+  shapes_writer.cc
 )
 add_library(ct2dem::shape ALIAS ct2dem_shape)
 # ZLIB::ZLIB (chunk_reader.cc inflates labels.h5 chunks) is imported by VTK's find_package in

@@ -28,6 +28,7 @@
 #include "core/vtk_io.h"
 #include "shape/chunk_reader.h"
 #include "shape/mesh_io.h"
+#include "shape/shapes_writer.h"
 
 namespace ct2dem::shape {
 namespace {
@@ -353,6 +354,11 @@ int RunShape(int argc, char** argv) {
   }
   KeepFreedMemoryForReuse();
   const auto t0 = std::chrono::steady_clock::now();
+  // Wall-clock phases for `-vv` (start-up and the serial write against the parallel fits).
+  std::vector<std::pair<const char*, std::chrono::steady_clock::time_point>> phases;
+  auto mark = [&](const char* name) {
+    phases.emplace_back(name, std::chrono::steady_clock::now());
+  };
   TransformCache transforms;
   std::vector<ShapeRecord> records;
   std::vector<FitInfo> infos;
@@ -499,6 +505,7 @@ int RunShape(int argc, char** argv) {
     std::vector<GrainBox> boxes(static_cast<size_t>(threads));  // reused for each grain
     std::mutex io_mutex;                                        // every HDF5 call on the input file
     Progress progress(common.progress_mode());
+    mark("set-up");
     progress.Start("fitting grains", kept.size());
     for (size_t bi = 0; bi < batches.size() && !stop; ++bi) {
       const std::vector<Job>& jobs = batches[bi];
@@ -612,6 +619,7 @@ int RunShape(int argc, char** argv) {
       if (read_error) std::rethrow_exception(read_error);
     }
     progress.End();
+    mark("read and fit");
     if (CancelRequested()) throw Cancelled("shape: cancelled");
     for (size_t i = 0; i < kept.size(); ++i) {
       if (errors[i]) {
@@ -674,6 +682,7 @@ int RunShape(int argc, char** argv) {
     }
     WriteStl(o.stl, world, !o.stl_ascii);
   }
+  mark("collect");
   h5::File out = h5::File::Create(o.output);
   Provenance prov;
   prov.schema = std::string(kShapesSchema);
@@ -684,7 +693,9 @@ int RunShape(int argc, char** argv) {
   prov.inputs.push_back(DescribeInput(o.input));
   prov.fingerprint = common.fingerprint;
   WriteProvenance(out, prov);
-  WriteShapes(out, records);
+  mark("provenance");
+  WriteShapesParallel(out, records, {}, std::max(1, omp_get_max_threads()));
+  mark("shapes");
   // Diagnostics beyond the schema (additive columns; readers of ct2dem/shapes 1.x ignore them).
   {
     h5::Group g = out.OpenGroup("grains");
@@ -708,9 +719,20 @@ int RunShape(int argc, char** argv) {
     table::Write(g, "multi_crossing_rays", multi);
   }
   out.Commit();
+  mark("write");
 
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  {
+    std::string text;
+    auto prev = t0;
+    for (const auto& [name, t] : phases) {
+      text += fmt::format("{}{} {:.3f} s", text.empty() ? "" : ", ", name,
+                          std::chrono::duration<double>(t - prev).count());
+      prev = t;
+    }
+    LogDebug("phases (wall): {}", text);
+  }
   int non_star = 0;
   for (const ShapeRecord& r : records) non_star += r.star_shaped ? 0 : 1;
   Json j = Json::MakeObject();

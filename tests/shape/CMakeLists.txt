@@ -3,7 +3,7 @@ target_link_libraries(ct2dem_shape_test_util PUBLIC ct2dem_core)
 
 ct2dem_add_test(NAME shape_tests
   SOURCES sh_transform_test.cc descriptors_test.cc grain_fit_test.cc stress_test.cc
-          chunk_reader_test.cc
+          chunk_reader_test.cc shapes_writer_test.cc
   LIBS ct2dem_shape ct2dem_shape_test_util
   LABELS unit)
 
