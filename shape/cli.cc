@@ -27,6 +27,7 @@
 #include "core/table.h"
 #include "core/vtk_io.h"
 #include "shape/chunk_reader.h"
+#include "shape/mesh.h"
 #include "shape/mesh_io.h"
 #include "shape/shapes_writer.h"
 
@@ -362,6 +363,17 @@ int RunShape(int argc, char** argv) {
   TransformCache transforms;
   std::vector<ShapeRecord> records;
   std::vector<FitInfo> infos;
+  // The grains' meshes, when kept apart from the records (labels input): every grain's vertices
+  // in one column of huge pages (slot · V), the faces the level's icosphere's, shared. A record
+  // holds its own mesh only when it is not that (never for BuildShMesh meshes). Freed right
+  // after each fit, the records' mesh vectors are reused by the next grain instead of 120 kB of
+  // fresh heap per grain (1,152 grains: 34,000 page faults of ~10 µs on this kind of VM).
+  using Vertex = std::array<double, 3>;
+  using Face = std::array<int32_t, 3>;
+  TriangleMesh sphere;
+  PageBuffer<Vertex> vertex_column;
+  std::vector<size_t> record_slot;            // slot of each record
+  std::vector<char> in_column, shared_faces;  // per slot
   int failed = 0, skipped_border = 0, selected = 0;
 
   if (IsMeshFile(o.input)) {
@@ -469,6 +481,11 @@ int RunShape(int argc, char** argv) {
     const int margin = BoxMargin(o.fit);
     const uint64_t plane = geo.nx() * geo.ny();
     std::vector<GrainFit> fits(kept.size());
+    sphere = Icosphere(o.fit.mesh_level);
+    const size_t nv = sphere.vertices.size();
+    vertex_column = PageBuffer<Vertex>(kept.size() * nv);
+    in_column.assign(kept.size(), 0);
+    shared_faces.assign(kept.size(), 0);
     std::vector<std::exception_ptr> errors(kept.size());
     std::atomic<bool> stop{false};
     // Batches first, so the slab buffers are mapped once, at the largest batch's size.
@@ -609,6 +626,20 @@ int RunShape(int argc, char** argv) {
           try {
             CutBox(slab, jobs[j].grain, geo, threshold, bright, margin, boxes[tid]);
             fits[slot] = FitGrain(boxes[tid], o.fit, transforms);
+            TriangleMesh& mesh = fits[slot].record.mesh;
+            if (mesh.vertices.size() == nv &&
+                std::all_of(mesh.vertices.begin(), mesh.vertices.end(), [](const Vertex& v) {
+                  return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
+                })) {  // (a non-finite one stays for RequireFinite below to report)
+              std::copy(mesh.vertices.begin(), mesh.vertices.end(),
+                        vertex_column.get() + slot * nv);
+              std::vector<Vertex>().swap(mesh.vertices);
+              in_column[slot] = 1;
+            }
+            if (mesh.faces == sphere.faces) {
+              std::vector<Face>().swap(mesh.faces);
+              shared_faces[slot] = 1;
+            }
           } catch (...) {
             errors[slot] = std::current_exception();
             if (!o.skip_bad) stop = true;
@@ -633,6 +664,7 @@ int RunShape(int argc, char** argv) {
         continue;
       }
       records.push_back(std::move(fits[i].record));
+      record_slot.push_back(i);
       infos.push_back(fits[i].info);
     }
     if (records.empty() && !kept.empty()) {
@@ -642,14 +674,34 @@ int RunShape(int argc, char** argv) {
 
   // Never a NaN in an output (each grain was checked when fitted; this guards the writer).
   for (const ShapeRecord& r : records) RequireFinite(r);
+  MeshViews views;
+  if (!record_slot.empty()) {
+    const size_t nv = sphere.vertices.size();
+    for (size_t k = 0; k < records.size(); ++k) {
+      const size_t slot = record_slot[k];
+      views.vertices.push_back(in_column[slot]
+                                   ? std::span<const Vertex>(vertex_column.get() + slot * nv, nv)
+                                   : std::span<const Vertex>(records[k].mesh.vertices));
+      views.faces.push_back(shared_faces[slot] ? std::span<const Face>(sphere.faces)
+                                               : std::span<const Face>(records[k].mesh.faces));
+    }
+  }
+  auto vertices_of = [&](size_t k) {
+    return views.vertices.empty() ? std::span<const Vertex>(records[k].mesh.vertices)
+                                  : views.vertices[k];
+  };
+  auto faces_of = [&](size_t k) {
+    return views.faces.empty() ? std::span<const Face>(records[k].mesh.faces) : views.faces[k];
+  };
   // Side files first: if one fails, shapes.h5 is not committed.
   if (!o.vtp.empty()) {
     std::vector<std::array<double, 3>> vertices;
     std::vector<std::array<int32_t, 3>> faces;
     vtkio::Field grain{"grain", 1, {}};
-    for (const ShapeRecord& r : records) {
+    for (size_t k = 0; k < records.size(); ++k) {
+      const ShapeRecord& r = records[k];
       const auto base = static_cast<int32_t>(vertices.size());
-      for (const auto& v : r.mesh.vertices) {
+      for (const auto& v : vertices_of(k)) {
         std::array<double, 3> w = r.centroid;
         for (size_t a = 0; a < 3; ++a) {
           w[a] += r.rotation[a * 3] * v[0] + r.rotation[a * 3 + 1] * v[1] +
@@ -657,7 +709,7 @@ int RunShape(int argc, char** argv) {
         }
         vertices.push_back(w);
       }
-      for (const auto& f : r.mesh.faces) {
+      for (const auto& f : faces_of(k)) {
         faces.push_back({f[0] + base, f[1] + base, f[2] + base});
         grain.values.push_back(r.id);
       }
@@ -671,7 +723,10 @@ int RunShape(int argc, char** argv) {
     if (it == records.end()) {
       throw InvalidArgument(fmt::format("shape: --stl-grain {} was skipped as bad", o.stl_grain));
     }
-    TriangleMesh world = it->mesh;
+    const auto k = static_cast<size_t>(it - records.begin());
+    TriangleMesh world;
+    world.vertices.assign(vertices_of(k).begin(), vertices_of(k).end());
+    world.faces.assign(faces_of(k).begin(), faces_of(k).end());
     for (auto& v : world.vertices) {
       std::array<double, 3> w = it->centroid;
       for (size_t a = 0; a < 3; ++a) {
@@ -694,7 +749,7 @@ int RunShape(int argc, char** argv) {
   prov.fingerprint = common.fingerprint;
   WriteProvenance(out, prov);
   mark("provenance");
-  WriteShapesParallel(out, records, {}, std::max(1, omp_get_max_threads()));
+  WriteShapesParallel(out, records, views, std::max(1, omp_get_max_threads()));
   mark("shapes");
   // Diagnostics beyond the schema (additive columns; readers of ct2dem/shapes 1.x ignore them).
   {
