@@ -985,6 +985,7 @@ void Engine::WallPass() {
     const PlaneWall& w = planes_[k];
     const double mu = w.friction >= 0 ? w.friction : contact_.friction;
     double nsum = 0;
+    const Vec3 f_last = plane_force_[k];  // for the boundary work below
     run(
         plane_lists_[k], mu, w.stiffness_factor,
         [&](uint32_t i, Vec3& n, Vec3& vw) {
@@ -993,7 +994,11 @@ void Engine::WallPass() {
           return Dot(x_[i] - w.point, w.normal);
         },
         plane_force_[k], nsum);
-    acc_energy_.boundary_work += -Dot(plane_force_[k], w.velocity) * dt;
+    // Boundary work: the trapezoid of the wall's force over its move dt·velocity this step,
+    // from last step's force (at the old position) to this one's, as velocity Verlet does
+    // for the balls (the stored contact energy changes by −½ (F_old + F_new)·(Δx − Δw) to
+    // second order). The end-of-step force alone was off by ½ (F_new − F_old)·Δw a step.
+    acc_energy_.boundary_work += -Dot(0.5 * (f_last + plane_force_[k]), w.velocity) * dt;
   }
   for (size_t k = 0; k < cylinders_.size(); ++k) {
     const CylinderWall& c = cylinders_[k];
@@ -1730,7 +1735,16 @@ void Engine::GatherIntegrate() {
           df[c] = -alpha * std::abs(f[c]) * Sign(v_[i][c]);
           dm[c] = -alpha * std::abs(t[c]) * Sign(w_[i][c]);
         }
-        if constexpr (kEnergy) e_damp -= (Dot(df, v_[i]) + Dot(dm, w_[i])) * dt_;
+        // Its work at the velocity the step ends with (the second half kick below): velocity
+        // Verlet changes the half-step kinetic energy by exactly dt F·v(t) a step, v(t) the
+        // full-step velocity, for every part of the force F. The half-step v_[i] (the one the
+        // sign uses) was off by α h dt |F| F/m a component and step, first order and not
+        // cancelling: most of the oedometer's balance error (bench/dem/STRESS.md, session 6).
+        if constexpr (kEnergy) {
+          e_damp -= (Dot(df, v_[i] + (h * inv_m_[i]) * (f + df)) +
+                     Dot(dm, w_[i] + (h * inv_i_[i]) * (t + dm))) *
+                    dt_;
+        }
         f += df;
         t += dm;
       }

@@ -142,11 +142,11 @@ struct Energy {
   double kinetic = 0;         ///< ½ m v² + ½ I ω² (inertial mass)
   double contact_strain = 0;  ///< elastic energy in contacts
   double bond_strain = 0;     ///< elastic energy in intact bonds
-  double boundary_work = 0;   ///< work done by walls on the balls
+  double boundary_work = 0;   ///< work done by walls on the balls (trapezoid of force × move)
   double gravity_work = 0;    ///< work done by gravity (accumulated every step: Σ m g·Δx)
-  double friction = 0;        ///< dissipated by sliding (track_energy)
+  double friction = 0;        ///< dissipated by sliding (track_energy; derivation: PairPass)
   double viscous = 0;         ///< dissipated by dashpots (track_energy)
-  double local_damping = 0;   ///< dissipated by local damping (track_energy)
+  double local_damping = 0;   ///< dissipated by local damping (track_energy; full-step v, ω)
   double bond_released = 0;   ///< strain energy of bonds at the step they broke
 };
 

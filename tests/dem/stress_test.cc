@@ -331,5 +331,61 @@ TEST(StressTest, ObliqueFrictionalCollisionClosesItsBudget) {
   }
 }
 
+// 27 balls (3 × 3 × 3, r = 1 mm, friction 0.5) rattling in a closed box at up to 0.5 m/s, with
+// local damping 0.7 and no gravity: the damping takes most of the energy out.
+Engine Rattling(double safety) {
+  EngineOptions o = Undamped(safety);
+  o.local_damping = 0.7;
+  o.track_energy = true;
+  Engine e(Elastic(), BondParams{}, o);
+  const double pitch = 2.2 * kR, side = 3 * pitch;
+  for (int k = 0; k < 3; ++k) {
+    for (int j = 0; j < 3; ++j) {
+      for (int i = 0; i < 3; ++i) {
+        e.AddBall({1.1 * kR + i * pitch, 1.1 * kR + j * pitch, 1.1 * kR + k * pitch}, kR, kRho);
+      }
+    }
+  }
+  const Vec3 normals[3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  for (const Vec3& n : normals) {
+    PlaneWall lo, hi;
+    lo.normal = n;
+    hi.point = n * side;
+    hi.normal = n * -1.0;
+    e.AddPlane(lo);
+    e.AddPlane(hi);
+  }
+  e.Initialize(1);
+  uint64_t state = 12345;  // a fixed LCG: the same velocities on every platform
+  auto u = [&] {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return static_cast<double>(state >> 11) / 9007199254740992.0 * 2 - 1;
+  };
+  for (Vec3& v : e.mutable_velocities()) v = Vec3{u(), u(), u()} * 0.5;
+  return e;
+}
+
+TEST(StressTest, LocalDampingWorkClosesTheBudget) {
+  // The local damping's work is taken at the velocity each step ends with (dem/engine.cc,
+  // GatherIntegrate): velocity Verlet's own work, so the budget closes to second order; stated
+  // f²/4 of the initial energy, as the free cases. Measured 1.1e-4, 3.4e-4 and 1.6e-3 at 0.1,
+  // 0.2 and 0.4× (83 % of the energy to the damping, 17 % to friction). At the half-step
+  // velocity (before session 6) it was 6.7e-3, 1.4e-2, 3.1e-2: first order, 2.7× the bound at
+  // 0.1×.
+  for (double f : {0.1, 0.2, 0.4}) {
+    SCOPED_TRACE(f);
+    Engine e = Rattling(f);
+    const double k0 = e.ComputeEnergy().kinetic;
+    const int64_t steps = std::llround(4e-3 / e.time_step());
+    const double err = BudgetError(e, steps, 50) / k0;
+    const Energy en = e.ComputeEnergy();
+    EXPECT_LT(err, f * f / 4);
+    EXPECT_GT(en.local_damping, 0.5 * k0);  // the damping took most of it
+    EXPECT_GT(en.friction, 0.0);
+    EXPECT_LT(en.kinetic, 0.05 * k0);
+    EXPECT_TRUE(AllFinite(e));
+  }
+}
+
 }  // namespace
 }  // namespace ct2dem::dem
