@@ -2,10 +2,17 @@
 // profile, the 128³ phantom with the phantom's rings corrected against uncorrected (matched
 // grains and grey error against the same phantom rendered without rings), a ring-free volume
 // changed by less than a stated amount, the detector and its warning, and the options.
+//
+// Cost: generating one 128³ phantom (~4-5 CPU s, its packing) is most of a test, and ctest runs
+// every test in its own process, so each phantom is made in one test only: the SNR 5 test also
+// checks the warning of --rings off (on its own --rings off run), the SNR 2 test also checks the
+// ring-free volume (its ring-free rendering is that volume), and the slice-range test uses a
+// synthetic stack of ringed slices. 4 phantoms and 10 segmentations in all (7 and 12 before).
 #include "imaging/rings.h"
 
 #include <fmt/format.h>
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <cmath>
 #include <numbers>
@@ -43,13 +50,21 @@ struct Outcome {
   MatchStats match;
 };
 
-Outcome SegmentPhantom(const phantom::Phantom& ph, const std::string& rings) {
+// Segments the phantom with --rings `rings`. With `log`, the stage's stderr is captured into it
+// (and echoed).
+Outcome SegmentPhantom(const phantom::Phantom& ph, const std::string& rings,
+                       std::string* log = nullptr) {
   SegmentOptions o;
   o.voxel_size = ph.geometry.voxel_size;
   o.rings = rings;
   Outcome run;
+  if (log) ::testing::internal::CaptureStderr();
   run.result = Segment(Input(ph), o, ProgressMode::kNone,
                        [&](const std::vector<float>& g, float, bool) { run.gray = g; });
+  if (log) {
+    *log = ::testing::internal::GetCapturedStderr();
+    std::cerr << *log;
+  }
   run.match = MatchLabels(ph.labels, run.result.labels, 0.8);
   std::cerr << "  --rings " << rings << ": strength " << run.result.ring_strength
             << (run.result.rings_corrected ? " (corrected)" : "") << ", "
@@ -76,29 +91,25 @@ double RmsInside(const std::vector<float>& a, const std::vector<float>& b, uint6
   return std::sqrt(s / static_cast<double>(count));
 }
 
-// A 200 × 200 slice of discs (grains, contrast 100 over a background with a smooth radial
-// trend, as cupping) plus a known ring profile: ±30 grey levels on 20 % of the radii (1-pixel
-// rings, linear in between), about a centre off the slice centre. Stated: the correction
-// removes at least half of the ring image's RMS outside the 2-pixel centre it leaves alone
-// (measured: 10.6 → 4.3 grey levels). The radial median (15 px) keeps discs of 16–30 px and the
-// trend, the angular median keeps little of the structure; what is left is the rings' slow
-// part (the median of a window holding ~3 ring radii of one sign moves with them), the
-// structure's leak where few discs cross a radius, and the slice's corners, where only some
-// angles have a complete window.
-TEST(Rings, CorrectionRemovesAKnownRingProfileFromASlice) {
-  const uint64_t n = 200;
-  const std::array<double, 2> centre{97.3, 103.6};
-  std::vector<float> clean(n * n), ringed(n * n);
-  std::vector<double> ring(300, 0.0);
-  uint64_t state = 7;
+// An n × n slice of 40 discs (grains, contrast 100, radii 8-15 px, centres in [10, n − 10))
+// over a background with a smooth radial trend, as cupping, plus a ring profile: ±30 grey levels
+// on 20 % of the radii (1-pixel rings, linear in between) about `centre`; `seed` draws both.
+struct RingedSlice {
+  std::vector<float> clean, ringed;
+};
+RingedSlice MakeRingedSlice(uint64_t n, std::array<double, 2> centre, uint64_t seed) {
+  RingedSlice out{std::vector<float>(n * n), std::vector<float>(n * n)};
+  std::vector<double> ring(3 * n / 2, 0.0);  // radii up to √2 n + 1 (300 at n = 200)
+  uint64_t state = seed;
   auto uniform = [&] {
     state = state * 6364136223846793005ULL + 1442695040888963407ULL;
     return static_cast<double>(state >> 11) / 9007199254740992.0;
   };
   for (double& a : ring) a = uniform() < 0.2 ? (uniform() < 0.5 ? -30.0 : 30.0) : 0.0;
+  const double span = static_cast<double>(n) - 20;
   std::vector<std::array<double, 3>> discs;
   for (int k = 0; k < 40; ++k)
-    discs.push_back({10 + 180 * uniform(), 10 + 180 * uniform(), 8 + 7 * uniform()});
+    discs.push_back({10 + span * uniform(), 10 + span * uniform(), 8 + 7 * uniform()});
   for (uint64_t y = 0; y < n; ++y) {
     for (uint64_t x = 0; x < n; ++x) {
       const double rho = std::hypot(x - centre[0], y - centre[1]);
@@ -111,10 +122,26 @@ TEST(Rings, CorrectionRemovesAKnownRingProfileFromASlice) {
       }
       const auto k = static_cast<size_t>(rho);
       const double t = rho - static_cast<double>(k);
-      clean[y * n + x] = static_cast<float>(v);
-      ringed[y * n + x] = static_cast<float>(v + (1 - t) * ring[k] + t * ring[k + 1]);
+      out.clean[y * n + x] = static_cast<float>(v);
+      out.ringed[y * n + x] = static_cast<float>(v + (1 - t) * ring[k] + t * ring[k + 1]);
     }
   }
+  return out;
+}
+
+// A 200 × 200 slice of MakeRingedSlice about a centre off the slice centre. Stated: the
+// correction removes at least half of the ring image's RMS outside the 2-pixel centre it leaves
+// alone (measured: 10.6 → 4.3 grey levels). The radial median (15 px) keeps discs of 16–30 px
+// and the trend, the angular median keeps little of the structure; what is left is the rings'
+// slow part (the median of a window holding ~3 ring radii of one sign moves with them), the
+// structure's leak where few discs cross a radius, and the slice's corners, where only some
+// angles have a complete window.
+TEST(Rings, CorrectionRemovesAKnownRingProfileFromASlice) {
+  const uint64_t n = 200;
+  const std::array<double, 2> centre{97.3, 103.6};
+  const RingedSlice slice = MakeRingedSlice(n, centre, 7);
+  const std::vector<float>& clean = slice.clean;
+  const std::vector<float>& ringed = slice.ringed;
   const RingEstimator e(n, n, centre, {});
   std::vector<float> corrected = ringed;
   e.Subtract(corrected.data(), e.Profile(corrected.data()));
@@ -143,44 +170,68 @@ TEST(Rings, CorrectionRemovesAKnownRingProfileFromASlice) {
 // field of view's edge: radius ≤ 54) at most 0.6 of the uncorrected error, and over the whole
 // field of view at most 0.9 (the outer band keeps its rings; measured below). Without the
 // correction the stage must warn: its measured strength is at or above the warning threshold.
-TEST(Rings, PhantomRingsCorrectedMeetTheRingFreeBarsAndReduceTheGreyError) {
-  for (const double snr : {5.0, 2.0}) {
-    std::cerr << "SNR " << snr << "\n";
+// Returns the runs (`clean` is the ring-free rendering, `reference` its --rings off run) for
+// the checks each SNR's test adds.
+struct PhantomRuns {
+  phantom::Phantom clean;
+  Outcome reference, off, on, automatic;
+  std::string off_log;  // the stage's stderr during `off`
+};
+PhantomRuns ExpectPhantomRingsCorrected(double snr) {
+  SCOPED_TRACE(fmt::format("SNR {}", snr));
+  std::cerr << "SNR " << snr << "\n";
+  PhantomRuns r;
+  {
     const phantom::Phantom ringed = Phantom128(snr, 1.0);
-    const phantom::Phantom clean = Phantom128(snr, 0.0);
-    const Outcome reference = SegmentPhantom(clean, "off");
-    const Outcome off = SegmentPhantom(ringed, "off");
-    const Outcome on = SegmentPhantom(ringed, "on");
-    const Outcome automatic = SegmentPhantom(ringed, "auto");
-    EXPECT_FALSE(off.result.rings_corrected);
-    EXPECT_GE(off.result.ring_strength, kRingStrengthThreshold);
-    EXPECT_TRUE(automatic.result.rings_corrected);
-    EXPECT_EQ(automatic.result.labels, on.result.labels);
-    const double bar = snr >= 5 ? 0.95 : 0.90;
-    EXPECT_GE(on.match.matched_fraction(), bar) << "SNR " << snr;
-    EXPECT_LE(on.match.over_fraction(), 0.05);
-    EXPECT_LE(on.match.under_fraction(), 0.05);
-    EXPECT_GT(on.match.matched_fraction(), off.match.matched_fraction());
-    const double e_off = RmsInside(off.gray, reference.gray, 128);
-    const double e_on = RmsInside(on.gray, reference.gray, 128);
-    const double i_off = RmsInside(off.gray, reference.gray, 128, 54);
-    const double i_on = RmsInside(on.gray, reference.gray, 128, 54);
-    std::cerr << "  RMS grey error to the ring-free rendering: whole field of view off " << e_off
-              << ", on " << e_on << " (ratio " << e_on / e_off << "); radius <= 54 off " << i_off
-              << ", on " << i_on << " (ratio " << i_on / i_off << ")\n";
-    EXPECT_LT(i_on, 0.6 * i_off);
-    EXPECT_LT(e_on, 0.9 * e_off);
+    r.off = SegmentPhantom(ringed, "off", &r.off_log);
+    r.on = SegmentPhantom(ringed, "on");
+    r.automatic = SegmentPhantom(ringed, "auto");
   }
+  r.clean = Phantom128(snr, 0.0);
+  r.reference = SegmentPhantom(r.clean, "off");
+  EXPECT_FALSE(r.off.result.rings_corrected);
+  EXPECT_GE(r.off.result.ring_strength, kRingStrengthThreshold);
+  EXPECT_TRUE(r.automatic.result.rings_corrected);
+  EXPECT_EQ(r.automatic.result.labels, r.on.result.labels);
+  const double bar = snr >= 5 ? 0.95 : 0.90;
+  EXPECT_GE(r.on.match.matched_fraction(), bar);
+  EXPECT_LE(r.on.match.over_fraction(), 0.05);
+  EXPECT_LE(r.on.match.under_fraction(), 0.05);
+  EXPECT_GT(r.on.match.matched_fraction(), r.off.match.matched_fraction());
+  const double e_off = RmsInside(r.off.gray, r.reference.gray, 128);
+  const double e_on = RmsInside(r.on.gray, r.reference.gray, 128);
+  const double i_off = RmsInside(r.off.gray, r.reference.gray, 128, 54);
+  const double i_on = RmsInside(r.on.gray, r.reference.gray, 128, 54);
+  std::cerr << "  RMS grey error to the ring-free rendering: whole field of view off " << e_off
+            << ", on " << e_on << " (ratio " << e_on / e_off << "); radius <= 54 off " << i_off
+            << ", on " << i_on << " (ratio " << i_on / i_off << ")\n";
+  EXPECT_LT(i_on, 0.6 * i_off);
+  EXPECT_LT(e_on, 0.9 * e_off);
+  return r;
 }
 
-// A ring-free volume: the detector stays below the threshold (so the default auto leaves it
-// bit-identical to --rings off), and forcing the correction changes it little. Stated: RMS
-// grey change ≤ 2 % of the contrast (the correction subtracts the angular median of the
-// structure residual, measured ~0.6 %), labels matched to the uncorrected ones at IoU ≥ 0.95
+// SNR 5, and --rings off on these strong rings warns, naming the stage, the measured value and
+// the option.
+TEST(Rings, PhantomRingsCorrectedAtSnr5AndUncorrectedWarnClearly) {
+  const PhantomRuns r = ExpectPhantomRingsCorrected(5);
+  const std::string& log = r.off_log;
+  EXPECT_NE(log.find("imaging: ring artefacts: ring strength"), std::string::npos) << log;
+  EXPECT_NE(log.find("--rings"), std::string::npos) << log;
+  EXPECT_NE(log.find(fmt::format("{:.3f}", r.off.result.ring_strength)), std::string::npos) << log;
+  EXPECT_NE(r.off.result.Summary().Dump().find("\"ring_strength\""), std::string::npos);
+}
+
+// SNR 2, and its ring-free rendering: the detector stays below the threshold (so the default
+// auto leaves it bit-identical to --rings off), and forcing the correction changes it little.
+// Stated: RMS grey change ≤ 2 % of the contrast (the correction subtracts the angular median of
+// the structure residual, measured ~0.8 %), labels matched to the uncorrected ones at IoU ≥ 0.95
 // for ≥ 97 % of the grains, and the same matched fraction against the truth within 2 points.
-TEST(Rings, RingFreeVolumeIsLeftAloneByAutoAndChangedLittleByOn) {
-  const phantom::Phantom ph = Phantom128(2, 0.0);
-  const Outcome off = SegmentPhantom(ph, "off");
+// SNR 2 is the noisier of the two (the higher ring-free strength floor, 0.025 against 0.017).
+TEST(Rings, PhantomRingsCorrectedAtSnr2AndRingFreeVolumeLeftAloneByAutoChangedLittleByOn) {
+  const PhantomRuns r = ExpectPhantomRingsCorrected(2);
+  const phantom::Phantom& ph = r.clean;
+  const Outcome& off = r.reference;
+  std::cerr << "ring-free volume\n";
   const Outcome automatic = SegmentPhantom(ph, "auto");
   const Outcome on = SegmentPhantom(ph, "on");
   EXPECT_LT(off.result.ring_strength, kRingStrengthThreshold);
@@ -197,37 +248,39 @@ TEST(Rings, RingFreeVolumeIsLeftAloneByAutoAndChangedLittleByOn) {
   EXPECT_NEAR(on.match.matched_fraction(), off.match.matched_fraction(), 0.02);
 }
 
-// --rings off on strong rings warns, naming the stage, the measured value and the option.
-TEST(Rings, StrongRingsWithCorrectionOffWarnClearly) {
-  const phantom::Phantom ph = Phantom128(5, 1.0);
-  SegmentOptions o;
-  o.voxel_size = ph.geometry.voxel_size;
-  o.rings = "off";
-  ::testing::internal::CaptureStderr();
-  const SegmentResult r = Segment(Input(ph), o, ProgressMode::kNone);
-  const std::string log = ::testing::internal::GetCapturedStderr();
-  EXPECT_NE(log.find("imaging: ring artefacts: ring strength"), std::string::npos) << log;
-  EXPECT_NE(log.find("--rings"), std::string::npos) << log;
-  EXPECT_NE(log.find(fmt::format("{:.3f}", r.ring_strength)), std::string::npos) << log;
-  EXPECT_NE(r.Summary().Dump().find("\"ring_strength\""), std::string::npos);
-}
-
 // Slices are corrected independently: correcting slices [z0, z1) of a volume gives those
-// slices exactly what correcting the whole volume gives (slab processing relies on it), and
-// the result does not depend on the thread count.
+// slices exactly what correcting the whole volume gives (slab processing relies on it) and
+// leaves the others untouched, and the result does not depend on the thread count (1 against
+// 2). On a 64-slice stack of 128 × 128 synthetic ringed slices (MakeRingedSlice, a different
+// seed per slice, so that a slice corrected with another slice's data would differ): the
+// property is about which slices are read and written, which the phantom (~5 CPU s to make)
+// does not test better.
 TEST(Rings, SliceRangesAndThreadCountsGiveTheSameCorrection) {
-  const phantom::Phantom ph = Phantom128(5, 1.0);
+  const uint64_t n = 128, nz = 64, z0 = 20, z1 = 45;
+  const std::array<double, 2> centre{63.5, 63.5};
   Grid g;
-  g.shape = ph.geometry.shape;
-  std::vector<float> whole(ph.grey.begin(), ph.grey.end());
-  const RingEstimator e(128, 128, {63.5, 63.5}, {});
-  std::vector<float> part = whole;
+  g.shape = {nz, n, n};
+  const uint64_t plane = n * n;
+  std::vector<float> volume(g.size());
+  for (uint64_t z = 0; z < nz; ++z) {
+    const RingedSlice s = MakeRingedSlice(n, centre, 11 + z);
+    std::copy(s.ringed.begin(), s.ringed.end(), volume.begin() + static_cast<int64_t>(z * plane));
+  }
+  const RingEstimator e(n, n, centre, {});
+  std::vector<float> whole = volume, part = volume, serial = volume;
+  const int saved = omp_get_max_threads();
+  omp_set_num_threads(2);
   CorrectRings(whole, g, 0, g.nz(), e);
-  CorrectRings(part, g, 40, 90, e);
-  const uint64_t plane = 128 * 128;
-  EXPECT_TRUE(
-      std::equal(part.begin() + 40 * plane, part.begin() + 90 * plane, whole.begin() + 40 * plane));
-  EXPECT_TRUE(std::equal(part.begin(), part.begin() + 40 * plane, ph.grey.begin()));
+  CorrectRings(part, g, z0, z1, e);
+  omp_set_num_threads(1);
+  CorrectRings(serial, g, 0, g.nz(), e);
+  omp_set_num_threads(saved);
+  EXPECT_NE(whole, volume);  // the rings were there to correct
+  const auto at = [&](uint64_t z) { return static_cast<int64_t>(z * plane); };
+  EXPECT_TRUE(std::equal(part.begin() + at(z0), part.begin() + at(z1), whole.begin() + at(z0)));
+  EXPECT_TRUE(std::equal(part.begin(), part.begin() + at(z0), volume.begin()));
+  EXPECT_TRUE(std::equal(part.begin() + at(z1), part.end(), volume.begin() + at(z1)));
+  EXPECT_EQ(serial, whole);
 }
 
 TEST(Rings, CentreOptionAndValidation) {
