@@ -108,6 +108,7 @@ double FccDistance2(const std::array<int, 3>& h, double a) {
 // the origin), in the order k, j, i, basis: the order of the agglomerate's balls.
 std::vector<std::array<int, 3>> FccBox(int n) {
   std::vector<std::array<int, 3>> pts;
+  pts.reserve(4 * static_cast<size_t>(2 * n + 1) * (2 * n + 1) * (2 * n + 1));
   const int basis[4][3] = {{0, 0, 0}, {1, 1, 0}, {1, 0, 1}, {0, 1, 1}};
   for (int k = -n; k <= n; ++k) {
     for (int j = -n; j <= n; ++j) {
@@ -134,13 +135,15 @@ std::vector<std::array<int, 3>> FccBall(double rc) {
 // (that took ≈ 440 lattice sweeps for 10,000 balls, ≈ 0.03 CPU s of the set-up).
 double FccRadiusNear(int target) {
   const double a = 2 * std::sqrt(2.0) * kR;
-  int n = 0;  // the sorted box holds every point within n·a of the origin
+  // The sorted box holds every point within n·a of the origin: first sized for 1.1 × target
+  // points (4 per a³) plus a margin, grown if the search goes beyond it.
+  int n = static_cast<int>(std::cbrt(3 * 1.1 * target / (16 * M_PI))) + 2;
   std::vector<double> d2;
   double rc = 2 * kR, best_rc = rc;
   size_t best = 0;
   for (;; rc += 0.05 * kR) {
-    if (rc * (1 + 1e-6) >= n * a) {
-      n = std::max(2 * n, static_cast<int>(rc / a) + 2);
+    if (d2.empty() || rc * (1 + 1e-6) >= n * a) {
+      if (!d2.empty()) n = std::max(2 * n, static_cast<int>(rc / a) + 2);
       d2.clear();
       for (const auto& h : FccBox(n)) d2.push_back(FccDistance2(h, a));
       std::sort(d2.begin(), d2.end());
