@@ -210,10 +210,9 @@ Engine::Engine(const ContactParams& contact, const BondParams& bond, const Engin
 Engine::PairKernel Engine::ChoosePairKernel() const {
   if (contact_.model != ContactModel::kLinear) return PairKernel::kScalar;
   const bool bonds = !bi_.empty();
-  // AVX-512: without energy accounting (its energy lanes wait for the friction-work estimate
-  // being revised); AVX2: only with bonds (a contact-only pair is too little arithmetic for
-  // the four-lane transposes to pay: bench/dem/RESULTS.md session 4).
-  if (simd_ >= 2 && !options_.track_energy) return PairKernel::kAvx512;
+  // AVX-512: with or without bonds and energy; AVX2: only with bonds (a contact-only pair is
+  // too little arithmetic for its four-lane transposes to pay: bench/dem/RESULTS.md session 4).
+  if (simd_ >= 2) return PairKernel::kAvx512;
   if (simd_ >= 1 && bonds) return PairKernel::kAvx2;
   return PairKernel::kScalar;
 }
@@ -1057,12 +1056,18 @@ void Engine::PairPass() {
   const bool breakable = !bond_.unbreakable;
   int64_t newly_broken = 0;
 #if CT2DEM_DEM_X86
-  if constexpr (kModel == ContactModel::kLinear && !kEnergy) {
+  if constexpr (kModel == ContactModel::kLinear) {
     if (ChoosePairKernel() == PairKernel::kAvx512) {
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
       for (size_t sl = 0; sl < ns; ++sl) {
-        newly_broken += bonds ? PairSlabAvx512<true, false>(sl, dt, mu, breakable)
-                              : PairSlabAvx512<false, false>(sl, dt, mu, breakable);
+        newly_broken += bonds ? PairSlabAvx512<true, kEnergy>(sl, dt, mu, breakable)
+                              : PairSlabAvx512<false, kEnergy>(sl, dt, mu, breakable);
+      }
+      if constexpr (kEnergy) {
+        for (size_t b = 0; b < ns; ++b) {
+          acc_energy_.friction += block_sums_[2 * b];
+          acc_energy_.viscous += block_sums_[2 * b + 1];
+        }
       }
       if (newly_broken > 0) FinishBreaks();
       return;

@@ -285,11 +285,11 @@ class Engine {
   const EngineOptions& options() const { return options_; }
   const ContactParams& contact() const { return contact_; }
   const BondParams& bond_params() const { return bond_; }
-  /// The pair-pass kernel in use: "avx512" (linear model without energy tracking, when the CPU
-  /// has AVX-512 F/DQ/VL/BW), "avx2" (linear model with bonds, when the CPU has AVX2; also the
-  /// energy-tracking scenes on an AVX-512 CPU) or "scalar" (otherwise, or when the environment
-  /// variable CT2DEM_DEM_SIMD is "0" at construction; "avx2" there caps the choice at the AVX2
-  /// pass, for comparing the two). Results, energies included, are bit-identical either way.
+  /// The pair-pass kernel in use: "avx512" (linear model, when the CPU has AVX-512 F/DQ/VL/BW),
+  /// "avx2" (linear model with bonds, when the CPU has AVX2 but not AVX-512) or "scalar"
+  /// (otherwise, or when the environment variable CT2DEM_DEM_SIMD is "0" at construction;
+  /// "avx2" there caps the choice at the AVX2 pass, for comparing the two). Results, energies
+  /// included, are bit-identical either way.
   std::string_view kernel() const;
   /// Time spent in Run since construction or the last ResetTimings(), per pass (Timings).
   const Timings& timings() const { return timings_; }
@@ -312,8 +312,8 @@ class Engine {
   // variant is kept correct but not used). Returns bonds broken.
   template <bool kBonds, bool kEnergy>
   int64_t PairSlabAvx2(size_t sl, double dt, double mu, bool breakable);
-  // The same on eight lanes in AVX-512 (dem/pair_avx512.cc), without energy accounting (the
-  // energy-tracking scenes take PairSlabAvx2); kBonds = false is the contact-only bed's pass.
+  // The same on eight consecutive pairs per instruction in AVX-512 (dem/pair_avx512.cc), with
+  // or without bonds (kBonds = false: the contact-only pass) and energy accounting.
   template <bool kBonds, bool kEnergy>
   int64_t PairSlabAvx512(size_t sl, double dt, double mu, bool breakable);
   template <bool kEnergy>

@@ -150,13 +150,70 @@ inline void Transpose8(D8 r[8]) {
 
 }  // namespace
 
+namespace {
+
+inline __m512i Idx(int a, int b, int c, int d, int e, int f, int g, int h) {
+  return _mm512_setr_epi64(a, b, c, d, e, f, g, h);
+}
+// The Vec3 records of eight consecutive pairs (24 doubles at rec; the first `n` doubles read,
+// n = 3 × valid pairs: nothing past the array) as x, y, z vectors.
+inline V8 LoadContiguousV8(const double* rec, uint32_t n) {
+  const uint32_t m = static_cast<uint32_t>((uint64_t{1} << n) - 1);
+  const D8 a0 = _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
+  const D8 a1 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
+  const D8 a2 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
+  // a0 = [x0 y0 z0 x1 y1 z1 x2 y2], a1 = [z2 x3 y3 z3 x4 y4 z4 x5], a2 = [y5 z5 x6 y6 z6 x7 y7 z7].
+  const D8 tx = _mm512_permutex2var_pd(a0, Idx(0, 3, 6, 9, 12, 15, 0, 0), a1);
+  const D8 ty = _mm512_permutex2var_pd(a0, Idx(1, 4, 7, 10, 13, 0, 0, 0), a1);
+  const D8 tz = _mm512_permutex2var_pd(a0, Idx(2, 5, 8, 11, 14, 0, 0, 0), a1);
+  return {_mm512_permutex2var_pd(tx, Idx(0, 1, 2, 3, 4, 5, 10, 13), a2),
+          _mm512_permutex2var_pd(ty, Idx(0, 1, 2, 3, 4, 8, 11, 14), a2),
+          _mm512_permutex2var_pd(tz, Idx(0, 1, 2, 3, 4, 9, 12, 15), a2)};
+}
+// The inverse: x, y, z of eight consecutive pairs to their 24 doubles at rec (the first n).
+inline void StoreContiguousV8(double* rec, uint32_t n, const V8& v) {
+  const uint32_t m = static_cast<uint32_t>((uint64_t{1} << n) - 1);
+  const D8 t0 = _mm512_permutex2var_pd(v.x, Idx(0, 8, 0, 1, 9, 0, 2, 10), v.y);
+  const D8 t1 = _mm512_permutex2var_pd(v.x, Idx(0, 3, 11, 0, 4, 12, 0, 5), v.y);
+  const D8 t2 = _mm512_permutex2var_pd(v.x, Idx(13, 0, 6, 14, 0, 7, 15, 0), v.y);
+  _mm512_mask_storeu_pd(rec, static_cast<M8>(m),
+                        _mm512_permutex2var_pd(t0, Idx(0, 1, 8, 3, 4, 9, 6, 7), v.z));
+  _mm512_mask_storeu_pd(rec + 8, static_cast<M8>(m >> 8),
+                        _mm512_permutex2var_pd(t1, Idx(10, 1, 2, 11, 4, 5, 12, 7), v.z));
+  _mm512_mask_storeu_pd(rec + 16, static_cast<M8>(m >> 16),
+                        _mm512_permutex2var_pd(t2, Idx(0, 13, 2, 3, 14, 5, 6, 15), v.z));
+}
+// Records of four doubles of eight consecutive pairs (32 doubles at rec, the first n read) as
+// four vectors of one field each.
+inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, D8& d) {
+  const uint64_t m = (uint64_t{1} << n) - 1;
+  const D8 z0 = _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
+  const D8 z1 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
+  const D8 z2 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
+  const D8 z3 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 24), rec + 24);
+  // t0 = [p0a p2a p0c p2c p1a p3a p1c p3c], t1 the same with b, d; t2, t3 for pairs 4..7.
+  const D8 t0 = _mm512_unpacklo_pd(z0, z1), t1 = _mm512_unpackhi_pd(z0, z1);
+  const D8 t2 = _mm512_unpacklo_pd(z2, z3), t3 = _mm512_unpackhi_pd(z2, z3);
+  const __m512i lo = Idx(0, 4, 1, 5, 8, 12, 9, 13), hi = Idx(2, 6, 3, 7, 10, 14, 11, 15);
+  a = _mm512_permutex2var_pd(t0, lo, t2);
+  b = _mm512_permutex2var_pd(t1, lo, t3);
+  c = _mm512_permutex2var_pd(t0, hi, t2);
+  d = _mm512_permutex2var_pd(t1, hi, t3);
+}
+
+}  // namespace
+
+// Eight consecutive pairs of the slab's list per group (no compaction: the pair records are
+// contiguous, so the shear history, the pair constants, the pair indices and the elastic normal
+// force are plain vector loads and stores, and the pre-pass that picked the active pairs is
+// gone); a pair that does nothing (not touching, no intact bond) is a lane whose outputs are
+// not added, as PairPass's `continue`.
 template <bool kBonds, bool kEnergy>
 int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) {
-  static_assert(!kEnergy, "energy lanes: the AVX2 pass (PairSlabAvx2) until B's formula lands");
-  constexpr uint32_t kChunk = 64;  // pairs per buffer (a multiple of 8)
-  constexpr int kRows = 9;         // force, torque on i, torque on j
-  alignas(64) double out[kRows][kChunk];
-  uint8_t skip[kChunk];
+  // Per group: force, torque on i, torque on j; with kEnergy also friction and dashpot work.
+  constexpr int kRows = kEnergy ? 11 : 9;
+  alignas(64) double out[kRows][8];
+  double e_fric = 0, e_visc = 0;
   int64_t newly_broken = 0;
   uint32_t slot = slab_cross_[sl];
   const uint32_t first = row_[slab_row_[sl]], last = row_[slab_row_[sl + 1]];
@@ -165,33 +222,39 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   const double* W = &w_.data()->x;
   const double* R = r_.data();
   double* SH = pshear_.empty() ? nullptr : &pshear_.data()->x;
+  double* FN = pfn_.data();
   const double* PC = pc_.empty() ? nullptr : &pc_.data()->a;
   const double* BC = reinterpret_cast<const double*>(bc_.data());
   double* BS = reinterpret_cast<double*>(bs_.data());
   static_assert(sizeof(BondConst) == 9 * sizeof(double) && sizeof(BondForce) == 8 * sizeof(double));
   static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
   const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
-  Vec3 scratch_shear;
-  double scratch_fn = 0;
+  const __m256i three = _mm256_set1_epi32(3);
   constexpr uint32_t kNone = 0xffffffffu;
   uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
   Vec3 fi, ti_sum;
-  for (uint32_t c0 = first; c0 < last; c0 += kChunk) {
-    const uint32_t cn = std::min(kChunk, last - c0);
-    // The pairs that do anything (touching, or an intact bond), by the same test as the
-    // vector code below; the others get their history cleared and are skipped (as in
-    // PairSlabAvx2).
-    uint32_t act[kChunk];
-    uint32_t na = 0;
-    for (uint32_t o = 0; o < cn; ++o) {
-      const uint32_t p = c0 + o;
-      const uint32_t i = pi_[p], j = pj_[p];
-      bool on = false;
-      if constexpr (kBonds) {
-        // Bond records fetched ahead (see PairSlabAvx2).
-        constexpr uint32_t kAhead = 24;
-        if (p + kAhead < last) {
-          const uint32_t b = pbond_[p + kAhead];
+  for (uint32_t p0 = first; p0 < last; p0 += 8) {
+    const uint32_t lanes = std::min(8u, last - p0);
+    const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+    // Lanes past the list read pair 0's balls (index 0): harmless, masked off below.
+    const __m256i vi1 = _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
+    const __m256i vj1 = _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+    alignas(32) int32_t i1[8], j1[8], i3[8], j3[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
+    uint32_t bond[8];
+    const double* crec[8] = {};
+    double* frec[8] = {};
+    M8 mbonded = 0;
+    if constexpr (kBonds) {
+      // The bond records of the group kAhead pairs further on (see PairSlabAvx2).
+      constexpr uint32_t kAhead = 24;
+      for (uint32_t l = 0; l < 8; ++l) {
+        const uint32_t pa = p0 + kAhead + l;
+        if (pa < last) {
+          const uint32_t b = pbond_[pa];
           if (b != kNoBond) {
             const char* c = reinterpret_cast<const char*>(&bc_[b]);
             const char* f = reinterpret_cast<const char*>(&bs_[b]);
@@ -201,57 +264,24 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
             _mm_prefetch(f + sizeof(BondForce) - 1, _MM_HINT_T0);
           }
         }
-        const uint32_t b = pbond_[p];
-        on = b != kNoBond && bstate_[b] == 0;
       }
-      const double rs = r_[i] + r_[j];
-      on = on | (Norm2(x_[j] - x_[i]) < rs * rs);
-      skip[o] = !on;
-      act[na] = o;
-      na += on;
-      Vec3* sh = on ? &scratch_shear : &pshear_[p];
-      double* fn = on ? &scratch_fn : &pfn_[p];
-      *fn = 0;
-      *sh = {};
-    }
-    for (uint32_t o = 0; o < na; o += 8) {
-      const uint32_t lanes = std::min(8u, na - o);
-      const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
-      alignas(32) int32_t i1[8], j1[8], i3[8], j3[8], q1[8], q3[8];
-      uint32_t bond[8];
-      const double* crec[8];
-      double* frec[8];
-      M8 mbonded = 0;
       for (uint32_t l = 0; l < 8; ++l) {
-        const uint32_t q = c0 + act[o + std::min(l, lanes - 1)];  // padding: the last again
-        const uint32_t i = pi_[q], j = pj_[q];
-        i1[l] = static_cast<int32_t>(i);
-        j1[l] = static_cast<int32_t>(j);
-        i3[l] = static_cast<int32_t>(3 * i);
-        j3[l] = static_cast<int32_t>(3 * j);
-        q1[l] = static_cast<int32_t>(q);
-        q3[l] = static_cast<int32_t>(3 * q);
-        bond[l] = kNoBond;
-        if constexpr (kBonds) {
-          const uint32_t b = pbond_[q];
-          const bool on = l < lanes && b != kNoBond && bstate_[b] == 0;
-          bond[l] = on ? b : kNoBond;
-          mbonded |= static_cast<M8>(on ? 1u << l : 0u);
-          crec[l] = BC + 9 * static_cast<size_t>(on ? b : 0);
-          frec[l] = BS + 8 * static_cast<size_t>(on ? b : 0);
-        }
+        const uint32_t b = l < lanes ? pbond_[p0 + l] : kNoBond;
+        const bool on = b != kNoBond && bstate_[b] == 0;
+        bond[l] = on ? b : kNoBond;
+        mbonded |= static_cast<M8>(on ? 1u << l : 0u);
+        crec[l] = BC + 9 * static_cast<size_t>(on ? b : 0);
+        frec[l] = BS + 8 * static_cast<size_t>(on ? b : 0);
       }
-      const __m256i vi1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(i1));
-      const __m256i vj1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(j1));
-      // (Eight active pairs of one ball i are rare, 5.6 pairs per row in the agglomerate: no
-      // broadcast shortcut, unlike PairSlabAvx2.)
-      const V8 xi = LoadV8(X, i3), xj = LoadV8(X, j3);
-      const D8 ri = _mm512_i32gather_pd(vi1, R, 8);
-      const D8 rj = _mm512_i32gather_pd(vj1, R, 8);
-      const V8 d = Sub8(xj, xi);
-      const D8 rs = ri + rj;
-      const D8 dist2 = Dot8(d, d);
-      const M8 touching = mvalid & Lt(dist2, rs * rs);
+    }
+    const V8 xi = LoadV8(X, i3), xj = LoadV8(X, j3);
+    const D8 ri = _mm512_i32gather_pd(vi1, R, 8), rj = _mm512_i32gather_pd(vj1, R, 8);
+    const V8 d = Sub8(xj, xi);
+    const D8 rs = ri + rj;
+    const D8 dist2 = Dot8(d, d);
+    const M8 touching = mvalid & Lt(dist2, rs * rs);
+    const M8 active = touching | mbonded;
+    if (active != 0) {
       const D8 dist = _mm512_sqrt_pd(dist2);
       const V8 n = Mul8(d, Splat(1.0) / dist);
       const D8 delta = rs - dist;
@@ -263,17 +293,24 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       const V8 vs = Sub8(vrel, Mul8(n, vn));
       // Contact law (linear): k_n, k_s, c_n, c_s of the pair.
       D8 kn, ks, cnv, csv;
-      {
-        const double* rec[8];
-        for (uint32_t l = 0; l < 8; ++l) rec[l] = PC + 4 * static_cast<size_t>(q1[l]);
-        LoadRecords4<true>(rec, kn, ks, cnv, csv);
-      }
+      LoadContiguous4(PC + 4 * static_cast<size_t>(p0), 4 * lanes, kn, ks, cnv, csv);
       const D8 fne = kn * delta;
-      V8 fs = Sub8(ToPlane8(LoadV8(SH, q3), n), Mul8(vs, ks * vdt));
+      V8 fs = Sub8(ToPlane8(LoadContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes), n),
+                   Mul8(vs, ks * vdt));
       const D8 lim = vmu * fne;
       const D8 fs2 = Dot8(fs, fs);
       const M8 sliding = Gt(fs2, lim * lim);
       const D8 fs_mag = _mm512_sqrt_pd(fs2);
+      if constexpr (kEnergy) {
+        // As PairSlabAvx2's energy lanes: (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s)
+        // when sliding (T = fs, the trial force), and (c_n vn² + c_s |vs|² when sticking) dt
+        // when touching; a lane that adds nothing in PairPass stores +0 here.
+        const D8 fric =
+            (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot8(vs, fs) / fs_mag) / (Splat(2) * ks);
+        _mm512_store_pd(out[9], SelZ(touching & sliding, fric));
+        const D8 visc = (cnv * vn * vn + SelZ(static_cast<M8>(~sliding), csv * Dot8(vs, vs))) * vdt;
+        _mm512_store_pd(out[10], SelZ(touching, visc));
+      }
       fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
       const V8 fs_total = Sel8(sliding, fs, Sub8(fs, Mul8(vs, csv)));
       const D8 fn_total = fne - cnv * vn;
@@ -281,11 +318,10 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       V8 force = SelZ8(touching, Add8(Mul8(n, fn_total), fs_total));
       V8 ti = SelZ8(touching, Mul8(nxf, -li));
       V8 tj = SelZ8(touching, Mul8(nxf, -lj));
-      // History: the shear spring and elastic normal force, zero when not touching.
-      StoreV8(SH, q3, SelZ8(touching, fs), mvalid);
-      _mm512_mask_i32scatter_pd(pfn_.data(), mvalid,
-                                _mm256_load_si256(reinterpret_cast<const __m256i*>(q1)),
-                                SelZ(touching, fne), 8);
+      // History: the shear spring and elastic normal force, zero when not touching (also the
+      // clearing of the pairs that do nothing).
+      StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, SelZ8(touching, fs));
+      _mm512_mask_storeu_pd(FN + p0, mvalid, SelZ(touching, fne));
       if constexpr (kBonds) {
         if (mbonded != 0) {
           // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c (tau_c).
@@ -342,28 +378,31 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           }
         }
       }
-      _mm512_store_pd(&out[0][o], force.x);
-      _mm512_store_pd(&out[1][o], force.y);
-      _mm512_store_pd(&out[2][o], force.z);
-      _mm512_store_pd(&out[3][o], ti.x);
-      _mm512_store_pd(&out[4][o], ti.y);
-      _mm512_store_pd(&out[5][o], ti.z);
-      _mm512_store_pd(&out[6][o], tj.x);
-      _mm512_store_pd(&out[7][o], tj.y);
-      _mm512_store_pd(&out[8][o], tj.z);
+      _mm512_store_pd(out[0], force.x);
+      _mm512_store_pd(out[1], force.y);
+      _mm512_store_pd(out[2], force.z);
+      _mm512_store_pd(out[3], ti.x);
+      _mm512_store_pd(out[4], ti.y);
+      _mm512_store_pd(out[5], ti.z);
+      _mm512_store_pd(out[6], tj.x);
+      _mm512_store_pd(out[7], tj.y);
+      _mm512_store_pd(out[8], tj.z);
+    } else {
+      // Nothing to do in the group: its history cleared.
+      StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, V8{Zero(), Zero(), Zero()});
+      _mm512_mask_storeu_pd(FN + p0, mvalid, Zero());
     }
     // Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot).
-    for (uint32_t o = 0, k = 0; o < cn; ++o) {
-      const uint32_t p = c0 + o;
-      const uint32_t j = pj_[p];
+    for (uint32_t l = 0; l < lanes; ++l) {
+      const uint32_t j = static_cast<uint32_t>(j1[l]);
       const bool cross = slab_of_[j] != sl;
-      if (skip[o]) {
+      if (!((active >> l) & 1)) {
         if (cross) cross_out_[slot++] = {};
         continue;
       }
-      const uint32_t a = k++;  // its outputs (in the order of act)
-      const uint32_t i = pi_[p];
+      const uint32_t i = static_cast<uint32_t>(i1[l]);
       if (i != row_ball) {
+        // A new row: ball i's sums stay in registers over it, as in PairPass.
         if (row_ball != kNone) {
           acc_f_[row_ball] = fi;
           acc_t_[row_ball] = ti_sum;
@@ -372,10 +411,14 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         fi = acc_f_[i];
         ti_sum = acc_t_[i];
       }
-      const Vec3 force{out[0][a], out[1][a], out[2][a]};
-      const Vec3 tj{out[6][a], out[7][a], out[8][a]};
+      const Vec3 force{out[0][l], out[1][l], out[2][l]};
+      const Vec3 tj{out[6][l], out[7][l], out[8][l]};
+      if constexpr (kEnergy) {
+        e_fric += out[9][l];
+        e_visc += out[10][l];
+      }
       fi -= force;
-      ti_sum += Vec3{out[3][a], out[4][a], out[5][a]};
+      ti_sum += Vec3{out[3][l], out[4][l], out[5][l]};
       if (cross) {
         cross_out_[slot++] = {force, tj};
       } else {
@@ -388,10 +431,16 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     acc_f_[row_ball] = fi;
     acc_t_[row_ball] = ti_sum;
   }
+  if constexpr (kEnergy) {
+    block_sums_[2 * sl] = e_fric;
+    block_sums_[2 * sl + 1] = e_visc;
+  }
   return newly_broken;
 }
 template int64_t Engine::PairSlabAvx512<true, false>(size_t, double, double, bool);
+template int64_t Engine::PairSlabAvx512<true, true>(size_t, double, double, bool);
 template int64_t Engine::PairSlabAvx512<false, false>(size_t, double, double, bool);
+template int64_t Engine::PairSlabAvx512<false, true>(size_t, double, double, bool);
 
 }  // namespace ct2dem::dem
 

@@ -419,7 +419,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   // leaves contact-only scenes to the scalar one), with short rows (skin 0.1 r: lanes from
   // several balls i) and long ones (skin 1.5 r: eight lanes of one ball i, and pairs that do
   // not touch). CT2DEM_DEM_SIMD=0 selects the scalar pass and =avx2 caps it at AVX2 when an
-  // engine is constructed; unset, the widest the CPU has (AVX-512 without energy tracking).
+  // engine is constructed; unset, the widest the CPU has.
   struct Result {
     std::string kernel;
     std::vector<Vec3> x, v, w;
@@ -475,7 +475,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
         }
         // The kernel each setting must choose on this CPU.
         const std::string avx2 = have_avx2 && bonds ? "avx2" : "scalar";
-        const std::string widest = have_avx512 && !energy ? "avx512" : avx2;
+        const std::string widest = have_avx512 ? "avx512" : avx2;
         for (const char* simd : {"avx2", static_cast<const char*>(nullptr)}) {
           const Result r = run(simd, bonds, skin, energy);
           EXPECT_EQ(r.kernel, simd ? avx2 : widest);
@@ -508,9 +508,8 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
     GTEST_SKIP() << "this CPU has no AVX-512 (F, DQ, VL, BW): only the AVX2 pass was checked ("
                  << compared << " runs)";
   }
-  // AVX2 (capped): bonded × 4; unset: AVX-512 without energy (bonded and contact-only × 2
-  // skins), AVX2 with energy (bonded × 2).
-  EXPECT_EQ(compared, 4 + 4 + 2);
+  // AVX2 (capped): bonded × 4; unset: AVX-512, bonded and contact-only × 4.
+  EXPECT_EQ(compared, 4 + 8);
 }
 
 TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {
