@@ -305,7 +305,8 @@ void SupercriticalCase(const std::string& name, double multiple, int64_t steps, 
     }
     r.outcome = fmt::format("stopped: {}", msg.substr(0, 110));
     if (!AllFinite(e)) r.verdict = "FAIL: non-finite state after the stop";
-    // The engine restores x, v, ω (and walls, energies) but not the forces of the failed step.
+    // The engine restores x, v, ω, walls, energies and (since f11b615) the forces of the last
+    // good check; say so if the forces are not finite.
     if (!ForcesFinite(e))
       r.outcome += "; x, v, ω restored and finite, forces of the failed step not";
   }
