@@ -9,6 +9,7 @@
 #include <charconv>
 #include <chrono>
 #include <condition_variable>
+#include <cstring>
 #include <exception>
 #include <memory>
 #include <mutex>
@@ -488,6 +489,36 @@ int RunShape(int argc, char** argv) {
     shared_faces.assign(kept.size(), 0);
     std::vector<std::exception_ptr> errors(kept.size());
     std::atomic<bool> stop{false};
+    // Chunks are inflated outside HDF5 on every thread (ChunkReader) when the layout allows it
+    // (imaging's and core's: chunked, shuffle + deflate); otherwise H5Dread by runs of z planes.
+    std::optional<ChunkReader> label_chunks, gray_chunks;
+    if (ChunkReader::Supports(labels, h5::Type::kUInt32))
+      label_chunks.emplace(labels, h5::Type::kUInt32);
+    if (gray && ChunkReader::Supports(*gray, h5::Type::kFloat))
+      gray_chunks.emplace(*gray, h5::Type::kFloat);
+    // The last plane that comes with plane z: the end of its chunk row in each volume read by
+    // chunks (a chunk is inflated whole). A slab that has a next batch reads to there, and the
+    // next batch starts from the planes they share instead of inflating those chunks again (the
+    // 288 planes of the bench's 1,152 grains in 2 batches inflated 1.2x their chunks). Only when
+    // the budget holds two chunk rows: batches are cut one chunk row short of it.
+    const auto nz = static_cast<int64_t>(geo.nz());
+    int64_t chunk_z = 1;
+    for (const std::optional<ChunkReader>* c : {&label_chunks, &gray_chunks}) {
+      if (*c) chunk_z = std::max(chunk_z, static_cast<int64_t>((*c)->chunk()[0]));
+    }
+    const bool carry =
+        chunk_z > 1 && o.read_budget_voxels / plane >= 2 * static_cast<uint64_t>(chunk_z);
+    const int64_t reserve = carry ? chunk_z - 1 : 0;
+    auto decoded_end = [&](int64_t z) {
+      z = std::clamp<int64_t>(z, 0, nz - 1);
+      int64_t e = z;
+      for (const std::optional<ChunkReader>* c : {&label_chunks, &gray_chunks}) {
+        if (!carry || !*c) continue;
+        const auto cz = static_cast<int64_t>((*c)->chunk()[0]);
+        e = std::max(e, std::min(nz - 1, (z / cz + 1) * cz - 1));
+      }
+      return e;
+    };
     // Batches first, so the slab buffers are mapped once, at the largest batch's size.
     std::vector<std::vector<Job>> batches;
     std::vector<Slab> slabs;
@@ -498,25 +529,42 @@ int RunShape(int argc, char** argv) {
       while (b < order.size()) {
         const GrainRecord& g = kept[order[b]];
         const int64_t nz1 = std::max(z1, g.bbox_max[2] + margin);
-        if (!jobs.empty() && static_cast<uint64_t>(nz1 - z0 + 1) * plane > o.read_budget_voxels)
+        if (!jobs.empty() &&
+            static_cast<uint64_t>(nz1 + reserve - z0 + 1) * plane > o.read_budget_voxels)
           break;
         z1 = nz1;
         jobs.push_back({order[b], g});
         ++b;
       }
       slabs.push_back(SlabBounds(geo, jobs, margin));
-      slab_voxels = std::max(slab_voxels, slabs.back().size());
       batches.push_back(std::move(jobs));
+    }
+    // With the carry, every slab spans the x-y extent of them all, so that the planes two slabs
+    // share have one layout (the budget counts whole planes anyway).
+    std::array<int64_t, 2> xy_lo{INT64_MAX, INT64_MAX}, xy_hi{INT64_MIN, INT64_MIN};
+    for (const Slab& sl : slabs) {
+      for (size_t k = 0; k < 2; ++k) {
+        xy_lo[k] = std::min(xy_lo[k], sl.lo[k]);
+        xy_hi[k] = std::max(xy_hi[k], sl.hi[k]);
+      }
+    }
+    for (size_t bi = 0; bi < slabs.size(); ++bi) {
+      Slab& sl = slabs[bi];
+      if (carry && slabs.size() > 1) {
+        for (size_t k = 0; k < 2; ++k) {
+          sl.lo[k] = xy_lo[k];
+          sl.hi[k] = xy_hi[k];
+          sl.n[k] = sl.hi[k] - sl.lo[k] + 1;
+        }
+      }
+      if (bi + 1 < slabs.size()) {
+        sl.hi[2] = decoded_end(sl.hi[2]);
+        sl.n[2] = sl.hi[2] - sl.lo[2] + 1;
+      }
+      slab_voxels = std::max(slab_voxels, sl.size());
     }
     PageBuffer<uint32_t> label_buffer(slab_voxels);
     PageBuffer<float> gray_buffer(gray ? slab_voxels : 0);
-    // Chunks are inflated outside HDF5 on every thread (ChunkReader) when the layout allows it
-    // (imaging's and core's: chunked, shuffle + deflate); otherwise H5Dread by runs of z planes.
-    std::optional<ChunkReader> label_chunks, gray_chunks;
-    if (ChunkReader::Supports(labels, h5::Type::kUInt32))
-      label_chunks.emplace(labels, h5::Type::kUInt32);
-    if (gray && ChunkReader::Supports(*gray, h5::Type::kFloat))
-      gray_chunks.emplace(*gray, h5::Type::kFloat);
     const int threads = std::max(1, omp_get_max_threads());
     std::vector<ChunkScratch> scratch(static_cast<size_t>(threads));
     std::vector<GrainBox> boxes(static_cast<size_t>(threads));  // reused for each grain
@@ -529,6 +577,21 @@ int RunShape(int argc, char** argv) {
       Slab& slab = slabs[bi];
       slab.labels = label_buffer.get();
       slab.gray = gray ? gray_buffer.get() : nullptr;
+      // Planes [slab.lo[2], carried] are those the previous slab ends with: moved to the front of
+      // the buffers (same x-y extent), not read again.
+      int64_t carried = slab.lo[2] - 1;
+      if (bi > 0) {
+        const Slab& prev = slabs[bi - 1];
+        if (prev.lo[0] == slab.lo[0] && prev.lo[1] == slab.lo[1] && prev.n[0] == slab.n[0] &&
+            prev.n[1] == slab.n[1] && slab.lo[2] >= prev.lo[2] && slab.lo[2] <= prev.hi[2]) {
+          carried = std::min(prev.hi[2], slab.hi[2]);
+          const auto pl = static_cast<size_t>(slab.n[0] * slab.n[1]);
+          const auto shift = static_cast<size_t>(slab.lo[2] - prev.lo[2]) * pl;
+          const auto count = static_cast<size_t>(carried - slab.lo[2] + 1) * pl;
+          std::memmove(slab.labels, slab.labels + shift, count * sizeof(uint32_t));
+          if (slab.gray) std::memmove(slab.gray, slab.gray + shift, count * sizeof(float));
+        }
+      }
       // The read as tasks in the order of their first z plane: every thread takes the next task,
       // then the next grain (in the order of its box's last z plane) once the planes it needs
       // are in. With one thread this is read-all-then-fit.
@@ -536,7 +599,9 @@ int RunShape(int argc, char** argv) {
       const VoxelBox vbox = slab.Box();
       auto add_volume = [&](const std::optional<ChunkReader>& chunks, bool is_gray) {
         if (chunks) {
+          const auto cz = static_cast<int64_t>(chunks->chunk()[0]);
           for (const auto& c : chunks->ChunksMeeting(vbox)) {
+            if (std::min(static_cast<int64_t>(c[0]) + cz - 1, slab.hi[2]) <= carried) continue;
             ReadTask t;
             t.z_first = std::max(slab.lo[2], static_cast<int64_t>(c[0]));
             t.gray = is_gray;
@@ -546,7 +611,7 @@ int RunShape(int argc, char** argv) {
           }
           return;
         }
-        for (int64_t za = slab.lo[2]; za <= slab.hi[2];) {
+        for (int64_t za = carried + 1; za <= slab.hi[2];) {
           const int64_t zb = std::min(slab.hi[2], (za / kSlabPiece + 1) * kSlabPiece - 1);
           ReadTask t;
           t.z_first = za;
@@ -558,6 +623,9 @@ int RunShape(int argc, char** argv) {
       };
       add_volume(label_chunks, false);
       if (gray) add_volume(gray_chunks, true);
+      LogDebug(
+          "batch {}: {} grains, planes {}-{} ({} carried from the batch before), {} read tasks", bi,
+          jobs.size(), slab.lo[2], slab.hi[2], carried - slab.lo[2] + 1, tasks.size());
       std::stable_sort(tasks.begin(), tasks.end(),
                        [](const ReadTask& x, const ReadTask& y) { return x.z_first < y.z_first; });
       std::vector<std::pair<int64_t, size_t>> by_top(jobs.size());
@@ -571,7 +639,7 @@ int RunShape(int argc, char** argv) {
       // tasks are ordered by their first plane.
       std::vector<char> task_done(tasks.size(), 0);
       size_t done_prefix = 0;
-      std::atomic<int64_t> ready_z{tasks.empty() ? slab.hi[2] : slab.lo[2] - 1};
+      std::atomic<int64_t> ready_z{tasks.empty() ? slab.hi[2] : tasks.front().z_first - 1};
       std::atomic<size_t> next{0};
       std::exception_ptr read_error;
       std::mutex ready_mutex;

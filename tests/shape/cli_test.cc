@@ -220,6 +220,40 @@ TEST(ShapeCli, ReadBudgetAndLayoutDoNotChangeOutput) {
   EXPECT_FALSE(std::filesystem::exists(dir / "bad.h5"));
 }
 
+// Batches whose slabs share a row of 64-plane chunks: the slab before reads to the end of that
+// row and the next one starts from the shared planes (moved to the front of the buffers) instead
+// of inflating the row again. Five grains stacked in z in a 200 x 40 x 40 volume; with
+// --read-budget-mb 2 (163 planes of 40 x 40, two chunk rows and more) they go in batches cut one
+// chunk row short of that. Same output as one batch, on 1 and 2 threads, with /gray decoded by
+// chunks and read by H5Dread (contiguous).
+TEST(ShapeCli, BatchesSharingAChunkRowGiveTheSameOutput) {
+  TempDir dir;
+  const std::array<uint64_t, 3> shape{200, 40, 40};
+  std::vector<SyntheticGrain> g(5);
+  for (size_t i = 0; i < g.size(); ++i) {
+    g[i].id = static_cast<uint32_t>(i + 1);
+    g[i].coefficients = testing::RandomGrainCoefficients(6, 12.0, 0.1, 20 + i);
+    g[i].centre = {19.5, 19.5, 20.0 + 40.0 * static_cast<double>(i)};
+  }
+  std::vector<float> gray;
+  const std::vector<uint32_t> labels = testing::Rasterize(shape, g, &gray);
+  testing::WriteLabels(dir / "chunked.h5", shape, labels, kVoxel, &gray);
+  testing::WriteLabels(dir / "contiguous.h5", shape, labels, kVoxel, &gray, true);
+  ASSERT_EQ(RunCli({(dir / "chunked.h5").string(), "-o", (dir / "one.h5").string(), "--degree", "8",
+                    "--threads", "2"}),
+            0);
+  for (const char* threads : {"1", "2"}) {
+    for (const char* input : {"chunked.h5", "contiguous.h5"}) {
+      SCOPED_TRACE(std::string(input) + ", threads " + threads);
+      ASSERT_EQ(RunCli({(dir / input).string(), "-o", (dir / "batches.h5").string(), "--degree",
+                        "8", "--threads", threads, "--read-budget-mb", "2"}),
+                0);
+      ExpectSameContent(dir / "one.h5", dir / "batches.h5");
+    }
+  }
+  EXPECT_EQ(ReadShapes(OpenShapesFile(dir / "one.h5")).size(), 5u);
+}
+
 TEST(ShapeCli, BadInputExitsWithoutOutput) {
   TempDir dir;
   Fixture fx(true);
