@@ -11,6 +11,7 @@
 #include <condition_variable>
 #include <cstring>
 #include <exception>
+#include <future>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -20,6 +21,7 @@
 
 #include "core/cli.h"
 #include "core/error.h"
+#include "core/hash.h"
 #include "core/labels_schema.h"
 #include "core/log.h"
 #include "core/progress.h"
@@ -375,6 +377,10 @@ int RunShape(int argc, char** argv) {
   PageBuffer<Vertex> vertex_column;
   std::vector<size_t> record_slot;            // slot of each record
   std::vector<char> in_column, shared_faces;  // per slot
+  // The input's hash for the provenance, computed beside the fits (labels input; it was ~2 % of
+  // the wall time in the serial tail) instead of after them.
+  std::future<std::string> input_hash;
+  std::string input_schema;
   int failed = 0, skipped_border = 0, selected = 0;
 
   if (IsMeshFile(o.input)) {
@@ -400,6 +406,8 @@ int RunShape(int argc, char** argv) {
     selected = 1;
   } else {
     h5::File in = OpenLabelsFile(o.input);
+    input_schema = in.GetString("schema");
+    input_hash = std::async(std::launch::async, [path = o.input] { return HashFile(path); });
     const VolumeGeometry geo = ReadVolumeGeometry(in);
     const std::vector<GrainRecord> table = ReadGrainTable(in);
     h5::Dataset labels = in.OpenDataset("labels");
@@ -813,7 +821,15 @@ int RunShape(int argc, char** argv) {
   prov.tool = "ct2dem-shape";
   prov.options = o.ToJson();
   prov.options["common"] = common.ToJson();
-  prov.inputs.push_back(DescribeInput(o.input));
+  if (input_hash.valid()) {
+    InputRef ref;  // as DescribeInput makes it
+    ref.path = o.input.string();
+    ref.hash = input_hash.get();
+    ref.schema = input_schema;
+    prov.inputs.push_back(ref);
+  } else {
+    prov.inputs.push_back(DescribeInput(o.input));
+  }
   prov.fingerprint = common.fingerprint;
   WriteProvenance(out, prov);
   mark("provenance");
