@@ -110,13 +110,15 @@ TEST(SceneTest, FragmentVolumesSumToTheBallVolume) {
 
 TEST(SceneTest, EnergyBudgetCloses) {
   // Input (platen work) = Δ(kinetic + strain) + friction + dashpots + local damping + bond
-  // failure. The engine estimates friction and damping per step to first order in Δt and the
-  // bond-failure energy at the breaking step, so the budget closes only to ~1 % (measured
-  // 0.7 % on this sample); 3 % guards against a missing term (local damping alone is ~90 %).
+  // failure. Since session 6 the engine takes friction, local damping and platen work as
+  // velocity Verlet does them (second order in Δt; dem/engine.cc), and the bond-failure energy
+  // at the breaking step, so the budget closes to 8.7e-5 on this sample (2.4e-3 with the old
+  // first-order estimates). 1e-3 leaves 10x for the step and the breaking-step term and still
+  // catches a missing or first-order term: local damping alone is ~90 % of the dissipation.
   const OedometerResult& r = BaseRun();
   const Json* e = r.summary.Find("max_energy_balance_error");
   ASSERT_NE(e, nullptr);
-  EXPECT_LT(e->as_double(), 0.03);
+  EXPECT_LT(e->as_double(), 1e-3);
   EXPECT_GT(r.rows.back().local_damping, 0.1 * r.rows.back().work_boundary);
 }
 
