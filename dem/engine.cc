@@ -201,7 +201,7 @@ Engine::Engine(const ContactParams& contact, const BondParams& bond, const Engin
   if (want != "0" && __builtin_cpu_supports("avx2")) simd_ = 1;
   if (simd_ == 1 && want != "avx2" && __builtin_cpu_supports("avx512f") &&
       __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") &&
-      __builtin_cpu_supports("avx512bw")) {
+      __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("popcnt")) {
     simd_ = 2;
   }
 #endif

@@ -18,7 +18,7 @@
 #include <cstdint>
 
 #pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx512vl,avx512bw")
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx512bw,popcnt")
 // GCC 12 warns about the undefined first operand some AVX-512 intrinsics pass to their
 // builtins (a header false positive, not this file's code).
 #pragma GCC diagnostic push
@@ -231,7 +231,7 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
   const __m256i three = _mm256_set1_epi32(3);
   constexpr uint32_t kNone = 0xffffffffu;
-  uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
+  uint32_t row_ball = kNone;  // bonded: the ball whose sums are in fi, ti_sum
   Vec3 fi, ti_sum;
   for (uint32_t p0 = first; p0 < last; p0 += 8) {
     const uint32_t lanes = std::min(8u, last - p0);
@@ -273,6 +273,10 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         crec[l] = BC + 9 * static_cast<size_t>(on ? b : 0);
         frec[l] = BS + 8 * static_cast<size_t>(on ? b : 0);
       }
+    }
+    uint32_t cross_lanes = 0;  // lanes whose ball j lies in another slab (outputs to a slot)
+    for (uint32_t l = 0; l < lanes; ++l) {
+      cross_lanes |= static_cast<uint32_t>(slab_of_[static_cast<uint32_t>(j1[l])] != sl) << l;
     }
     const V8 xi = LoadV8(X, i3), xj = LoadV8(X, j3);
     const D8 ri = _mm512_i32gather_pd(vi1, R, 8), rj = _mm512_i32gather_pd(vj1, R, 8);
@@ -392,39 +396,73 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, V8{Zero(), Zero(), Zero()});
       _mm512_mask_storeu_pd(FN + p0, mvalid, Zero());
     }
-    // Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot).
-    for (uint32_t l = 0; l < lanes; ++l) {
-      const uint32_t j = static_cast<uint32_t>(j1[l]);
-      const bool cross = slab_of_[j] != sl;
-      if (!((active >> l) & 1)) {
-        if (cross) cross_out_[slot++] = {};
-        continue;
-      }
-      const uint32_t i = static_cast<uint32_t>(i1[l]);
-      if (i != row_ball) {
-        // A new row: ball i's sums stay in registers over it, as in PairPass.
-        if (row_ball != kNone) {
-          acc_f_[row_ball] = fi;
-          acc_t_[row_ball] = ti_sum;
+    if constexpr (kBonds) {
+      // Bonded scenes (every pair active while its bond holds: a predictable branch): ball
+      // i's sums held in registers over its row.
+      // Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot).
+      for (uint32_t l = 0; l < lanes; ++l) {
+        const uint32_t j = static_cast<uint32_t>(j1[l]);
+        const bool cross = (cross_lanes >> l) & 1;
+        if (!((active >> l) & 1)) {
+          if (cross) cross_out_[slot++] = {};
+          continue;
         }
-        row_ball = i;
-        fi = acc_f_[i];
-        ti_sum = acc_t_[i];
+        const uint32_t i = static_cast<uint32_t>(i1[l]);
+        if (i != row_ball) {
+          // A new row: ball i's sums stay in registers over it, as in PairPass.
+          if (row_ball != kNone) {
+            acc_f_[row_ball] = fi;
+            acc_t_[row_ball] = ti_sum;
+          }
+          row_ball = i;
+          fi = acc_f_[i];
+          ti_sum = acc_t_[i];
+        }
+        const Vec3 force{out[0][l], out[1][l], out[2][l]};
+        const Vec3 tj{out[6][l], out[7][l], out[8][l]};
+        if constexpr (kEnergy) {
+          e_fric += out[9][l];
+          e_visc += out[10][l];
+        }
+        fi -= force;
+        ti_sum += Vec3{out[3][l], out[4][l], out[5][l]};
+        if (cross) {
+          cross_out_[slot++] = {force, tj};
+        } else {
+          acc_f_[j] += force;
+          acc_t_[j] += tj;
+        }
       }
-      const Vec3 force{out[0][l], out[1][l], out[2][l]};
-      const Vec3 tj{out[6][l], out[7][l], out[8][l]};
-      if constexpr (kEnergy) {
-        e_fric += out[9][l];
-        e_visc += out[10][l];
+    } else {
+      // Contact-only (39 % of the bed's pairs do nothing: a branch per lane on it is not
+      // predictable): the additions in list order over the active lanes only. Ball i's sums
+      // go straight to acc_f_[i], acc_t_[i]: the same additions in the same order as sums
+      // held over the row (nothing else adds into ball i during its row: j > i, rows in
+      // ascending index order). A pair whose ball j is in another slab writes its slot (slots
+      // in list order: slot + the cross-slab lanes before it), zeros when it does nothing.
+      for (uint32_t m = active; m != 0; m &= m - 1) {
+        const uint32_t l = static_cast<uint32_t>(__builtin_ctz(m));
+        const uint32_t i = static_cast<uint32_t>(i1[l]), j = static_cast<uint32_t>(j1[l]);
+        const Vec3 force{out[0][l], out[1][l], out[2][l]};
+        const Vec3 tj{out[6][l], out[7][l], out[8][l]};
+        if constexpr (kEnergy) {
+          e_fric += out[9][l];
+          e_visc += out[10][l];
+        }
+        acc_f_[i] -= force;
+        acc_t_[i] += Vec3{out[3][l], out[4][l], out[5][l]};
+        if ((cross_lanes >> l) & 1) {
+          cross_out_[slot + __builtin_popcount(cross_lanes & ((1u << l) - 1))] = {force, tj};
+        } else {
+          acc_f_[j] += force;
+          acc_t_[j] += tj;
+        }
       }
-      fi -= force;
-      ti_sum += Vec3{out[3][l], out[4][l], out[5][l]};
-      if (cross) {
-        cross_out_[slot++] = {force, tj};
-      } else {
-        acc_f_[j] += force;
-        acc_t_[j] += tj;
+      for (uint32_t m = cross_lanes & static_cast<uint32_t>(~active); m != 0; m &= m - 1) {
+        const uint32_t l = static_cast<uint32_t>(__builtin_ctz(m));
+        cross_out_[slot + __builtin_popcount(cross_lanes & ((1u << l) - 1))] = {};
       }
+      slot += static_cast<uint32_t>(__builtin_popcount(cross_lanes));
     }
   }
   if (row_ball != kNone) {
