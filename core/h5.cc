@@ -406,6 +406,14 @@ std::vector<int> FilterPipeline(hid_t dcpl, const std::string& where) {
 }
 }  // namespace
 
+size_t Dataset::ChunkCacheBytes() const {
+  Id dapl(Check(H5Dget_access_plist(id()), Where(), "H5Dget_access_plist"), kKindPlist);
+  size_t slots = 0, bytes = 0;
+  double w0 = 0;
+  Check(H5Pget_chunk_cache(dapl.get(), &slots, &bytes, &w0), Where(), "H5Pget_chunk_cache");
+  return bytes;
+}
+
 ChunkLayout Dataset::Layout() const {
   const std::string where = Where();
   ChunkLayout layout;
@@ -686,6 +694,20 @@ File::~File() {
   }
 }
 
+namespace {
+// Each open chunked dataset keeps its recently used chunks, inflated, in a cache of this many
+// bytes (HDF5's default is 1 MiB). A chunk larger than the cache is not kept at all, so a
+// reader that takes one row at a time inflates the whole chunk again for every row: ReadShapes
+// on 1,019 grains took 27 s because /sh/coefficients' chunks are 1.8 MB. Only chunks actually
+// read take memory; 32 MiB holds a few chunks of every dataset the stages write.
+constexpr size_t kChunkCacheBytes = size_t{32} << 20;
+constexpr size_t kChunkCacheSlots = 1021;  // prime, ~30x the chunks the cache can hold
+
+void SetChunkCache(hid_t fapl, const std::string& where) {
+  Check(H5Pset_cache(fapl, 0, kChunkCacheSlots, kChunkCacheBytes, 0.75), where, "H5Pset_cache");
+}
+}  // namespace
+
 File File::Open(const std::filesystem::path& path, bool writable) {
   SilenceHdf5();
   std::error_code ec;
@@ -696,7 +718,9 @@ File File::Open(const std::filesystem::path& path, bool writable) {
     H5Eclear2(H5E_DEFAULT);
     throw IoError(fmt::format("{}: not an HDF5 file (or unreadable)", path.string()));
   }
-  hid_t f = H5Fopen(path.c_str(), writable ? H5F_ACC_RDWR : H5F_ACC_RDONLY, H5P_DEFAULT);
+  Id fapl(Check(H5Pcreate(H5P_FILE_ACCESS), path.string(), "H5Pcreate"), kKindPlist);
+  SetChunkCache(fapl.get(), path.string());
+  hid_t f = H5Fopen(path.c_str(), writable ? H5F_ACC_RDWR : H5F_ACC_RDONLY, fapl.get());
   if (f < 0) {
     throw IoError(fmt::format("{}: cannot open HDF5 file: {}", path.string(), Hdf5ErrorText()));
   }
@@ -715,6 +739,7 @@ File File::Create(const std::filesystem::path& path) {
   // flushes and releases the file before the rename.
   Id fapl(Check(H5Pcreate(H5P_FILE_ACCESS), path.string(), "H5Pcreate"), kKindPlist);
   Check(H5Pset_fclose_degree(fapl.get(), H5F_CLOSE_STRONG), path.string(), "fclose degree");
+  SetChunkCache(fapl.get(), path.string());
   hid_t f = H5Fcreate(atomic->temp_path().c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get());
   if (f < 0) {
     throw IoError(fmt::format("{}: cannot create HDF5 file: {}", path.string(), Hdf5ErrorText()));

@@ -198,6 +198,10 @@ class Dataset : public Object {
   void CheckStorage() const;
   /// Bytes the file stores for the elements (after filters; 0 if never written).
   uint64_t StorageSize() const;
+  /// Bytes of inflated chunks this open dataset keeps for reuse (its chunk cache; every
+  /// ct2dem file opens with 32 MiB, HDF5's default being 1 MiB). A chunk larger than this is
+  /// inflated again for every slab read from it.
+  size_t ChunkCacheBytes() const;
   /// Reads the stored bytes of the chunk whose first element is at `offset` (a multiple of the
   /// chunk shape) into `raw`, still filtered (H5Dread_chunk), and its filter mask into
   /// `filter_mask` (bit i set = filter i of the pipeline was skipped for this chunk). Returns

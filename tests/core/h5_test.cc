@@ -344,5 +344,35 @@ TEST(H5, RawChunksWrittenBackReadAsTheSameValues) {
   EXPECT_EQ(mask_c, 1u << 1);
 }
 
+// Every file opens with a 32 MiB chunk cache per dataset (HDF5's default, 1 MiB, keeps no chunk
+// larger than that, and a reader taking one row at a time then inflates the whole chunk again
+// for every row: shapes.h5's 1.8 MB /sh/coefficients chunks made ReadShapes 20x slower). A
+// dataset of 2 MB chunks, read back row by row, gives the values written, in a file opened for
+// reading and in one being written.
+TEST(H5, ChunkCacheHoldsChunksLargerThanHdf5sDefault) {
+  TempDir dir;
+  const auto path = dir / "cache.h5";
+  constexpr uint64_t kRows = 1000, kCols = 500;  // chunks of 500 x 500 doubles: 2 MB
+  std::vector<double> values(kRows * kCols);
+  for (size_t i = 0; i < values.size(); ++i) values[i] = 0.5 * static_cast<double>(i % 977);
+  h5::DatasetOptions opt;
+  opt.chunk = {500, kCols};
+  opt.deflate = 4;
+  {
+    h5::File f = h5::File::Create(path);
+    h5::Dataset ds = f.Write<double>("c", values, {kRows, kCols}, opt);
+    EXPECT_GE(ds.ChunkCacheBytes(), size_t{32} << 20);
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(path);
+  const h5::Dataset ds = f.OpenDataset("c");
+  EXPECT_GE(ds.ChunkCacheBytes(), 2 * 500 * kCols * sizeof(double));
+  std::vector<double> row(kCols);
+  for (uint64_t r = 0; r < kRows; r += 37) {
+    ds.ReadSlab<double>({r, 0}, {1, kCols}, std::span<double>(row));
+    ASSERT_TRUE(std::equal(row.begin(), row.end(), values.begin() + r * kCols)) << "row " << r;
+  }
+}
+
 }  // namespace
 }  // namespace ct2dem
