@@ -48,6 +48,9 @@ case "$verb" in
     ;;
   test)
     cd "$build_dir"
+    # Tests run -j "$jobs" at once, most with OpenMP: spinning waits (libgomp's default) burn
+    # a core each while another test needs it. Results do not depend on the wait policy.
+    export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-passive}"
     exec ctest --output-on-failure -j "$jobs" --timeout 900
     ;;
 esac
