@@ -1057,30 +1057,17 @@ void Engine::PairPass() {
   int64_t newly_broken = 0;
 #if CT2DEM_DEM_X86
   if constexpr (kModel == ContactModel::kLinear) {
-    if (ChoosePairKernel() == PairKernel::kAvx512) {
+    // The SIMD passes (ChoosePairKernel: AVX-512 for every linear scene, AVX2 only with bonds).
+    const PairKernel kernel = ChoosePairKernel();
+    if (kernel != PairKernel::kScalar) {
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
       for (size_t sl = 0; sl < ns; ++sl) {
-        newly_broken += bonds ? PairSlabAvx512<true, kEnergy>(sl, dt, mu, breakable)
-                              : PairSlabAvx512<false, kEnergy>(sl, dt, mu, breakable);
-      }
-      if constexpr (kEnergy) {
-        for (size_t b = 0; b < ns; ++b) {
-          acc_energy_.friction += block_sums_[2 * b];
-          acc_energy_.viscous += block_sums_[2 * b + 1];
+        if (kernel == PairKernel::kAvx512) {
+          newly_broken += bonds ? PairSlabAvx512<true, kEnergy>(sl, dt, mu, breakable)
+                                : PairSlabAvx512<false, kEnergy>(sl, dt, mu, breakable);
+        } else {
+          newly_broken += PairSlabAvx2<true, kEnergy>(sl, dt, mu, breakable);
         }
-      }
-      if (newly_broken > 0) FinishBreaks();
-      return;
-    }
-  }
-  if constexpr (kModel == ContactModel::kLinear) {
-    // Only with bonds: a contact-only pair is too little arithmetic for the four-lane
-    // transposes and the compaction to pay (bed 20k: 0.93x the speed of the scalar pass,
-    // bench/dem/RESULTS.md session 4).
-    if (ChoosePairKernel() == PairKernel::kAvx2) {
-#pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (ns > 1)
-      for (size_t sl = 0; sl < ns; ++sl) {
-        newly_broken += PairSlabAvx2<true, kEnergy>(sl, dt, mu, breakable);
       }
       if constexpr (kEnergy) {
         for (size_t b = 0; b < ns; ++b) {
