@@ -130,6 +130,13 @@ int main(int argc, char** argv) {
       csv = argv[++k];
     } else if (a == "--plot" && k + 1 < argc) {
       png = argv[++k];
+    } else if (a == "-h" || a == "--help") {
+      fmt::print(
+          "usage: bench_dem tradeoff [--quick] [--tradeoff-csv FILE] [--plot PNG]\n"
+          "Crushing strength of an FCC sphere agglomerate against resolution and time-step "
+          "factor\n(bench/dem/RESULTS.md); --tradeoff-csv writes bench/TRADEOFF.md rows, --plot "
+          "the PNG.\n");
+      return 0;
     } else {
       fmt::print(stderr,
                  "bench_dem tradeoff: unknown argument '{}' (usage: bench_dem tradeoff [--quick] "
