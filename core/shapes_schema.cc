@@ -12,18 +12,14 @@
 
 namespace ct2dem {
 
-void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
+void WriteShapeGrainTable(h5::Group& root, const std::vector<ShapeRecord>& grains) {
   const size_t n = grains.size();
-  int max_degree = 0;
-  for (const ShapeRecord& g : grains) max_degree = std::max(max_degree, g.degree);
-  const size_t ncoef = static_cast<size_t>(sh::CoefficientCount(max_degree));
   std::vector<uint32_t> id(n);
   std::vector<int32_t> degree(n);
   std::vector<std::array<double, 3>> centroid(n), lengths(n);
   std::vector<double> rotation(n * 9), fit(n), volume(n), area(n), eqd(n), sph(n), elong(n),
-      flat(n), conv(n), round(n), coef(n * ncoef, 0.0);
+      flat(n), conv(n), round(n);
   std::vector<uint8_t> star(n);
-  std::vector<uint64_t> voff(n + 1, 0), foff(n + 1, 0);
   for (size_t i = 0; i < n; ++i) {
     const ShapeRecord& g = grains[i];
     if (g.coefficients.size() != static_cast<size_t>(sh::CoefficientCount(g.degree))) {
@@ -46,18 +42,6 @@ void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
     flat[i] = g.flatness;
     conv[i] = g.convexity;
     round[i] = g.roundness;
-    std::copy(g.coefficients.begin(), g.coefficients.end(),
-              coef.begin() + static_cast<std::ptrdiff_t>(i * ncoef));
-    voff[i + 1] = voff[i] + g.mesh.vertices.size();
-    foff[i + 1] = foff[i] + g.mesh.faces.size();
-  }
-  std::vector<std::array<double, 3>> vertices;
-  std::vector<std::array<int32_t, 3>> faces;
-  vertices.reserve(voff[n]);
-  faces.reserve(foff[n]);
-  for (const ShapeRecord& g : grains) {
-    vertices.insert(vertices.end(), g.mesh.vertices.begin(), g.mesh.vertices.end());
-    faces.insert(faces.end(), g.mesh.faces.begin(), g.mesh.faces.end());
   }
   h5::Group t = root.RequireGroup("grains");
   table::Write(t, "id", id);
@@ -75,6 +59,31 @@ void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
   table::Write(t, "flatness", flat);
   table::Write(t, "convexity", conv);
   table::Write(t, "roundness", round);
+}
+
+void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains) {
+  const size_t n = grains.size();
+  int max_degree = 0;
+  for (const ShapeRecord& g : grains) max_degree = std::max(max_degree, g.degree);
+  const size_t ncoef = static_cast<size_t>(sh::CoefficientCount(max_degree));
+  WriteShapeGrainTable(root, grains);  // also checks every grain's coefficient count
+  std::vector<double> coef(n * ncoef, 0.0);
+  std::vector<uint64_t> voff(n + 1, 0), foff(n + 1, 0);
+  for (size_t i = 0; i < n; ++i) {
+    const ShapeRecord& g = grains[i];
+    std::copy(g.coefficients.begin(), g.coefficients.end(),
+              coef.begin() + static_cast<std::ptrdiff_t>(i * ncoef));
+    voff[i + 1] = voff[i] + g.mesh.vertices.size();
+    foff[i + 1] = foff[i] + g.mesh.faces.size();
+  }
+  std::vector<std::array<double, 3>> vertices;
+  std::vector<std::array<int32_t, 3>> faces;
+  vertices.reserve(voff[n]);
+  faces.reserve(foff[n]);
+  for (const ShapeRecord& g : grains) {
+    vertices.insert(vertices.end(), g.mesh.vertices.begin(), g.mesh.vertices.end());
+    faces.insert(faces.end(), g.mesh.faces.begin(), g.mesh.faces.end());
+  }
   h5::Group s = root.RequireGroup("sh");
   h5::Dataset cds =
       s.Write<double>("coefficients", coef, {n, ncoef}, table::ColumnOptions(n * ncoef));

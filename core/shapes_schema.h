@@ -60,6 +60,10 @@ struct ShapeRecord {
 
 /// Writes /grains, /sh, /meshes for `grains` (in order).
 void WriteShapes(h5::Group& root, const std::vector<ShapeRecord>& grains);
+/// Writes only the /grains table of `grains` (every per-grain descriptor column, in
+/// WriteShapes's order); throws Error if a grain's coefficient count does not match its
+/// degree. WriteShapes and shape's parallel writer (shape/shapes_writer.h) both call it.
+void WriteShapeGrainTable(h5::Group& root, const std::vector<ShapeRecord>& grains);
 /// Reads every grain, or only those whose id is in `ids` (empty = all); throws InvalidArgument
 /// naming the first id that is not in the file.
 std::vector<ShapeRecord> ReadShapes(const h5::Group& root, const std::vector<uint32_t>& ids = {});

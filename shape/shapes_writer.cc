@@ -97,58 +97,15 @@ void WriteShapesParallel(h5::Group& root, const std::vector<ShapeRecord>& grains
   auto faces_of = [&](size_t i) -> std::span<const Face> {
     return meshes.faces.empty() ? std::span<const Face>(grains[i].mesh.faces) : meshes.faces[i];
   };
-  // The per-grain columns, as WriteShapes builds them.
   int max_degree = 0;
   for (const ShapeRecord& g : grains) max_degree = std::max(max_degree, g.degree);
   const size_t ncoef = static_cast<size_t>(sh::CoefficientCount(max_degree));
-  std::vector<uint32_t> id(n);
-  std::vector<int32_t> degree(n);
-  std::vector<std::array<double, 3>> centroid(n), lengths(n);
-  std::vector<double> rotation(n * 9), fit(n), volume(n), area(n), eqd(n), sph(n), elong(n),
-      flat(n), conv(n), round(n);
-  std::vector<uint8_t> star(n);
+  WriteShapeGrainTable(root, grains);  // /grains as WriteShapes writes it
   std::vector<uint64_t> voff(n + 1, 0), foff(n + 1, 0);
   for (size_t i = 0; i < n; ++i) {
-    const ShapeRecord& g = grains[i];
-    if (g.coefficients.size() != static_cast<size_t>(sh::CoefficientCount(g.degree))) {
-      throw Error(fmt::format("shapes: grain {} has {} coefficients for degree {}", g.id,
-                              g.coefficients.size(), g.degree));
-    }
-    id[i] = g.id;
-    degree[i] = g.degree;
-    centroid[i] = g.centroid;
-    lengths[i] = g.principal_lengths;
-    std::copy(g.rotation.begin(), g.rotation.end(),
-              rotation.begin() + static_cast<std::ptrdiff_t>(i * 9));
-    fit[i] = g.fit_rms;
-    star[i] = g.star_shaped ? 1 : 0;
-    volume[i] = g.volume;
-    area[i] = g.area;
-    eqd[i] = g.equivalent_diameter;
-    sph[i] = g.sphericity;
-    elong[i] = g.elongation;
-    flat[i] = g.flatness;
-    conv[i] = g.convexity;
-    round[i] = g.roundness;
     voff[i + 1] = voff[i] + vertices_of(i).size();
     foff[i + 1] = foff[i] + faces_of(i).size();
   }
-  h5::Group t = root.RequireGroup("grains");
-  table::Write(t, "id", id);
-  table::Write(t, "degree", degree);
-  table::Write(t, "centroid", centroid);
-  t.Write<double>("rotation", rotation, {n, 3, 3});
-  table::Write(t, "fit_rms", fit);
-  table::Write(t, "star_shaped", star);
-  table::Write(t, "volume", volume);
-  table::Write(t, "area", area);
-  table::Write(t, "equivalent_diameter", eqd);
-  table::Write(t, "principal_lengths", lengths);
-  table::Write(t, "sphericity", sph);
-  table::Write(t, "elongation", elong);
-  table::Write(t, "flatness", flat);
-  table::Write(t, "convexity", conv);
-  table::Write(t, "roundness", round);
 
   // The large columns: created with WriteShapes's options, filled below.
   h5::Group s = root.RequireGroup("sh");
