@@ -172,32 +172,51 @@ void ClassifyCells(const Field& f, std::vector<int8_t>& cls) {
   const int64_t nx = f.nx, ny = f.ny, nz = f.nz;
   if (nx < 2 || ny < 2 || nz < 2) return;
   const size_t n = f.v.size();
+  // Eight running maxima instead of one: a single one is a chain of dependent max operations
+  // (the compiler may not reorder it), eight overlap; the maximum is the same.
+  float acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+  size_t k8 = 0;
+  for (; k8 + 8 <= n; k8 += 8) {
+    for (size_t l = 0; l < 8; ++l) {
+      const float a = acc[l], b = std::abs(f.v[k8 + l]);
+      acc[l] = a < b ? b : a;  // std::max(a, b), on values (so that it vectorises)
+    }
+  }
+  for (; k8 < n; ++k8) acc[0] = std::max(acc[0], std::abs(f.v[k8]));
   float max_abs = 0;
-  for (float x : f.v) max_abs = std::max(max_abs, std::abs(x));
+  for (float a : acc) max_abs = std::max(max_abs, a);
   const float eps = 1e-5f * max_abs + 1e-30f;
-  // Uninitialised scratch: every entry read is written first (zero-filling two box-sized
-  // vectors per grain was ~60 % of this function's time).
-  std::unique_ptr<float[]> lo(new float[n]), hi(new float[n]);
+  // Plane by plane: the pairwise min/max along x, then y, of two neighbouring planes (kept in
+  // two plane-sized buffers, which stay in cache), then the z step and the classes in one
+  // branch-free pass that vectorises. The last plane, which holds no cell, is classed 0.
+  const auto sy = static_cast<size_t>(nx), plane = static_cast<size_t>(nx * ny);
+  std::unique_ptr<float[]> buf(new float[4 * plane]);  // uninitialised: written before read
+  float *lo0 = buf.get(), *hi0 = lo0 + plane, *lo1 = hi0 + plane, *hi1 = lo1 + plane;
   const float* v = f.v.data();
-  lo[n - 1] = hi[n - 1] = v[n - 1];
-  // Pairwise min/max along x, then y, then z, in place; the entries of the last row/plane
-  // (never a cell's first corner) are left as they are.
-  for (size_t k = 0; k + 1 < n; ++k) {
-    lo[k] = std::min(v[k], v[k + 1]);
-    hi[k] = std::max(v[k], v[k + 1]);
-  }
-  const auto sy = static_cast<size_t>(nx), sz = static_cast<size_t>(nx * ny);
-  for (size_t k = 0; k + sy < n; ++k) {
-    lo[k] = std::min(lo[k], lo[k + sy]);
-    hi[k] = std::max(hi[k], hi[k + sy]);
-  }
-  // The z step and the classes in one pass, branch-free (vectorises); the last plane, which
-  // holds no cell, is classed 0.
+  auto xy = [&](int64_t z, float* lo, float* hi) {
+    const float* p = v + static_cast<size_t>(z) * plane;
+    for (size_t k = 0; k + 1 < plane; ++k) {
+      const float a = p[k], b = p[k + 1];
+      lo[k] = b < a ? b : a;  // std::min(a, b) and std::max(a, b), on values
+      hi[k] = a < b ? b : a;
+    }
+    lo[plane - 1] = hi[plane - 1] = p[plane - 1];
+    for (size_t k = 0; k + sy < plane; ++k) {
+      lo[k] = std::min(lo[k], lo[k + sy]);
+      hi[k] = std::max(hi[k], hi[k + sy]);
+    }
+  };
   cls.assign(n, 0);
-  int8_t* c = cls.data();
-  for (size_t k = 0; k + sz < n; ++k) {
-    const float l = std::min(lo[k], lo[k + sz]), h = std::max(hi[k], hi[k + sz]);
-    c[k] = static_cast<int8_t>(static_cast<int>(l > eps) - static_cast<int>(h < -eps));
+  xy(0, lo0, hi0);
+  for (int64_t z = 0; z + 1 < nz; ++z) {
+    xy(z + 1, lo1, hi1);
+    int8_t* c = cls.data() + static_cast<size_t>(z) * plane;
+    for (size_t k = 0; k < plane; ++k) {
+      const float l = std::min(lo0[k], lo1[k]), h = std::max(hi0[k], hi1[k]);
+      c[k] = static_cast<int8_t>(static_cast<int>(l > eps) - static_cast<int>(h < -eps));
+    }
+    std::swap(lo0, lo1);
+    std::swap(hi0, hi1);
   }
   // Cells of the last x column and y row do not exist either: the march never asks for them
   // (Sample's corner is clamped to n − 2), so their classes do not matter.
@@ -233,15 +252,28 @@ void SignBounds(const std::vector<int8_t>& cls, int64_t nx, int64_t ny, int64_t 
       const auto row_near = static_cast<float>(dy_near * dy_near + dz_near * dz_near);
       const auto row_far = static_cast<float>(dy_far * dy_far + dz_far * dz_far);
       const int8_t* row = cls.data() + static_cast<size_t>((z * ny + y) * nx);
+      // Four running minima (maxima) per row: independent chains, the same extremum.
       if (row_near < safe2) {
-        float m = INFINITY;
-        for (size_t x = 0; x < cx; ++x) m = std::min(m, row[x] != 1 ? near_x[x] : INFINITY);
-        safe2 = std::min(safe2, row_near + m);
+        float m[4] = {INFINITY, INFINITY, INFINITY, INFINITY};
+        size_t x = 0;
+        for (; x + 4 <= cx; x += 4) {
+          for (size_t l = 0; l < 4; ++l) {
+            m[l] = std::min(m[l], row[x + l] != 1 ? near_x[x + l] : INFINITY);
+          }
+        }
+        for (; x < cx; ++x) m[0] = std::min(m[0], row[x] != 1 ? near_x[x] : INFINITY);
+        safe2 = std::min(safe2, row_near + std::min(std::min(m[0], m[1]), std::min(m[2], m[3])));
       }
       if (row_far + far_x_max > far2) {
-        float m = -INFINITY;
-        for (size_t x = 0; x < cx; ++x) m = std::max(m, row[x] != -1 ? far_x[x] : -INFINITY);
-        far2 = std::max(far2, row_far + m);
+        float m[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
+        size_t x = 0;
+        for (; x + 4 <= cx; x += 4) {
+          for (size_t l = 0; l < 4; ++l) {
+            m[l] = std::max(m[l], row[x + l] != -1 ? far_x[x + l] : -INFINITY);
+          }
+        }
+        for (; x < cx; ++x) m[0] = std::max(m[0], row[x] != -1 ? far_x[x] : -INFINITY);
+        far2 = std::max(far2, row_far + std::max(std::max(m[0], m[1]), std::max(m[2], m[3])));
       }
     }
   }
@@ -463,13 +495,30 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   std::vector<std::array<double, 3>> pts;
   pts.reserve(n / 4);
   double gray_sum = 0;
+  // Most of the box is not the grain: eight labels at a time are tested for it at once.
+  const bool with_gray = !box.gray.empty();
   for (int64_t z = 0; z < nz; ++z) {
+    const double zs = static_cast<double>(z) * s[2];
     for (int64_t y = 0; y < ny; ++y) {
-      for (int64_t x = 0; x < nx; ++x) {
-        const size_t k = static_cast<size_t>((z * ny + y) * nx + x);
-        if (box.labels[k] != id) continue;
-        pts.push_back({x * s[0], y * s[1], z * s[2]});
-        if (!box.gray.empty()) gray_sum += box.gray[k];
+      const double ys = static_cast<double>(y) * s[1];
+      const size_t row = static_cast<size_t>((z * ny + y) * nx);
+      const uint32_t* lab = box.labels.data() + row;
+      int64_t x = 0;
+      while (x < nx) {
+        if (x + 8 <= nx) {
+          bool any = false;
+          for (int64_t l = 0; l < 8; ++l) any |= lab[x + l] == id;
+          if (!any) {
+            x += 8;
+            continue;
+          }
+        }
+        const int64_t end = std::min(nx, x + 8);
+        for (; x < end; ++x) {
+          if (lab[x] != id) continue;
+          pts.push_back({static_cast<double>(x) * s[0], ys, zs});
+          if (with_gray) gray_sum += box.gray[row + static_cast<size_t>(x)];
+        }
       }
     }
   }
@@ -520,7 +569,17 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   // Scalar field, > 0 inside, < 0 outside, surface at 0.
   Field field{nx, ny, nz, std::vector<float>(n)};
   if (!box.gray.empty()) {
+    // NaN or infinity has all exponent bits set, and then (exponent bits + 1) carries into the
+    // sign bit: tested on the bits of every value (a loop that vectorises); the offending voxel
+    // is looked for only when there is one.
+    uint32_t top = 0;
     for (size_t k = 0; k < n; ++k) {
+      uint32_t bits;
+      std::memcpy(&bits, &box.gray[k], 4);
+      top |= (bits & 0x7f800000u) + 0x00800000u;
+    }
+    const bool non_finite = (top & 0x80000000u) != 0;
+    for (size_t k = 0; k < n && non_finite; ++k) {
       if (!std::isfinite(box.gray[k])) {
         const int64_t x = static_cast<int64_t>(k) % nx, y = (static_cast<int64_t>(k) / nx) % ny,
                       z = static_cast<int64_t>(k) / (nx * ny);
@@ -535,15 +594,26 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       Bad(id, fmt::format("mean grey value {:.4g} is on the pore side of the threshold {:.4g}",
                           mean, box.threshold));
     }
+    // Shifted by −kOutside for the blur below (outside is then 0); the grey value's term is
+    // computed for every voxel and selected after, so the loop vectorises.
+    const double threshold = box.threshold;
+    const float* gray = box.gray.data();
+    const uint32_t* labels = box.labels.data();
+    float* out = field.v.data();
     for (size_t k = 0; k < n; ++k) {
-      const float g = box.gray[k];
-      const uint32_t l = box.labels[k];
-      field.v[k] = (l == 0 || l == id)
-                       ? static_cast<float>(0.5 * sign * (g - box.threshold) / contrast)
-                       : kOutside;
+      const auto value = static_cast<float>(0.5 * sign * (gray[k] - threshold) / contrast);
+      // (l == 0 || l == id) ? value : kOutside, as a bit select (no branch, so it vectorises)
+      const uint32_t keep = 0u - static_cast<uint32_t>((labels[k] == 0) | (labels[k] == id));
+      uint32_t bits, outside;
+      std::memcpy(&bits, &value, 4);
+      std::memcpy(&outside, &kOutside, 4);
+      bits = (bits & keep) | (outside & ~keep);
+      float chosen;
+      std::memcpy(&chosen, &bits, 4);
+      out[k] = chosen - kOutside;
     }
   } else {
-    for (size_t k = 0; k < n; ++k) field.v[k] = box.labels[k] == id ? 0.5f : -0.5f;
+    for (size_t k = 0; k < n; ++k) field.v[k] = (box.labels[k] == id ? 0.5f : -0.5f) - kOutside;
   }
   {
     // Gaussian smoothing of either field (the mask's staircase, the grey values' noise); the
@@ -557,8 +627,8 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       kernel[static_cast<size_t>(i + radius)] =
           static_cast<float>(std::exp(-0.5 * i * i / (sigma * sigma)) / ksum);
     }
-    // Zero padding would pull the field towards 0 at the box edge; shift so outside is 0.
-    for (float& v : field.v) v -= kOutside;
+    // Zero padding would pull the field towards 0 at the box edge: the field was shifted above
+    // so that outside is 0.
     std::vector<float> scratch;
     for (int axis = 0; axis < 3; ++axis) BlurAxis(field.v, scratch, box.size, axis, kernel);
     for (float& v : field.v) v += kOutside;
@@ -604,11 +674,25 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   }
   reach = std::sqrt(reach) +
           (std::ceil(3 * options.smoothing) * std::sqrt(3.0) + 1.0) * std::max({s[0], s[1], s[2]});
+  // Per ray: its direction in voxel units per unit t and the bracket [t_in, t_out] of its last
+  // crossing, found by marching every ray first; the brackets are then refined four rays at a
+  // time (below), so that the refinements' chains of dependent samples overlap.
+  const size_t n_rays = grid.size();
+  const auto n_phi = static_cast<size_t>(grid.n_phi());
+  std::vector<double> ray_dq(3 * n_rays), ray_in(n_rays), ray_out(n_rays);
+  std::vector<double> cos_phi(n_phi), sin_phi(n_phi);
+  for (size_t j = 0; j < n_phi; ++j) {
+    cos_phi[j] = std::cos(grid.phi(static_cast<int>(j)));
+    sin_phi[j] = std::sin(grid.phi(static_cast<int>(j)));
+  }
+  const double extent[3] = {static_cast<double>(nx - 1), static_cast<double>(ny - 1),
+                            static_cast<double>(nz - 1)};
   for (int i = 0; i < grid.n_theta(); ++i) {
     const double st = std::sin(grid.theta(i)), ct = std::cos(grid.theta(i));
-    for (int j = 0; j < grid.n_phi(); ++j) {
-      const double u[3] = {st * std::cos(grid.phi(j)), st * std::sin(grid.phi(j)), ct};
-      double dq[3];
+    for (size_t j = 0; j < n_phi; ++j) {
+      const size_t ray = static_cast<size_t>(i) * n_phi + j;
+      const double u[3] = {st * cos_phi[j], st * sin_phi[j], ct};
+      double* dq = ray_dq.data() + 3 * ray;
       for (int a = 0; a < 3; ++a) {
         dq[a] = (R[static_cast<size_t>(a * 3)] * u[0] + R[static_cast<size_t>(a * 3 + 1)] * u[1] +
                  R[static_cast<size_t>(a * 3 + 2)] * u[2]) /
@@ -617,16 +701,11 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       const double len = std::sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]);
       const double dt = 0.5 / len;  // ≤ half a voxel per step
       double t_max = reach;
-      const double extent[3] = {static_cast<double>(nx - 1), static_cast<double>(ny - 1),
-                                static_cast<double>(nz - 1)};
       for (int a = 0; a < 3; ++a) {
         if (dq[a] > 0) t_max = std::min(t_max, (extent[a] - q0[a]) / dq[a]);
         if (dq[a] < 0) t_max = std::min(t_max, -q0[a] / dq[a]);
       }
-      auto f_at = [&](double t) {
-        return field.Sample(q0[0] + t * dq[0], q0[1] + t * dq[1], q0[2] + t * dq[2]);
-      };
-      // f_at(t) > 0, looking at the cell's sign class first (ClassifyCells): the same answer,
+      // f(t) > 0, looking at the cell's sign class first (ClassifyCells): the same answer,
       // but most steps lie in cells wholly inside or outside and need no interpolation.
       auto inside_at = [&](double t) {
         const double x = q0[0] + t * dq[0], y = q0[1] + t * dq[1], z = q0[2] + t * dq[2];
@@ -669,33 +748,51 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
             id));
       }
       if (crossings > 1 || centre_outside) ++multi;
-      // Root in the half-voxel bracket by the Illinois variant of regula falsi (superlinear on
-      // the smooth blurred field, never leaves the bracket, and fa > 0 ≥ fb keeps fa − fb > 0),
-      // then a last secant step: 8 samples per ray to ~1e-5 voxel, where 10 bisections and a
-      // secant step took 12 samples to ~1e-4 voxel.
-      double a = t_in, b = t_out;
-      double fa = f_at(a), fb = f_at(b);
-      if (!(fa > 0)) fa = 1e-30;  // the class test said inside; guard against fa ≤ 0
-      if (fb > 0) fb = 0;
-      int side = 0;
-      for (int it = 0; it < 6; ++it) {
-        const double m = (fa * b - fb * a) / (fa - fb);
-        const double fm = f_at(m);
-        if (fm > 0) {
-          a = m;
-          fa = fm;
-          if (side == -1) fb *= 0.5;
-          side = -1;
-        } else {
-          b = m;
-          fb = fm;
-          if (side == 1) fa *= 0.5;
-          side = 1;
-        }
+      ray_in[ray] = t_in;
+      ray_out[ray] = t_out;
+    }
+  }
+  // Root in each half-voxel bracket by the Illinois variant of regula falsi (superlinear on the
+  // smooth blurred field, never leaves the bracket, and fa > 0 ≥ fb keeps fa − fb > 0), then a
+  // last secant step: 8 samples per ray to ~1e-5 voxel, where 10 bisections and a secant step
+  // took 12 samples to ~1e-4 voxel. Four rays in lock step, the updates as selects: one ray's
+  // samples depend on each other (and which side a sample falls on is a coin toss for the
+  // branch predictor), four rays' do not; each ray's arithmetic is the same as alone.
+  constexpr size_t kLanes = 4;
+  for (size_t r0 = 0; r0 < n_rays; r0 += kLanes) {
+    size_t ray[kLanes];
+    double a[kLanes], b[kLanes], fa[kLanes], fb[kLanes];
+    int side[kLanes];
+    auto f_at = [&](size_t r, double t) {
+      const double* dq = ray_dq.data() + 3 * r;
+      return field.Sample(q0[0] + t * dq[0], q0[1] + t * dq[1], q0[2] + t * dq[2]);
+    };
+    for (size_t l = 0; l < kLanes; ++l) {
+      ray[l] = std::min(r0 + l, n_rays - 1);  // the last group repeats its last ray
+      a[l] = ray_in[ray[l]];
+      b[l] = ray_out[ray[l]];
+      fa[l] = f_at(ray[l], a[l]);
+      fb[l] = f_at(ray[l], b[l]);
+      if (!(fa[l] > 0)) fa[l] = 1e-30;  // the class test said inside; guard against fa ≤ 0
+      if (fb[l] > 0) fb[l] = 0;
+      side[l] = 0;
+    }
+    for (int it = 0; it < 6; ++it) {
+      for (size_t l = 0; l < kLanes; ++l) {
+        const double m = (fa[l] * b[l] - fb[l] * a[l]) / (fa[l] - fb[l]);
+        const double fm = f_at(ray[l], m);
+        const bool pos = fm > 0;
+        const double fa_halved = side[l] == 1 ? fa[l] * 0.5 : fa[l];
+        const double fb_halved = side[l] == -1 ? fb[l] * 0.5 : fb[l];
+        a[l] = pos ? m : a[l];
+        b[l] = pos ? b[l] : m;
+        fa[l] = pos ? fm : fa_halved;
+        fb[l] = pos ? fb_halved : fm;
+        side[l] = pos ? -1 : 1;
       }
-      const double t_s = (fa * b - fb * a) / (fa - fb);
-      samples[static_cast<size_t>(i) * static_cast<size_t>(grid.n_phi()) + static_cast<size_t>(j)] =
-          t_s;
+    }
+    for (size_t l = 0; l < kLanes && r0 + l < n_rays; ++l) {
+      samples[r0 + l] = (fa[l] * b[l] - fb[l] * a[l]) / (fa[l] - fb[l]);
     }
   }
   fit.info.multi_crossing_rays = multi;

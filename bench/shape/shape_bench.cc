@@ -286,12 +286,21 @@ void Profile(const fs::path& out, int n_grains, const FitOptions& base, const st
     TransformCache cache;
     FitGrain(MakeBox(shape, labels[0], use_gray ? &grays[0] : nullptr, 1), base, cache);
     std::array<std::vector<double>, 7> ph;
+    // SHAPE_PROFILE_REPEATS=N fits each grain N times and keeps each phase's least time: on a
+    // shared machine the least of a few repeats is the figure least disturbed by other users.
+    const char* rep_env = std::getenv("SHAPE_PROFILE_REPEATS");
+    const int repeats = rep_env ? std::max(1, std::atoi(rep_env)) : 1;
     for (int k = 0; k < n_grains; ++k) {
       const GrainBox box = MakeBox(shape, labels[static_cast<size_t>(k)],
                                    use_gray ? &grays[static_cast<size_t>(k)] : nullptr, 1);
-      const GrainFit f = FitGrain(box, base, cache);
-      const double p[6] = {f.info.t_setup,    f.info.t_rays, f.info.t_transform,
-                           f.info.t_describe, f.info.t_mesh, f.info.t_hull};
+      std::array<double, 6> p;
+      p.fill(INFINITY);
+      for (int rep = 0; rep < repeats; ++rep) {
+        const GrainFit f = FitGrain(box, base, cache);
+        const double q[6] = {f.info.t_setup,    f.info.t_rays, f.info.t_transform,
+                             f.info.t_describe, f.info.t_mesh, f.info.t_hull};
+        for (size_t i = 0; i < 6; ++i) p[i] = std::min(p[i], q[i]);
+      }
       double total = 0;
       for (size_t i = 0; i < 6; ++i) {
         ph[i].push_back(1e3 * p[i]);
