@@ -115,15 +115,20 @@ int RunImaging(int argc, char** argv) {
   app.add_option("--rings", seg.rings,
                  "Ring-artefact correction after denoising (polar median, Sijbers & Postnov "
                  "2004): off (warns when the measured ring strength is >= 0.05 of the "
-                 "grain/pore contrast), on, or auto (corrects from that strength)")
+                 "grain/pore contrast, stops from 0.115 unless --allow-rings), on, or auto "
+                 "(corrects from 0.05)")
       ->capture_default_str();
+  app.add_flag("--allow-rings", seg.allow_rings,
+               "With --rings off: keep rings of strength >= 0.115 (which cut grains) uncorrected "
+               "with a warning instead of stopping");
   app.add_option("--ring-centre", seg.ring_centre,
                  "Rotation centre of the rings: slice (centre of the slices as read), fov "
                  "(centre of the field of view) or cx,cy in pixels of the original slices")
       ->capture_default_str();
   app.add_option("--ring-window", seg.ring_window,
-                 "Radial median length of the ring estimate (pixels): longer than the rings are "
-                 "wide, shorter than the smooth trends (cupping) it must keep")
+                 "Radial median length of the ring correction (pixels): longer than the rings are "
+                 "wide, shorter than the smooth trends (cupping) it must keep; 0 = 15, or 31 for "
+                 "a ring strength >= 0.115")
       ->capture_default_str();
   app.add_option("--threshold", threshold, "Grey threshold (default: Otsu on the 3-D histogram)");
   app.add_option("--solid", seg.solid, "Which phase is solid: bright or dark")
@@ -269,7 +274,9 @@ int RunImaging(int argc, char** argv) {
       result.threshold, result.binary_input ? " (binary input)" : "", result.solid_fraction);
   if (!result.binary_input) {
     text += fmt::format("  ring strength {:.3f} of the contrast, {}\n", result.ring_strength,
-                        result.rings_corrected ? "corrected" : "not corrected");
+                        result.rings_corrected ? "corrected"
+                        : result.rings_allowed ? "not corrected (kept by --allow-rings)"
+                                               : "not corrected");
   }
   if (result.slabs > 0) {
     text += fmt::format("  in {} slabs with a halo of {} slices\n", result.slabs, result.halo);

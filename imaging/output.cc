@@ -27,6 +27,7 @@ void WriteLabels(h5::Group& file, const SegmentResult& result) {
 void WriteRingAttributes(h5::Object& labels, const SegmentResult& result) {
   labels.SetAttribute("ring_strength", result.ring_strength);
   labels.SetAttribute("ring_corrected", static_cast<uint8_t>(result.rings_corrected ? 1 : 0));
+  labels.SetAttribute("rings_allowed", static_cast<uint8_t>(result.rings_allowed ? 1 : 0));
 }
 
 void WriteGray(h5::Group& file, const VolumeGeometry& g, const std::vector<float>& gray,

@@ -17,6 +17,9 @@ constexpr uint32_t kInvalid = std::numeric_limits<uint32_t>::max();
 // Radii under this many pixels are not corrected: a circle of radius 2 has ~12 pixels, too few
 // for the angular median to tell a ring from the structure.
 constexpr size_t kMinRadius = 2;
+// Smallest half-width of the shrunken radial window near the edge of the valid region (5
+// samples: a median of 5 removes a ring of up to 2 samples).
+constexpr int64_t kMinEdgeHalfWindow = 2;
 // Fewest valid angular samples for a radius to get a profile value.
 constexpr size_t kMinAngularSamples = 8;
 
@@ -45,6 +48,15 @@ bool ParsePair(const std::string& text, double& a, double& b) {
 }
 
 }  // namespace
+
+double RingWindowFor(double option, double strength) {
+  if (option > 0) return option;
+  return strength >= kRingResidualWarning ? kStrongRingWindow : kDefaultRingWindow;
+}
+
+void RingEstimator::SetWindow(double window) {
+  half_ = std::max(1, static_cast<int>(std::lround(0.5 * (window - 1))));
+}
 
 void ValidateRingCentre(const std::string& text) {
   double a = 0, b = 0;
@@ -77,7 +89,8 @@ RingEstimator::RingEstimator(uint64_t nx, uint64_t ny, std::array<double, 2> cen
   }
   valid_.assign(nx * ny, 1);
   if (!column_valid.empty()) valid_.assign(column_valid.begin(), column_valid.end());
-  half_ = std::max(1, static_cast<int>(std::lround(0.5 * (window - 1))));
+  SetWindow(window);
+  detection_half_ = static_cast<int>(std::lround(0.5 * (kRingDetectionWindow - 1)));
   // Farthest valid pixel from the centre.
   double r_max = 0;
   for (uint64_t y = 0; y < ny; ++y) {
@@ -120,6 +133,14 @@ RingEstimator::RingEstimator(uint64_t nx, uint64_t ny, std::array<double, 2> cen
 }
 
 std::vector<float> RingEstimator::Profile(const float* slice) const {
+  return Estimate(slice, half_, true);
+}
+
+std::vector<float> RingEstimator::DetectionProfile(const float* slice) const {
+  return Estimate(slice, detection_half_, false);
+}
+
+std::vector<float> RingEstimator::Estimate(const float* slice, int half, bool edge_windows) const {
   const float nan = std::numeric_limits<float>::quiet_NaN();
   // Polar image P[a][r].
   std::vector<float> polar(angles_ * radii_, nan);
@@ -136,15 +157,18 @@ std::vector<float> RingEstimator::Profile(const float* slice) const {
   // along each line in a sorted window (at most 2·half + 1 values).
   std::vector<float> diff(angles_ * radii_, nan);
   const size_t opposite = angles_ / 2;
-  const auto h = static_cast<int64_t>(half_);
+  const auto h = static_cast<int64_t>(half);
   const auto sr = static_cast<int64_t>(radii_);
   std::vector<float> line(radii_ + static_cast<size_t>(h));  // radius q at line[q + h]
-  std::vector<float> sorted;
+  std::vector<float> sorted, edge;
   sorted.reserve(2 * static_cast<size_t>(h) + 2);
-  // Only complete windows count: near the edge of the valid region (the field of view) a
-  // one-sided window is biased by any radial trend, and the packing's own wall layer (grains
-  // cannot fill the last voxels before a container wall) is such a trend. So rings within
-  // half a window of that edge are neither measured nor corrected.
+  edge.reserve(2 * static_cast<size_t>(h) + 1);
+  // Near the edge of the valid region (the field of view) a one-sided window is biased by any
+  // radial trend, and the packing's own wall layer (grains cannot fill the last voxels before a
+  // container wall) is such a trend: a ring-free phantom measured −0.2 × contrast there. So the
+  // correction shrinks the window there to the largest complete window centred on the radius
+  // (symmetric, so unbiased by a linear trend), down to kMinEdgeHalfWindow; the detection
+  // counts complete windows only (as calibrated).
   int64_t missing = 0;  // invalid samples in the window
   auto insert = [&](float v) {
     if (std::isnan(v)) {
@@ -175,7 +199,18 @@ std::vector<float> RingEstimator::Profile(const float* slice) const {
         insert(at(r + h));
       }
       const float centre = row[r];
-      if (std::isnan(centre) || missing > 0) continue;
+      if (std::isnan(centre)) continue;
+      if (missing > 0) {
+        if (!edge_windows) continue;
+        // Within half a window of the edge: the largest complete window centred on r.
+        int64_t w = 0;
+        while (w < h && !std::isnan(at(r - w - 1)) && !std::isnan(at(r + w + 1))) ++w;
+        if (w < kMinEdgeHalfWindow) continue;
+        edge.clear();
+        for (int64_t q = r - w; q <= r + w; ++q) edge.push_back(at(q));
+        diff[a * radii_ + static_cast<size_t>(r)] = centre - Median(edge);
+        continue;
+      }
       diff[a * radii_ + static_cast<size_t>(r)] = centre - sorted[sorted.size() / 2];
     }
   }
@@ -262,7 +297,7 @@ RingMeasure MeasureRings(const std::vector<std::vector<float>>& slices,
   std::vector<std::vector<float>> profiles(slices.size());
   const auto n = static_cast<int64_t>(slices.size());
 #pragma omp parallel for schedule(dynamic, 1)
-  for (int64_t k = 0; k < n; ++k) profiles[k] = estimator.Profile(slices[k].data());
+  for (int64_t k = 0; k < n; ++k) profiles[k] = estimator.DetectionProfile(slices[k].data());
   double sum = 0;
   uint64_t count = 0;
   for (const std::vector<float>& p : profiles) {

@@ -11,7 +11,10 @@
 /// window), the median along the angle of the difference image − radial median is the ring
 /// profile p(r) (structure residuals have a random sign along the angle, a ring does not), and
 /// p(ρ) is subtracted from every pixel at radius ρ (linear between radii). The slow part of the
-/// rings (what the radial median follows) stays, as in every method of this family.
+/// rings (what the radial median follows: clusters of adjacent rings as wide as half the
+/// window) stays, as in every method of this family, hence the longer window for strong rings
+/// (kStrongRingWindow). Within half a window of the field of view's edge the window shrinks to
+/// the largest complete one centred on the radius.
 ///
 /// Detection: the ring strength of a volume is the RMS over the valid pixels of the estimated
 /// ring image p(ρ(x, y)) on a few evenly spaced slices of the input, divided by the grain/pore
@@ -30,8 +33,24 @@
 
 namespace ct2dem::imaging {
 
-/// Default of --ring-window: radial median length in pixels.
+/// Radial median length in pixels of the correction for rings under kRingResidualWarning
+/// (--ring-window 0, the default, picks it or kStrongRingWindow by the measured strength).
 inline constexpr double kDefaultRingWindow = 15;
+
+/// Radial median length in pixels of the correction for rings at or above kRingResidualWarning
+/// (session 7). The phantom's rings fall on 20 % of the radii at random, so strong rings come
+/// with clusters of adjacent rings ~12 px wide, which a 15 px median follows (their "slow
+/// part"): 256³ seed 3 kept a −0.34 × contrast band at r = 77–87 px and 87.5 % of its grains
+/// matched; with 31 px (and the edge windows of RingEstimator::Profile) the band is removed and
+/// 100 % match. Not for every correction: a 31 px median removes pores narrower than ~16 px, so
+/// the radially layered packing of a small cylinder leaks into the profile (the 128³ ring-free
+/// phantom, R/d50 ≈ 2.3, was changed by ±0.04–0.08 × contrast at some radii with --rings on, by
+/// ≤ 0.013 with 15 px).
+inline constexpr double kStrongRingWindow = 31;
+
+/// Radial median length of the detector's estimate (MeasureRings), fixed, so that ring strengths
+/// and the thresholds below keep their calibration whatever --ring-window is.
+inline constexpr double kRingDetectionWindow = 15;
 
 /// Ring strength (RMS ring image / contrast) from which `--rings auto` corrects and
 /// `--rings off` warns. Measured on the 128³ phantom (70 grains, seed 3; 8 sample slices):
@@ -42,10 +61,11 @@ inline constexpr double kDefaultRingWindow = 15;
 /// a = 0.3 on: early, because a correction below harm costs time but no accuracy.
 inline constexpr double kRingStrengthThreshold = 0.05;
 
-/// Ring strength above which even corrected rings may still cut grains, so the correction
-/// warns too: the phantom's amplitude 1.0 (0.12–0.16) left one 256³ seed of three at 87.5–90 %
-/// matched (its rings within half a window of the field of view's edge and their slow part
-/// stay), amplitude 0.5 (0.085–0.10) none.
+/// Ring strength from which rings cut grains: with --rings off the stage stops with
+/// NumericalError (unless --allow-rings), and a corrected run warns that rings this strong are
+/// only partly removed. The phantom's amplitude 1.0 measures 0.12–0.16 and, uncorrected, leaves
+/// 48–74 % of the 256³ grains matched; amplitude 0.5 (0.085–0.10) loses none, so 0.115 sits
+/// between the two.
 inline constexpr double kRingResidualWarning = 0.115;
 
 /// The rotation centre (x, y) in voxels of the (cropped) slices, from --ring-centre: "slice"
@@ -55,6 +75,11 @@ inline constexpr double kRingResidualWarning = 0.115;
 /// --ring-centre for any other text.
 std::array<double, 2> RingCentre(const std::string& text, uint64_t nx, uint64_t ny,
                                  const std::array<uint64_t, 3>& offset, const FieldOfView& fov);
+
+/// The correction's radial median length: `option` (--ring-window) if > 0, else
+/// kStrongRingWindow for a measured `strength` at or above kRingResidualWarning and
+/// kDefaultRingWindow below.
+double RingWindowFor(double option, double strength);
 
 /// Throws InvalidArgument naming --ring-centre unless `text` is slice, fov or cx,cy (finite).
 void ValidateRingCentre(const std::string& text);
@@ -67,13 +92,22 @@ class RingEstimator {
   RingEstimator(uint64_t nx, uint64_t ny, std::array<double, 2> centre,
                 std::span<const uint8_t> column_valid, double window = kDefaultRingWindow);
 
-  /// Ring profile of one slice (nx × ny, row-major): p[k] at radius k pixels, k < radii();
-  /// 0 at radii under 2 pixels (too few pixels for a median) and where no sample is valid.
+  /// Ring profile of one slice (nx × ny, row-major) for the correction: p[k] at radius k
+  /// pixels, k < radii(); 0 at radii under 2 pixels (too few pixels for a median) and where no
+  /// sample is valid. Radial median over `window`; within half a window of the edge of the
+  /// valid region over the largest complete window centred on the radius (at least 5 samples;
+  /// closer to the edge no correction).
   std::vector<float> Profile(const float* slice) const;
+  /// The detector's profile: radial median over kRingDetectionWindow, complete windows only
+  /// (rings within half that window of the edge are not measured).
+  std::vector<float> DetectionProfile(const float* slice) const;
   /// Subtracts p(ρ) (linear between radii) from the valid pixels of `slice`.
   void Subtract(float* slice, std::span<const float> profile) const;
   /// Σ p(ρ)² over the valid pixels, and their number.
   std::pair<double, uint64_t> SumSquares(std::span<const float> profile) const;
+
+  /// Sets the correction's radial median length (pixels, ≥ 3).
+  void SetWindow(double window);
 
   size_t radii() const { return radii_; }
   /// True if pixel i (y · nx + x) of a slice is read and corrected.
@@ -84,7 +118,9 @@ class RingEstimator {
   uint64_t nx_, ny_;
   std::array<double, 2> centre_;
   std::vector<uint8_t> valid_;  // [ny][nx]
-  int half_;                    // radial median half-width, samples
+  int half_;                    // radial median half-width of the correction, samples
+  int detection_half_;          // of the detector
+  std::vector<float> Estimate(const float* slice, int half, bool edge_windows) const;
   size_t radii_ = 0, angles_ = 0;
   // Polar sample (angle a, radius r) at a * radii_ + r: top-left pixel and bilinear weights;
   // base = kInvalid when any of its 4 pixels is outside the image or invalid.

@@ -57,9 +57,11 @@ void SegmentOptions::Validate() const {
     throw InvalidArgument(fmt::format("imaging: --rings '{}': expected off, on or auto", rings));
   }
   ValidateRingCentre(ring_centre);
-  if (!(std::isfinite(ring_window) && ring_window >= 3 && ring_window <= 201)) {
-    throw InvalidArgument(
-        fmt::format("imaging: --ring-window {}: must be in [3, 201] pixels", ring_window));
+  if (!(std::isfinite(ring_window) &&
+        (ring_window == 0 || (ring_window >= 3 && ring_window <= 201)))) {
+    throw InvalidArgument(fmt::format(
+        "imaging: --ring-window {}: must be 0 (by the ring strength) or in [3, 201] pixels",
+        ring_window));
   }
   if (!(std::isfinite(sigma) && sigma >= 0 && sigma <= 20)) {
     throw InvalidArgument(fmt::format("imaging: --sigma {}: must be in [0, 20] voxels", sigma));
@@ -103,6 +105,7 @@ Json SegmentOptions::ToJson() const {
   j["rings"] = rings;
   j["ring_centre"] = ring_centre;
   j["ring_window"] = ring_window;
+  j["allow_rings"] = allow_rings;
   j["threshold"] = threshold ? Json(*threshold) : Json("otsu");
   j["solid"] = solid;
   j["fill_holes"] = fill_holes;
@@ -126,6 +129,8 @@ Json SegmentResult::Summary() const {
   j["ring_strength"] = ring_strength;
   j["ring_rms"] = ring_rms;
   j["ring_correction"] = rings_corrected;
+  j["rings_allowed"] = rings_allowed;
+  j["ring_window"] = ring_window;
   j["ring_centre"] = std::vector<double>{ring_centre[0], ring_centre[1]};
   j["solid_fraction"] = solid_fraction;
   if (fov.active()) {
@@ -314,25 +319,38 @@ bool DecideRings(const RingMeasure& m, const SegmentOptions& o, SegmentResult& r
   const bool strong = m.strength >= kRingStrengthThreshold;
   const bool correct = o.rings == "on" || (o.rings == "auto" && strong);
   result.rings_corrected = correct;
+  result.ring_window = correct ? RingWindowFor(o.ring_window, m.strength) : 0.0;
   LogInfo(
       "ring strength {:.3f} of the grain/pore contrast (RMS {:.3g} of {:.3g} grey levels; "
       "centre ({:.1f}, {:.1f}) px): {}",
       m.strength, m.rms, m.contrast, result.ring_centre[0], result.ring_centre[1],
       correct ? "correcting" : "not correcting");
+  if (o.rings == "off" && m.strength >= kRingResidualWarning && !o.allow_rings) {
+    throw NumericalError(fmt::format(
+        "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast is at or above "
+        "{} with --rings off; rings this strong cut grains along them (48-74 % of the grains "
+        "matched on the 256^3 phantom): use --rings auto (or on) to correct them, check "
+        "--ring-centre (the rotation centre, now ({:.1f}, {:.1f}) px), or give --allow-rings to "
+        "keep them uncorrected",
+        m.strength, kRingResidualWarning, result.ring_centre[0], result.ring_centre[1]));
+  }
   if (strong && o.rings == "off") {
+    result.rings_allowed = m.strength >= kRingResidualWarning;
     LogWarning(
         "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}) with "
-        "--rings off; rings this strong can cut grains along them: use --rings auto or on "
+        "--rings off{}; rings this strong can cut grains along them: use --rings auto or on "
         "(check --ring-centre)",
-        m.strength, kRingStrengthThreshold);
+        m.strength, kRingStrengthThreshold,
+        result.rings_allowed ? fmt::format(" and --allow-rings (kept, >= {})", kRingResidualWarning)
+                             : "");
   }
   if (correct && m.strength >= kRingResidualWarning) {
     LogWarning(
         "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}): "
-        "corrected, but rings this strong are only partly removed (their slow part, and within "
-        "half of --ring-window of the field of view's edge) and may still cut grains: check the "
-        "result",
-        m.strength, kRingResidualWarning);
+        "corrected with a {} px radial median, but rings this strong may be only partly removed "
+        "(wider clusters of adjacent rings, and rings within 2 px of the field of view's edge) "
+        "and may still cut grains: check the result",
+        m.strength, kRingResidualWarning, result.ring_window);
   }
   return correct;
 }
@@ -461,7 +479,8 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
   if (!result.binary_input) {
     PassTimer t(result.timings, "ring_detect");
     result.ring_centre = RingCentre(o.ring_centre, grid.nx(), grid.ny(), input.offset, result.fov);
-    rings.emplace(grid.nx(), grid.ny(), result.ring_centre, column_mask, o.ring_window);
+    rings.emplace(grid.nx(), grid.ny(), result.ring_centre, column_mask,
+                  RingWindowFor(o.ring_window, 0));
     const uint64_t plane = grid.nx() * grid.ny();
     std::vector<std::vector<float>> samples;
     for (uint64_t z : RingSampleSlices(grid.nz())) {
@@ -471,6 +490,7 @@ SegmentResult Segment(InputVolume input, const SegmentOptions& o, ProgressMode m
       });
     }
     correct_rings = internal::DecideRings(MeasureRings(samples, *rings), o, result);
+    if (correct_rings) rings->SetWindow(result.ring_window);
   }
 
   std::vector<uint32_t> labels(n, 0);

@@ -31,20 +31,26 @@ struct SegmentOptions {
   /// every mode on greyscale input. Default off: the detector cannot tell rings from
   /// rotationally ordered structure in a small field (a 54³ 3×3×3 ball lattice measures 0.082,
   /// and correcting it breaks 2 of its 27 grains), so a clean scan is never changed unasked;
-  /// strong rings get the warning instead.
+  /// strong rings get the warning instead, and rings at or above kRingResidualWarning (which
+  /// cut grains) stop the run with NumericalError unless `allow_rings`.
   std::string rings = "off";
+  /// --allow-rings: with --rings off, keep rings at or above kRingResidualWarning uncorrected
+  /// (the run proceeds with the warning and records `rings_allowed`) instead of stopping.
+  bool allow_rings = false;
   std::string ring_centre = "slice";  ///< rotation centre: slice | fov | cx,cy (original pixels)
-  double ring_window = 15;            ///< radial median length of the ring estimate, pixels
-  std::optional<double> threshold;    ///< grey value of the solid/pore boundary; unset = Otsu
-  std::string solid = "bright";       ///< bright | dark: which side of the threshold is solid
-  bool fill_holes = true;             ///< fill pores enclosed in the solid (3-D)
-  uint64_t min_speck = 27;            ///< remove solid components below this many voxels (0 = off)
-  std::string fov = "auto";           ///< auto | none | cx,cy,r (pixels of the original slices)
-  double h = 2.0;                     ///< h of the h-maxima markers, voxels
-  int connectivity = 6;               ///< 6 or 26: solid connectivity (watershed, specks)
-  std::string watershed = "ascent";   ///< ascent (raster order, fast) | flood (priority flooding)
-  double merge_ratio = 0.0;           ///< merge pairs with contact/smaller surface > ratio; 0 = off
-  uint64_t min_voxels = 50;           ///< drop grains with fewer voxels
+  /// Radial median length of the ring correction, pixels; 0 = by the measured strength (15, or
+  /// 31 from kRingResidualWarning: RingWindowFor in imaging/rings.h).
+  double ring_window = 0;
+  std::optional<double> threshold;   ///< grey value of the solid/pore boundary; unset = Otsu
+  std::string solid = "bright";      ///< bright | dark: which side of the threshold is solid
+  bool fill_holes = true;            ///< fill pores enclosed in the solid (3-D)
+  uint64_t min_speck = 27;           ///< remove solid components below this many voxels (0 = off)
+  std::string fov = "auto";          ///< auto | none | cx,cy,r (pixels of the original slices)
+  double h = 2.0;                    ///< h of the h-maxima markers, voxels
+  int connectivity = 6;              ///< 6 or 26: solid connectivity (watershed, specks)
+  std::string watershed = "ascent";  ///< ascent (raster order, fast) | flood (priority flooding)
+  double merge_ratio = 0.0;          ///< merge pairs with contact/smaller surface > ratio; 0 = off
+  uint64_t min_voxels = 50;          ///< drop grains with fewer voxels
 
   /// Throws InvalidArgument naming the option and value.
   void Validate() const;
@@ -69,6 +75,9 @@ struct SegmentResult {
   double ring_strength = 0;         ///< RMS ring image / grain–pore contrast (0 on binary input)
   double ring_rms = 0;              ///< RMS of the ring image, grey levels of the input
   bool rings_corrected = false;     ///< the ring correction was applied
+  double ring_window = 0;           ///< radial median length the correction used, pixels
+  /// Rings at or above kRingResidualWarning kept uncorrected because of --allow-rings.
+  bool rings_allowed = false;
   std::array<double, 2> ring_centre{};  ///< rotation centre used, voxels of the cropped volume
   bool solid_is_bright = true;
   FieldOfView fov;              ///< in voxels of the cropped volume (r = 0: none)

@@ -278,8 +278,9 @@ SegmentResult SegmentInSlabs(const ReadOptions& read, const SegmentOptions& opti
   if (!result.binary_input) {
     PassTimer t(timings, "ring_detect");
     result.ring_centre = RingCentre(o.ring_centre, nx, ny, probe.offset, result.fov);
-    rings.emplace(nx, ny, result.ring_centre, column_mask, o.ring_window);
+    rings.emplace(nx, ny, result.ring_centre, column_mask, RingWindowFor(o.ring_window, 0));
     correct_rings = internal::DecideRings(MeasureRings(ring_samples, *rings), o, result);
+    if (correct_rings) rings->SetWindow(result.ring_window);
   }
   ring_samples = {};
 

@@ -10,12 +10,15 @@
 // voxels); errors matched_fraction_miss (1 − matched at IoU ≥ 0.8), over_segmentation,
 // under_segmentation.
 //
-// accuracy_table --stress [--quick] [--csv FILE] [--threads N]: the large (bench) version of issue
-// 9's numerical stress cases of tests/imaging/stress_test.cc: 256³ phantoms (~200 grains, d50 =
-// 20; --quick: 128³, 70 grains, one seed instead of three) at SNR 2 (Gaussian, non-local means,
-// no denoising), with strong ring artefacts (amplitude 1.0, the phantom's maximum, at SNR 5 and
-// at SNR 2) and rings 0.5. Each case must either meet its stated accuracy (matched fraction at IoU
-// >= 0.8, over-/under-segmentation) or stop with a clear ct2dem error; every number of the result
+// accuracy_table --stress [--quick] [--csv FILE] [--threads N] [--only NAME] [--seeds 3,4,5]
+// (--only: the cases whose name contains NAME, e.g. "rings"; --seeds: instead of 3, 4, 5): the
+// large (bench) version of issue 9's numerical stress cases of tests/imaging/stress_test.cc: 256³
+// phantoms (~200 grains, d50 = 20; --quick: 128³, 70 grains, one seed instead of three) at SNR 2
+// (Gaussian, non-local means, no denoising), with strong ring artefacts (amplitude 1.0, the
+// phantom's maximum, at SNR 5 and at SNR 2) and rings 0.5. Each case must either meet its stated
+// accuracy (matched fraction at IoU
+// >= 0.8, over-/under-segmentation) or stop with a clear ct2dem error (--rings off on rings of
+// strength >= 0.115 must stop: "refused"); every number of the result
 // (grain table, summary) must be finite. Prints a Markdown table; exit 1 if a case breaks the
 // contract. See RESULTS.md, "Numerical stress, bench size".
 #include <fmt/format.h>
@@ -26,9 +29,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -213,11 +218,11 @@ bool WrittenFileIsFinite(const ct2dem::imaging::SegmentResult& r) {
   return ok;
 }
 
-int Stress(bool quick, const std::string& csv_path) {
+int Stress(bool quick, const std::string& csv_path, const std::string& only,
+           std::vector<uint64_t> seeds) {
   namespace im = ct2dem::imaging;
   const int size = quick ? 128 : 256;
-  const std::vector<uint64_t> seeds =
-      quick ? std::vector<uint64_t>{3} : std::vector<uint64_t>{3, 4, 5};
+  if (seeds.empty()) seeds = quick ? std::vector<uint64_t>{3} : std::vector<uint64_t>{3, 4, 5};
   // Bounds: SNR 2 and rings 1.0 at SNR 5 are the CI tests' bounds (tests/imaging/stress_test.cc,
   // where they are derived); rings 0.5 keeps issue 3's 95 % bar; rings 1.0 at SNR 2 combines the
   // two (the rings' grey offsets add to noise the Gaussian only partly removes): stated 80 %.
@@ -241,9 +246,9 @@ int Stress(bool quick, const std::string& csv_path) {
     cases.push_back(
         {"rings0.5_snr5", 5, 0.5, "gaussian", mode, 0.95, 0.05, 0.05, false, "issue 3's 95 % bar"});
     cases.push_back({"rings1.0_snr5", 5, 1.0, "gaussian", mode, corr ? 0.95 : 0.85, 0.05, 0.05,
-                     false, corr ? "issue 3's 95 % bar" : "CI test bound, or a warning"});
+                     false, corr ? "issue 3's 95 % bar" : "a clear refusal (strength >= 0.115)"});
     cases.push_back({"rings1.0_snr2", 2, 1.0, "gaussian", mode, corr ? 0.90 : 0.80, 0.05, 0.05,
-                     false, corr ? "SNR 2 bar" : "combined 80 %, or a warning"});
+                     false, corr ? "SNR 2 bar" : "a clear refusal (strength >= 0.115)"});
   }
   std::ofstream csv;
   if (!csv_path.empty()) {
@@ -260,6 +265,7 @@ int Stress(bool quick, const std::string& csv_path) {
       "@0.8 | over | under | median abs dV/V | CPU s | stated | verdict "
       "|\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const StressCase& c : cases) {
+    if (!only.empty() && c.name.find(only) == std::string::npos) continue;
     for (uint64_t seed : seeds) {
       ct2dem::phantom::PhantomOptions po;
       po.size = size;
@@ -292,10 +298,10 @@ int Stress(bool quick, const std::string& csv_path) {
         } else if (m.matched_fraction() < c.min_matched || m.over_fraction() > c.max_over ||
                    m.under_fraction() > c.max_under) {
           // Outside the bound is acceptable only as a warned case: --rings off with a measured
-          // strength at or above the warning threshold, or corrected rings above the residual
-          // warning (DecideRings in imaging/segment.cc warns in both).
-          if ((c.ring_mode == "off" && strength >= im::kRingStrengthThreshold) ||
-              (corrected && strength >= im::kRingResidualWarning)) {
+          // strength at or above the warning threshold (DecideRings in imaging/segment.cc
+          // warns; from kRingResidualWarning it stops instead, below). Corrected rings must
+          // meet their bound (session 7: the 31 px window and the edge windows).
+          if (c.ring_mode == "off" && strength >= im::kRingStrengthThreshold) {
             outcome = "result + warning";
             verdict = "ok (warned)";
           } else {
@@ -304,8 +310,21 @@ int Stress(bool quick, const std::string& csv_path) {
         }
       } catch (const ct2dem::Error& e) {
         const std::string msg = e.what();
-        outcome = "stopped (" + msg.substr(0, std::min<size_t>(msg.size(), 90)) + ")";
-        if (!c.may_refuse) verdict = "FAIL: refused";
+        // --rings off on rings at or above kRingResidualWarning: the stage must stop with
+        // NumericalError naming --rings auto and --allow-rings (issue 9's clear error).
+        const size_t at = msg.find("ring strength ");
+        const bool ring_refusal =
+            c.ring_mode == "off" && dynamic_cast<const ct2dem::NumericalError*>(&e) != nullptr &&
+            msg.find("--allow-rings") != std::string::npos &&
+            msg.find("--rings auto") != std::string::npos && at != std::string::npos;
+        if (ring_refusal) {
+          strength = std::atof(msg.c_str() + at + 14);
+          outcome = "refused (NumericalError: ring strength at or above the limit)";
+          verdict = strength >= im::kRingResidualWarning ? "ok (refused)" : "FAIL: refused";
+        } else {
+          outcome = "stopped (" + msg.substr(0, std::min<size_t>(msg.size(), 90)) + ")";
+          if (!c.may_refuse) verdict = "FAIL: refused";
+        }
       }
       const double cpu = CpuSeconds() - t0;
       ++runs;
@@ -347,7 +366,8 @@ int Stress(bool quick, const std::string& csv_path) {
 
 int Table(int argc, char** argv) {
   // --tradeoff-csv FILE [--quick] [--threads N]
-  std::string tradeoff, stress_csv;
+  std::string tradeoff, stress_csv, only;
+  std::vector<uint64_t> seeds;
   bool quick = false, stress = false;
   std::vector<char*> positional{argv[0]};
   for (int i = 1; i < argc; ++i) {
@@ -360,6 +380,12 @@ int Table(int argc, char** argv) {
       stress = true;
     } else if (a == "--csv" && i + 1 < argc) {
       stress_csv = argv[++i];
+    } else if (a == "--only" && i + 1 < argc) {
+      only = argv[++i];
+    } else if (a == "--seeds" && i + 1 < argc) {
+      std::stringstream list(argv[++i]);
+      std::string item;
+      while (std::getline(list, item, ',')) seeds.push_back(std::stoull(item));
     } else if (a == "--threads" && i + 1 < argc) {
       omp_set_num_threads(std::stoi(argv[++i]));
     } else {
@@ -367,7 +393,7 @@ int Table(int argc, char** argv) {
     }
   }
   if (!tradeoff.empty()) return Tradeoff(tradeoff, quick);
-  if (stress) return Stress(quick, stress_csv);
+  if (stress) return Stress(quick, stress_csv, only, seeds);
   argc = static_cast<int>(positional.size());
   argv = positional.data();
   const int size = argc > 1 ? std::stoi(argv[1]) : 256;

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -199,6 +201,68 @@ TEST(ImagingCommand, BinaryInputSkipsTheThreshold) {
   EXPECT_NE(r.err.find("binary"), std::string::npos);
   h5::File f = OpenLabelsFile(out);
   EXPECT_EQ(ReadGrainTable(f).size(), 2u);
+}
+
+// Strong rings and the command: 24 slices of 64 × 64 px, five balls (radius 8, contrast 130,
+// noise σ 4) and rings about the slice centre of ±0.5 × the contrast on radii 10–11, 20–21 and
+// 26 (strength ~0.2, above kRingResidualWarning 0.115). With the default --rings off the
+// command stops with NumericalError (exit 1, DESIGN.md's numerical failure) before writing
+// anything, and the message names the stage, the strength, the limit and the ways out; with
+// --allow-rings it writes the uncorrected result, warns, and records rings_allowed = 1 (the
+// /labels attribute and the options); with --rings auto it corrects them (ring_corrected = 1).
+TEST(ImagingCommand, StrongRingsStopUnlessCorrectedOrAllowed) {
+  TempDir tmp;
+  Grid g;
+  g.shape = {24, 64, 64};
+  const std::vector<testing::Ball> balls{{16, 16, 12, 8, 8, 8},
+                                         {40, 14, 12, 8, 8, 8},
+                                         {48, 40, 12, 8, 8, 8},
+                                         {20, 44, 12, 8, 8, 8},
+                                         {32, 30, 12, 8, 8, 8}};
+  std::vector<uint8_t> v = testing::GreyVolume(g, balls, 4.0, 2);
+  for (uint64_t z = 0; z < g.nz(); ++z) {
+    for (uint64_t y = 0; y < g.ny(); ++y) {
+      for (uint64_t x = 0; x < g.nx(); ++x) {
+        const double r = std::hypot(x - 31.5, y - 31.5);
+        const double ring = (r >= 10 && r < 12)   ? 65
+                            : (r >= 20 && r < 22) ? -65
+                            : (r >= 26 && r < 27) ? 65
+                                                  : 0;
+        uint8_t& p = v[g.Index(x, y, z)];
+        p = static_cast<uint8_t>(std::clamp(p + ring, 0.0, 255.0));
+      }
+    }
+  }
+  WriteSlices(tmp / "s", v, g);
+  const std::string in = (tmp / "s").string();
+  fs::create_directories(tmp / "out");
+  const fs::path out = tmp / "out" / "labels.h5";
+  RunResult r = Imaging({in, "-o", out.string()});
+  EXPECT_EQ(r.code, 1) << r.err;
+  for (const char* needle : {"imaging: ring artefacts: ring strength", "0.115", "--rings auto",
+                             "--ring-centre", "--allow-rings"}) {
+    EXPECT_NE(r.err.find(needle), std::string::npos) << needle << " in: " << r.err;
+  }
+  EXPECT_TRUE(ct2dem::testing::ListFiles(tmp / "out").empty());
+
+  r = Imaging({in, "-o", out.string(), "--allow-rings"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("--allow-rings (kept"), std::string::npos) << r.err;
+  {
+    h5::File f = OpenLabelsFile(out);
+    h5::Dataset labels = f.OpenDataset("labels");
+    EXPECT_GE(labels.Get<double>("ring_strength"), 0.115);
+    EXPECT_EQ(labels.Get<int>("ring_corrected"), 0);
+    EXPECT_EQ(labels.Get<int>("rings_allowed"), 1);
+    EXPECT_NE(ReadProvenance(f).options.find("\"allow_rings\":true"), std::string::npos);
+  }
+  const fs::path corrected = tmp / "out" / "auto.h5";
+  r = Imaging({in, "-o", corrected.string(), "--rings", "auto"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  h5::File f = OpenLabelsFile(corrected);
+  h5::Dataset labels = f.OpenDataset("labels");
+  EXPECT_EQ(labels.Get<int>("ring_corrected"), 1);
+  EXPECT_EQ(labels.Get<int>("rings_allowed"), 0);
 }
 
 class BadInput : public ::testing::Test {

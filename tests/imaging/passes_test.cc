@@ -312,6 +312,10 @@ InputVolume BallsInput(uint64_t n, double noise, uint64_t seed, std::vector<uint
 // The whole pipeline gives byte-identical labels for 1 and 2 threads.
 TEST(Segment, SameLabelsForAnyThreadCount) {
   SegmentOptions o;
+  // This small ring-free lattice of balls (42³) measures a ring strength of 0.171: rotationally
+  // ordered structure in a small field, which the detector cannot tell from rings, and from
+  // 0.115 --rings off stops (imaging/rings.h). The test is about threads, not rings.
+  o.allow_rings = true;
   std::vector<std::vector<uint32_t>> results;
   const int saved = omp_get_max_threads();
   for (int threads : {1, 2, 3}) {

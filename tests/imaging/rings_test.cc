@@ -53,10 +53,11 @@ struct Outcome {
 // Segments the phantom with --rings `rings`. With `log`, the stage's stderr is captured into it
 // (and echoed).
 Outcome SegmentPhantom(const phantom::Phantom& ph, const std::string& rings,
-                       std::string* log = nullptr) {
+                       std::string* log = nullptr, bool allow_rings = false) {
   SegmentOptions o;
   o.voxel_size = ph.geometry.voxel_size;
   o.rings = rings;
+  o.allow_rings = allow_rings;
   Outcome run;
   if (log) ::testing::internal::CaptureStderr();
   run.result = Segment(Input(ph), o, ProgressMode::kNone,
@@ -161,21 +162,25 @@ TEST(Rings, CorrectionRemovesAKnownRingProfileFromASlice) {
 
 // The phantom's strongest rings (amplitude 1.0: N(0, 1) × contrast on 20 % of the radii) at
 // SNR 5 and SNR 2, corrected (--rings on, and the default auto, which must detect them) against
-// uncorrected (--rings off). Stated: with the correction, the accuracy bars of the ring-free
-// stress cases (≥ 95 % matched at SNR 5 as issue 3 asks, ≥ 90 % at SNR 2 as
+// uncorrected (--rings off --allow-rings). Stated: with the correction, the accuracy bars of the
+// ring-free stress cases (≥ 95 % matched at SNR 5 as issue 3 asks, ≥ 90 % at SNR 2 as
 // Stress.Snr2MeetsTheStatedAccuracyWithGaussianAndNonLocalMeans), over/under ≤ 5 % (measured
-// 97.1 % and 92.9 %, against 88.6 % and 84.3 % uncorrected). The RMS grey error to the same
-// phantom rendered without rings (same noise: the rings have their own random stream), after
-// the same Gaussian: where the correction applies (more than half a window, 8 px, inside the
-// field of view's edge: radius ≤ 54) at most 0.6 of the uncorrected error, and over the whole
-// field of view at most 0.9 (the outer band keeps its rings; measured below). Without the
-// correction the stage must warn: its measured strength is at or above the warning threshold.
-// Returns the runs (`clean` is the ring-free rendering, `reference` its --rings off run) for
-// the checks each SNR's test adds.
+// 100 % and 100 % with the 31 px window strong rings get, session 7; 97.1 % and 92.9 % with
+// 15 px; 88.6 % and 84.3 % uncorrected). The RMS grey error to the same phantom rendered without
+// rings (same noise: the rings have their own random stream), after the same Gaussian: inside
+// radius 54 and over the whole field of view at most 0.75 of the uncorrected error (measured
+// 0.66 / 0.61 at SNR 5, 0.70 / 0.65 at SNR 2). The bound was 0.6 inside with the 15 px window:
+// the 31 px median removes pores narrower than ~16 px, so this small cylinder's radially layered
+// packing (R/d50 ≈ 2.3) leaks ±0.04–0.08 × contrast into the profile at some radii. It trades
+// grey error for grains (the rings that cut grains are removed) and the grains are what the
+// stage delivers; the outer band, corrected now (edge windows), made the whole-field ratio
+// better (was ≤ 0.9). Returns the runs (`clean` is the ring-free rendering, `reference` its
+// --rings off run) for the checks each SNR's test adds.
 struct PhantomRuns {
   phantom::Phantom clean;
   Outcome reference, off, on, automatic;
-  std::string off_log;  // the stage's stderr during `off`
+  std::string off_log;  // the stage's stderr during `off` (with --allow-rings)
+  std::string refusal;  // the message of --rings off without --allow-rings (SNR 5 only)
 };
 PhantomRuns ExpectPhantomRingsCorrected(double snr) {
   SCOPED_TRACE(fmt::format("SNR {}", snr));
@@ -183,7 +188,19 @@ PhantomRuns ExpectPhantomRingsCorrected(double snr) {
   PhantomRuns r;
   {
     const phantom::Phantom ringed = Phantom128(snr, 1.0);
-    r.off = SegmentPhantom(ringed, "off", &r.off_log);
+    // --rings off stops on rings this strong (checked at SNR 5); --allow-rings keeps them.
+    r.off = SegmentPhantom(ringed, "off", &r.off_log, true);
+    if (snr >= 5) {
+      SegmentOptions o;
+      o.voxel_size = ringed.geometry.voxel_size;
+      try {
+        Segment(Input(ringed), o, ProgressMode::kNone);
+        ADD_FAILURE() << "--rings off (the default) must stop on rings of strength "
+                      << r.off.result.ring_strength;
+      } catch (const NumericalError& e) {
+        r.refusal = e.what();
+      }
+    }
     r.on = SegmentPhantom(ringed, "on");
     r.automatic = SegmentPhantom(ringed, "auto");
   }
@@ -205,20 +222,34 @@ PhantomRuns ExpectPhantomRingsCorrected(double snr) {
   std::cerr << "  RMS grey error to the ring-free rendering: whole field of view off " << e_off
             << ", on " << e_on << " (ratio " << e_on / e_off << "); radius <= 54 off " << i_off
             << ", on " << i_on << " (ratio " << i_on / i_off << ")\n";
-  EXPECT_LT(i_on, 0.6 * i_off);
-  EXPECT_LT(e_on, 0.9 * e_off);
+  EXPECT_LT(i_on, 0.75 * i_off);
+  EXPECT_LT(e_on, 0.75 * e_off);
   return r;
 }
 
-// SNR 5, and --rings off on these strong rings warns, naming the stage, the measured value and
-// the option.
-TEST(Rings, PhantomRingsCorrectedAtSnr5AndUncorrectedWarnClearly) {
+// SNR 5, and --rings off on these strong rings (strength ≥ kRingResidualWarning) stops with
+// NumericalError naming the stage, the measured value, the limit and the ways out (--rings
+// auto, --ring-centre, --allow-rings); with --allow-rings it warns instead and records that the
+// rings were kept.
+TEST(Rings, PhantomRingsCorrectedAtSnr5AndUncorrectedStopUnlessAllowed) {
   const PhantomRuns r = ExpectPhantomRingsCorrected(5);
+  const std::string strength = fmt::format("{:.3f}", r.off.result.ring_strength);
+  EXPECT_GE(r.off.result.ring_strength, kRingResidualWarning);
+  for (const std::string& needle :
+       {std::string("imaging: ring artefacts: ring strength"), strength,
+        fmt::format("{}", kRingResidualWarning), std::string("--rings auto"),
+        std::string("--ring-centre"), std::string("--allow-rings")}) {
+    EXPECT_NE(r.refusal.find(needle), std::string::npos) << needle << " in: " << r.refusal;
+  }
   const std::string& log = r.off_log;
   EXPECT_NE(log.find("imaging: ring artefacts: ring strength"), std::string::npos) << log;
-  EXPECT_NE(log.find("--rings"), std::string::npos) << log;
-  EXPECT_NE(log.find(fmt::format("{:.3f}", r.off.result.ring_strength)), std::string::npos) << log;
-  EXPECT_NE(r.off.result.Summary().Dump().find("\"ring_strength\""), std::string::npos);
+  EXPECT_NE(log.find("--allow-rings"), std::string::npos) << log;
+  EXPECT_NE(log.find(strength), std::string::npos) << log;
+  EXPECT_TRUE(r.off.result.rings_allowed);
+  EXPECT_FALSE(r.automatic.result.rings_allowed);
+  const std::string summary = r.off.result.Summary().Dump();
+  EXPECT_NE(summary.find("\"ring_strength\""), std::string::npos) << summary;
+  EXPECT_NE(summary.find("\"rings_allowed\":true"), std::string::npos) << summary;
 }
 
 // SNR 2, and its ring-free rendering: the detector stays below the threshold (so the default

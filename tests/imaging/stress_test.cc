@@ -133,11 +133,12 @@ TEST(Stress, Snr2MeetsTheStatedAccuracyWithGaussianAndNonLocalMeans) {
 
 // Strong rings (amplitude 1.0, the phantom's maximum: offsets of N(0, 1) × the grain/pore
 // contrast on 20 % of the radii around the rotation axis, so some rings shift a voxel across
-// the threshold) at SNR 5, --rings auto (the default is off, which warns): it measures 0.15
-// (above kRingStrengthThreshold) and corrects them (imaging/rings.h). Stated accuracy: issue
-// 3's ≥ 95 % matched at IoU ≥ 0.8 (measured 97.1 %, no over- or under-segmentation; 88.6 %
-// without the correction, which met only the old 85 % bound, and at 256³ 50–74 %, see
-// bench/imaging/RESULTS.md). Corrected against uncorrected in detail: tests/imaging/rings_test.cc.
+// the threshold) at SNR 5, --rings auto: it measures 0.15 (above kRingStrengthThreshold and
+// kRingResidualWarning) and corrects them (imaging/rings.h, 31 px window for rings this strong).
+// Stated accuracy: issue 3's ≥ 95 % matched at IoU ≥ 0.8 (measured 100 %, no over- or
+// under-segmentation, session 7; 97.1 % with the 15 px window; 88.6 % uncorrected, and at 256³
+// 48–74 %, see bench/imaging/RESULTS.md). The default --rings off must stop on them with
+// NumericalError. Corrected against uncorrected in detail: tests/imaging/rings_test.cc.
 TEST(Stress, StrongRingsMeetTheStatedAccuracy) {
   phantom::PhantomOptions po = Options128(5);
   po.ring_artifacts = 1.0;
@@ -148,6 +149,18 @@ TEST(Stress, StrongRingsMeetTheStatedAccuracy) {
   EXPECT_GE(m.matched_fraction(), 0.95);
   EXPECT_LE(m.over_fraction(), 0.05);
   EXPECT_LE(m.under_fraction(), 0.05);
+  // The default --rings off stops on them: a clear numerical error, not a result cut along the
+  // rings (issue 9's contract; bench/imaging/RESULTS.md: 48–74 % matched at 256³ uncorrected).
+  o.rings = "off";
+  o.voxel_size = ph.geometry.voxel_size;
+  try {
+    Segment(Input(ph), o, ProgressMode::kNone);
+    ADD_FAILURE() << "--rings off must stop on rings of amplitude 1.0";
+  } catch (const NumericalError& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find("--rings auto"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("--allow-rings"), std::string::npos) << msg;
+  }
 }
 
 // Noise only (no grains, σ = 40 grey levels): the histogram is unimodal (Otsu η ≈ 2/π < 0.65,
