@@ -2,6 +2,9 @@
 
 #include <fmt/format.h>
 #include <zlib.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <algorithm>
 #include <cstring>
@@ -36,7 +39,85 @@ size_t ElementSize(h5::Type t) {
   return 0;
 }
 
+// Inflates the zlib stream (RFC 1950) `in` into exactly `out_size` bytes at `out`, checking
+// its header and its Adler-32 as zlib's uncompress does, but with the checksum computed by
+// Adler32 above (the stream is inflated raw, as deflate data without zlib's wrapper). Returns
+// a zlib code: Z_OK, or Z_DATA_ERROR (bad header, bad data, wrong checksum), Z_BUF_ERROR (the
+// data end before or after `out_size` bytes), Z_MEM_ERROR.
+int InflateChecked(const uint8_t* in, size_t in_size, uint8_t* out, size_t out_size) {
+  // Header: CM = 8 (deflate), CINFO ≤ 7 (window ≤ 32 kB), FCHECK, no preset dictionary.
+  if (in_size < 2 + 4) return Z_BUF_ERROR;
+  const unsigned cmf = in[0], flg = in[1];
+  if ((cmf & 0x0f) != 8 || (cmf >> 4) > 7 || (cmf * 256 + flg) % 31 != 0 || (flg & 0x20)) {
+    return Z_DATA_ERROR;
+  }
+  z_stream zs{};
+  if (inflateInit2(&zs, -MAX_WBITS) != Z_OK) return Z_MEM_ERROR;
+  zs.next_in = const_cast<Bytef*>(in + 2);
+  zs.avail_in = static_cast<uInt>(in_size - 2);
+  zs.next_out = out;
+  zs.avail_out = static_cast<uInt>(out_size);
+  int rc = inflate(&zs, Z_FINISH);
+  const size_t produced = zs.total_out, rest = zs.avail_in;
+  const uint8_t* trailer = zs.next_in;
+  inflateEnd(&zs);
+  if (rc == Z_NEED_DICT || (rc == Z_BUF_ERROR && zs.avail_out > 0)) return Z_DATA_ERROR;
+  if (rc != Z_STREAM_END) return rc == Z_OK ? Z_BUF_ERROR : rc;  // out of room or input
+  if (produced != out_size || rest < 4) return Z_BUF_ERROR;
+  const uint32_t stored =
+      static_cast<uint32_t>(trailer[0]) << 24 | static_cast<uint32_t>(trailer[1]) << 16 |
+      static_cast<uint32_t>(trailer[2]) << 8 | static_cast<uint32_t>(trailer[3]);
+  return Adler32(out, out_size) == stored ? Z_OK : Z_DATA_ERROR;
+}
+
 }  // namespace
+
+uint32_t Adler32(const uint8_t* data, size_t size) {
+  constexpr uint32_t kBase = 65521;
+  uint64_t a = 1, b = 0;
+  // Blocks short enough that no 32-bit lane overflows (zlib's NMAX, 5552, rounded down to 16).
+  constexpr size_t kBlock = 5536;
+  while (size > 0) {
+    size_t n = std::min(size, kBlock);
+    size -= n;
+#if defined(__SSE2__)
+    // Over the block's 16-byte pieces j = 0..J-1 with byte sums S_j: a grows by Σ S_j and b by
+    // n·a + Σ_i (n − i) d_i = 16 Σ_j P_j + Σ_j Σ_k (16 − k) d_16j+k, P_j = S_0 + … + S_j−1.
+    const size_t vec = n / 16 * 16;
+    if (vec > 0) {
+      const __m128i zero = _mm_setzero_si128();
+      const __m128i w_lo = _mm_setr_epi16(16, 15, 14, 13, 12, 11, 10, 9);
+      const __m128i w_hi = _mm_setr_epi16(8, 7, 6, 5, 4, 3, 2, 1);
+      __m128i s1 = zero, prefix = zero, s2 = zero;
+      for (size_t i = 0; i < vec; i += 16) {
+        const __m128i d = _mm_loadu_si128(reinterpret_cast<const __m128i*>(data + i));
+        prefix = _mm_add_epi32(prefix, s1);
+        s1 = _mm_add_epi32(s1, _mm_sad_epu8(d, zero));
+        s2 = _mm_add_epi32(s2, _mm_madd_epi16(_mm_unpacklo_epi8(d, zero), w_lo));
+        s2 = _mm_add_epi32(s2, _mm_madd_epi16(_mm_unpackhi_epi8(d, zero), w_hi));
+      }
+      alignas(16) uint32_t l1[4], lp[4], l2[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(l1), s1);
+      _mm_store_si128(reinterpret_cast<__m128i*>(lp), prefix);
+      _mm_store_si128(reinterpret_cast<__m128i*>(l2), s2);
+      const uint64_t sum1 = uint64_t{l1[0]} + l1[1] + l1[2] + l1[3];
+      const uint64_t sump = uint64_t{lp[0]} + lp[1] + lp[2] + lp[3];
+      const uint64_t sum2 = uint64_t{l2[0]} + l2[1] + l2[2] + l2[3];
+      b += vec * a + 16 * sump + sum2;
+      a += sum1;
+      data += vec;
+      n -= vec;
+    }
+#endif
+    for (; n > 0; --n) {
+      a += *data++;
+      b += a;
+    }
+    a %= kBase;
+    b %= kBase;
+  }
+  return static_cast<uint32_t>(b << 16 | a);
+}
 
 bool ChunkReader::Supports(const h5::Dataset& ds, h5::Type want) {
   if (ds.dims().size() != 3 || ds.type() != want) return false;
@@ -134,11 +215,12 @@ void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& 
   for (size_t i = filters_.size(); i-- > 0;) {
     if (mask & (1u << i)) continue;
     if (filters_[i] == kDeflate) {
-      // HDF5's deflate filter writes zlib streams (compress2); uncompress checks the Adler-32.
+      // HDF5's deflate filter writes zlib streams (compress2); InflateChecked checks the
+      // Adler-32 as uncompress does, and leaves no other length than `bytes`.
       scratch.inflated.resize(bytes);
-      uLongf len = static_cast<uLongf>(bytes);
-      const int rc = uncompress(scratch.inflated.data(), &len, cur, static_cast<uLong>(cur_size));
-      if (rc != Z_OK || len != bytes) {
+      const size_t len = bytes;
+      const int rc = InflateChecked(cur, cur_size, scratch.inflated.data(), bytes);
+      if (rc != Z_OK) {
         throw IoError(
             fmt::format("{}: chunk at [{}][{}][{}] does not inflate to {} bytes (error {})",
                         ds_->Where(), origin[0], origin[1], origin[2], bytes, rc));

@@ -33,6 +33,11 @@ struct ChunkScratch {
   std::vector<uint8_t> raw, inflated, slab;
 };
 
+/// Adler-32 of `size` bytes (RFC 1950; zlib's adler32(1, data, size)), 16 bytes at a time with
+/// SSE2: zlib's own loop, byte by byte, was ~3 % of ct2dem-shape's CPU, checking every inflated
+/// chunk (bench/shape/RESULTS.md, session 7).
+uint32_t Adler32(const uint8_t* data, size_t size);
+
 /// Decodes the chunks of one 3-D dataset whose elements are `element_size` bytes.
 class ChunkReader {
  public:

@@ -2,10 +2,12 @@
 
 #include <gtest/gtest.h>
 #include <omp.h>
+#include <zlib.h>
 
 #include <cstring>
 #include <random>
 
+#include "core/error.h"
 #include "core/labels_schema.h"
 #include "tests/support/test_support.h"
 
@@ -170,6 +172,77 @@ TEST(ChunkReader, RefusesLayoutsItDoesNotDecode) {
   EXPECT_FALSE(ChunkReader::Supports(f.OpenDataset("chunked"), h5::Type::kFloat));
   EXPECT_FALSE(ChunkReader::Supports(f.OpenDataset("u16"), h5::Type::kUInt32));
   (void)d;
+}
+
+// The vectorised Adler-32 against zlib's, at lengths around its 16-byte pieces and 5,536-byte
+// blocks, unaligned, and on all-0xff data (the largest sums, where a lane would overflow first).
+TEST(ChunkReader, Adler32IsZlibs) {
+  std::mt19937_64 rng(5);
+  std::vector<uint8_t> buf(300000);
+  for (uint8_t& b : buf) b = static_cast<uint8_t>(rng());
+  for (size_t n : {0, 1, 15, 16, 17, 31, 33, 5535, 5536, 5537, 5552, 11072, 11090, 100003}) {
+    for (size_t offset : {0, 1, 7}) {
+      const uint8_t* p = buf.data() + offset;
+      EXPECT_EQ(Adler32(p, n), adler32(1, p, static_cast<uInt>(n))) << n << " at +" << offset;
+    }
+  }
+  const std::vector<uint8_t> ones(262144, 0xff);
+  EXPECT_EQ(Adler32(ones.data(), ones.size()),
+            adler32(1, ones.data(), static_cast<uInt>(ones.size())));
+}
+
+// A chunk whose stored checksum or data are damaged is refused with the dataset and chunk
+// named, as uncompress refused it.
+TEST(ChunkReader, DamagedChunkIsAnIoError) {
+  TempDir dir;
+  std::vector<uint32_t> v(8 * 8 * 8);
+  for (size_t i = 0; i < v.size(); ++i) v[i] = static_cast<uint32_t>(i % 13);
+  {
+    h5::File f = h5::File::Create(dir / "v.h5");
+    h5::DatasetOptions chunked{{4, 4, 4}, 4, true};
+    f.Write<uint32_t>("labels", v, {8, 8, 8}, chunked);
+    f.Commit();
+  }
+  std::vector<uint8_t> original;
+  uint32_t mask = 0;
+  {
+    h5::File f = h5::File::Open(dir / "v.h5");
+    ASSERT_TRUE(f.OpenDataset("labels").ReadRawChunk({4, 0, 4}, original, mask));
+    ASSERT_GT(original.size(), 8u);
+  }
+  for (int damage = 0; damage < 3; ++damage) {
+    {
+      h5::File f = h5::File::Open(dir / "v.h5", /*writable=*/true);
+      h5::Dataset ds = f.OpenDataset("labels");
+      std::vector<uint8_t> raw = original;
+      if (damage == 0) raw.back() ^= 0x01;           // the Adler-32
+      if (damage == 1) raw[raw.size() / 2] ^= 0x10;  // the deflate data
+      if (damage == 2) raw.resize(raw.size() - 5);   // cut short
+      ds.WriteRawChunk({4, 0, 4}, raw, mask);
+    }
+    h5::File f = h5::File::Open(dir / "v.h5");
+    const h5::Dataset ds = f.OpenDataset("labels");
+    ASSERT_TRUE(ChunkReader::Supports(ds, h5::Type::kUInt32));
+    ChunkReader reader(ds, h5::Type::kUInt32);
+    ChunkScratch scratch;
+    std::mutex io;
+    std::vector<uint32_t> out(4 * 4 * 4);
+    const VoxelBox box{{4, 0, 4}, {7, 3, 7}};
+    try {
+      reader.Decode({4, 0, 4}, box, out.data(), scratch, io);
+      ADD_FAILURE() << "damage " << damage << " not detected";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find("chunk at [4][0][4]"), std::string::npos) << e.what();
+    }
+    // The undamaged chunk next to it still decodes.
+    std::vector<uint32_t> ok(4 * 4 * 4);
+    reader.Decode({0, 0, 0}, VoxelBox{{0, 0, 0}, {3, 3, 3}}, ok.data(), scratch, io);
+    for (size_t z = 0; z < 4; ++z) {
+      for (size_t y = 0; y < 4; ++y) {
+        for (size_t x = 0; x < 4; ++x) EXPECT_EQ(ok[(z * 4 + y) * 4 + x], v[(z * 8 + y) * 8 + x]);
+      }
+    }
+  }
 }
 
 }  // namespace
