@@ -247,7 +247,25 @@ void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& 
         // is the native one, so the host is little-endian).
         const uint8_t *p0 = cur + e, *p1 = cur + n + e, *p2 = cur + 2 * n + e,
                       *p3 = cur + 3 * n + e;
-        for (uint64_t k = 0; k < run; ++k) {
+        uint64_t k = 0;
+#if defined(__SSE2__)
+        // 16 elements at a time: interleave the planes' bytes pairwise (0 with 1, 2 with 3),
+        // then the pairs.
+        for (; k + 16 <= run; k += 16) {
+          const __m128i b0 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p0 + k));
+          const __m128i b1 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p1 + k));
+          const __m128i b2 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p2 + k));
+          const __m128i b3 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p3 + k));
+          const __m128i lo01 = _mm_unpacklo_epi8(b0, b1), hi01 = _mm_unpackhi_epi8(b0, b1);
+          const __m128i lo23 = _mm_unpacklo_epi8(b2, b3), hi23 = _mm_unpackhi_epi8(b2, b3);
+          auto* q = reinterpret_cast<__m128i*>(d + 4 * k);
+          _mm_storeu_si128(q, _mm_unpacklo_epi16(lo01, lo23));
+          _mm_storeu_si128(q + 1, _mm_unpackhi_epi16(lo01, lo23));
+          _mm_storeu_si128(q + 2, _mm_unpacklo_epi16(hi01, hi23));
+          _mm_storeu_si128(q + 3, _mm_unpackhi_epi16(hi01, hi23));
+        }
+#endif
+        for (; k < run; ++k) {
           const uint32_t v = static_cast<uint32_t>(p0[k]) | static_cast<uint32_t>(p1[k]) << 8 |
                              static_cast<uint32_t>(p2[k]) << 16 |
                              static_cast<uint32_t>(p3[k]) << 24;
