@@ -23,6 +23,7 @@
 // builtins (a header false positive, not this file's code).
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 
 namespace ct2dem::dem {
 namespace {
@@ -107,9 +108,9 @@ inline V8 LoadV8(const double* base, const int32_t idx3[8]) {
   LoadRecords4<false>(rec, v.x, v.y, v.z, unused);
   return v;
 }
-// The inverse of LoadV8: lane l's (x, y, z) to base + idx3[l] for the lanes in `m` (masked
-// stores of three doubles; the other lanes write nothing).
-inline void StoreV8(double* base, const int32_t idx3[8], const V8& v, M8 m) {
+// The inverse of LoadRecords4<false>: lane l's (x, y, z) to rec[l] for the lanes in `m`
+// (masked stores of three doubles; the other lanes write nothing).
+inline void StoreV8(double* const rec[8], const V8& v, M8 m) {
   const D8 t0 = _mm512_unpacklo_pd(v.x, v.y), t1 = _mm512_unpackhi_pd(v.x, v.y);
   const D8 t2 = _mm512_unpacklo_pd(v.z, v.z), t3 = _mm512_unpackhi_pd(v.z, v.z);
   // r02 = [x0 y0 z0 z0 | x2 y2 z2 z2], and so on.
@@ -122,7 +123,7 @@ inline void StoreV8(double* base, const int32_t idx3[8], const V8& v, M8 m) {
                         _mm512_castpd512_pd256(r46),    _mm512_castpd512_pd256(r57),
                         _mm512_extractf64x4_pd(r46, 1), _mm512_extractf64x4_pd(r57, 1)};
   for (int l = 0; l < 8; ++l) {
-    _mm256_mask_storeu_pd(base + idx3[l], static_cast<__mmask8>((m >> l) & 1 ? 0x7 : 0), r[l]);
+    _mm256_mask_storeu_pd(rec[l], static_cast<__mmask8>((m >> l) & 1 ? 0x7 : 0), r[l]);
   }
 }
 
@@ -183,6 +184,15 @@ inline void StoreContiguousV8(double* rec, uint32_t n, const V8& v) {
   _mm512_mask_storeu_pd(rec + 16, static_cast<M8>(m >> 16),
                         _mm512_permutex2var_pd(t2, Idx(0, 13, 2, 3, 14, 5, 6, 15), v.z));
 }
+// Zeros to the Vec3 records of the lanes in `m` of eight consecutive pairs at rec (lane l's
+// doubles 3l .. 3l + 2; the other lanes' records are not written).
+inline void ZeroContiguousV8(double* rec, M8 m) {
+  uint32_t m3 = 0;
+  for (uint32_t l = 0; l < 8; ++l) m3 |= ((m >> l) & 1u) * (7u << (3 * l));
+  _mm512_mask_storeu_pd(rec, static_cast<M8>(m3), Zero());
+  _mm512_mask_storeu_pd(rec + 8, static_cast<M8>(m3 >> 8), Zero());
+  _mm512_mask_storeu_pd(rec + 16, static_cast<M8>(m3 >> 16), Zero());
+}
 // Records of four doubles of eight consecutive pairs (32 doubles at rec, the first n read) as
 // four vectors of one field each.
 inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, D8& d) {
@@ -203,16 +213,34 @@ inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, 
 
 }  // namespace
 
-// Eight consecutive pairs of the slab's list per group (no compaction: the pair records are
-// contiguous, so the shear history, the pair constants, the pair indices and the elastic normal
-// force are plain vector loads and stores, and the pre-pass that picked the active pairs is
-// gone); a pair that does nothing (not touching, no intact bond) is a lane whose outputs are
+// The pair pass of one slab. A group is eight pairs, each lane one pair, computed by `group`
+// below (every pair law on all lanes, the branches as masks, the outputs of the lanes to a
+// buffer); a pair that does nothing (not touching, no intact bond) is a lane whose outputs are
 // not added, as PairPass's `continue`.
+//
+// Contact-only: eight consecutive pairs of the slab's list per group (their records are
+// contiguous: the shear history, the pair constants, the pair indices and the elastic normal
+// force are plain vector loads and stores), outputs added over the active lanes by a bit scan.
+//
+// Bonded: chunks of kChunk consecutive pairs in three steps. (1) Which pairs do anything: an
+// intact bond makes a pair active without a look at its geometry (a group of bonded pairs, all of
+// the agglomerate's, costs only this), otherwise the distance test; the others get their history
+// cleared, and the active pairs' indices are compacted in list order (vpcompressd). (2) Groups
+// of eight active pairs: when they are consecutive in the list (the agglomerate) the pair
+// records are contiguous loads and stores as above, otherwise a record load per lane. (3) The
+// outputs added in list order over the active pairs, ball i's sums in registers over its row.
+// The oedometer's lists mix bonded pairs with contact candidates between grains that do not
+// touch, and with pairs whose bond broke: without the compaction 18 % of the lanes idled there
+// over settling and the first 10 % of strain (counted), more as its bonds break (64 % of them by
+// the end); bench/dem/RESULTS.md, session 7.
 template <bool kBonds, bool kEnergy>
 int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) {
-  // Per group: force, torque on i, torque on j; with kEnergy also friction and dashpot work.
+  // Per output column: force, torque on i, torque on j; with kEnergy also friction and dashpot
+  // work.
   constexpr int kRows = kEnergy ? 11 : 9;
-  alignas(64) double out[kRows][8];
+  constexpr uint32_t kChunk = 64;  // pairs per chunk of the bonded pass (a multiple of 8)
+  constexpr uint32_t kCols = kBonds ? kChunk : 8;
+  alignas(64) double out[kRows][kCols];
   double e_fric = 0, e_visc = 0;
   int64_t newly_broken = 0;
   uint32_t slot = slab_cross_[sl];
@@ -230,186 +258,264 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
   const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
   const __m256i three = _mm256_set1_epi32(3);
-  constexpr uint32_t kNone = 0xffffffffu;
-  uint32_t row_ball = kNone;  // bonded: the ball whose sums are in fi, ti_sum
-  Vec3 fi, ti_sum;
-  for (uint32_t p0 = first; p0 < last; p0 += 8) {
-    const uint32_t lanes = std::min(8u, last - p0);
-    const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
-    // Lanes past the list read pair 0's balls (index 0): harmless, masked off below.
-    const __m256i vi1 = _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
-    const __m256i vj1 = _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
-    alignas(32) int32_t i1[8], j1[8], i3[8], j3[8];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
-    _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);
+
+  // One group: lanes l < `lanes` (mvalid) hold pair p0 + l (kContig) or q[l], balls vi1, vj1,
+  // bond bond[l] (kNoBond: none or broken; mbonded the lanes with an intact one). Outputs to
+  // columns col .. col + 7 of `out`; returns the lanes that touch (0 and nothing stored but the
+  // cleared history when no lane does anything).
+  auto group = [&]<bool kContig>(uint32_t p0, const int32_t* q, uint32_t lanes, M8 mvalid,
+                                 __m256i vi1, __m256i vj1, M8 mbonded, const uint32_t* bond,
+                                 uint32_t col) -> M8 {
+    alignas(32) int32_t i3[8], j3[8];
     _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
     _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
-    uint32_t bond[8];
-    const double* crec[8] = {};
-    double* frec[8] = {};
-    M8 mbonded = 0;
-    if constexpr (kBonds) {
-      // The bond records of the group kAhead pairs further on (see PairSlabAvx2).
-      constexpr uint32_t kAhead = 24;
-      for (uint32_t l = 0; l < 8; ++l) {
-        const uint32_t pa = p0 + kAhead + l;
-        if (pa < last) {
-          const uint32_t b = pbond_[pa];
-          if (b != kNoBond) {
-            const char* c = reinterpret_cast<const char*>(&bc_[b]);
-            const char* f = reinterpret_cast<const char*>(&bs_[b]);
-            _mm_prefetch(c, _MM_HINT_T0);
-            _mm_prefetch(c + sizeof(BondConst) - 1, _MM_HINT_T0);
-            _mm_prefetch(f, _MM_HINT_T0);
-            _mm_prefetch(f + sizeof(BondForce) - 1, _MM_HINT_T0);
-          }
-        }
-      }
-      for (uint32_t l = 0; l < 8; ++l) {
-        const uint32_t b = l < lanes ? pbond_[p0 + l] : kNoBond;
-        const bool on = b != kNoBond && bstate_[b] == 0;
-        bond[l] = on ? b : kNoBond;
-        mbonded |= static_cast<M8>(on ? 1u << l : 0u);
-        crec[l] = BC + 9 * static_cast<size_t>(on ? b : 0);
-        frec[l] = BS + 8 * static_cast<size_t>(on ? b : 0);
-      }
-    }
-    uint32_t cross_lanes = 0;  // lanes whose ball j lies in another slab (outputs to a slot)
-    for (uint32_t l = 0; l < lanes; ++l) {
-      cross_lanes |= static_cast<uint32_t>(slab_of_[static_cast<uint32_t>(j1[l])] != sl) << l;
-    }
     const V8 xi = LoadV8(X, i3), xj = LoadV8(X, j3);
     const D8 ri = _mm512_i32gather_pd(vi1, R, 8), rj = _mm512_i32gather_pd(vj1, R, 8);
     const V8 d = Sub8(xj, xi);
     const D8 rs = ri + rj;
     const D8 dist2 = Dot8(d, d);
     const M8 touching = mvalid & Lt(dist2, rs * rs);
-    const M8 active = touching | mbonded;
-    if (active != 0) {
-      const D8 dist = _mm512_sqrt_pd(dist2);
-      const V8 n = Mul8(d, Splat(1.0) / dist);
-      const D8 delta = rs - dist;
-      const D8 li = ri - half * delta, lj = rj - half * delta;
-      const V8 vi = LoadV8(V, i3), vj = LoadV8(V, j3);
-      const V8 wi = LoadV8(W, i3), wj = LoadV8(W, j3);
-      const V8 vrel = Sub8(Sub8(vj, Cross8(wj, Mul8(n, lj))), Add8(vi, Cross8(wi, Mul8(n, li))));
-      const D8 vn = Dot8(vrel, n);
-      const V8 vs = Sub8(vrel, Mul8(n, vn));
-      // Contact law (linear): k_n, k_s, c_n, c_s of the pair.
-      D8 kn, ks, cnv, csv;
-      LoadContiguous4(PC + 4 * static_cast<size_t>(p0), 4 * lanes, kn, ks, cnv, csv);
-      const D8 fne = kn * delta;
-      V8 fs = Sub8(ToPlane8(LoadContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes), n),
-                   Mul8(vs, ks * vdt));
-      const D8 lim = vmu * fne;
-      const D8 fs2 = Dot8(fs, fs);
-      const M8 sliding = Gt(fs2, lim * lim);
-      const D8 fs_mag = _mm512_sqrt_pd(fs2);
-      if constexpr (kEnergy) {
-        // As PairSlabAvx2's energy lanes: (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s)
-        // when sliding (T = fs, the trial force), and (c_n vn² + c_s |vs|² when sticking) dt
-        // when touching; a lane that adds nothing in PairPass stores +0 here.
-        const D8 fric =
-            (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot8(vs, fs) / fs_mag) / (Splat(2) * ks);
-        _mm512_store_pd(out[9], SelZ(touching & sliding, fric));
-        const D8 visc = (cnv * vn * vn + SelZ(static_cast<M8>(~sliding), csv * Dot8(vs, vs))) * vdt;
-        _mm512_store_pd(out[10], SelZ(touching, visc));
+    if ((touching | mbonded) == 0) {
+      // Nothing to do in the group: its history cleared.
+      if constexpr (kContig) {
+        StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, V8{Zero(), Zero(), Zero()});
+        _mm512_mask_storeu_pd(FN + p0, mvalid, Zero());
       }
-      fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
-      const V8 fs_total = Sel8(sliding, fs, Sub8(fs, Mul8(vs, csv)));
-      const D8 fn_total = fne - cnv * vn;
-      const V8 nxf = Cross8(n, fs_total);
-      V8 force = SelZ8(touching, Add8(Mul8(n, fn_total), fs_total));
-      V8 ti = SelZ8(touching, Mul8(nxf, -li));
-      V8 tj = SelZ8(touching, Mul8(nxf, -lj));
-      // History: the shear spring and elastic normal force, zero when not touching (also the
-      // clearing of the pairs that do nothing).
+      return 0;
+    }
+    // The pair records of the lanes (per-lane pointers when not consecutive).
+    double* sh_rec[8];
+    const double* pc_rec[8];
+    if constexpr (!kContig) {
+      for (int l = 0; l < 8; ++l) {
+        sh_rec[l] = SH + 3 * static_cast<size_t>(q[l]);
+        pc_rec[l] = PC + 4 * static_cast<size_t>(q[l]);
+      }
+    }
+    const D8 dist = _mm512_sqrt_pd(dist2);
+    const V8 n = Mul8(d, Splat(1.0) / dist);
+    const D8 delta = rs - dist;
+    const D8 li = ri - half * delta, lj = rj - half * delta;
+    const V8 vi = LoadV8(V, i3), vj = LoadV8(V, j3);
+    const V8 wi = LoadV8(W, i3), wj = LoadV8(W, j3);
+    const V8 vrel = Sub8(Sub8(vj, Cross8(wj, Mul8(n, lj))), Add8(vi, Cross8(wi, Mul8(n, li))));
+    const D8 vn = Dot8(vrel, n);
+    const V8 vs = Sub8(vrel, Mul8(n, vn));
+    // Contact law (linear): k_n, k_s, c_n, c_s of the pair.
+    D8 kn, ks, cnv, csv;
+    V8 shear;
+    if constexpr (kContig) {
+      LoadContiguous4(PC + 4 * static_cast<size_t>(p0), 4 * lanes, kn, ks, cnv, csv);
+      shear = LoadContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes);
+    } else {
+      LoadRecords4<true>(pc_rec, kn, ks, cnv, csv);
+      D8 unused;
+      LoadRecords4<false>(sh_rec, shear.x, shear.y, shear.z, unused);
+    }
+    const D8 fne = kn * delta;
+    V8 fs = Sub8(ToPlane8(shear, n), Mul8(vs, ks * vdt));
+    const D8 lim = vmu * fne;
+    const D8 fs2 = Dot8(fs, fs);
+    const M8 sliding = Gt(fs2, lim * lim);
+    const D8 fs_mag = _mm512_sqrt_pd(fs2);
+    if constexpr (kEnergy) {
+      // As PairSlabAvx2's energy lanes: (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s) when
+      // sliding (T = fs, the trial force), and (c_n vn² + c_s |vs|² when sticking) dt when
+      // touching; a lane that adds nothing in PairPass stores +0 here.
+      const D8 fric =
+          (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot8(vs, fs) / fs_mag) / (Splat(2) * ks);
+      _mm512_store_pd(&out[9][col], SelZ(touching & sliding, fric));
+      const D8 visc = (cnv * vn * vn + SelZ(static_cast<M8>(~sliding), csv * Dot8(vs, vs))) * vdt;
+      _mm512_store_pd(&out[10][col], SelZ(touching, visc));
+    }
+    fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
+    const V8 fs_total = Sel8(sliding, fs, Sub8(fs, Mul8(vs, csv)));
+    const D8 fn_total = fne - cnv * vn;
+    const V8 nxf = Cross8(n, fs_total);
+    V8 force = SelZ8(touching, Add8(Mul8(n, fn_total), fs_total));
+    V8 ti = SelZ8(touching, Mul8(nxf, -li));
+    V8 tj = SelZ8(touching, Mul8(nxf, -lj));
+    // History: the shear spring and elastic normal force, zero when not touching (also the
+    // clearing of the pairs that do nothing).
+    if constexpr (kContig) {
       StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, SelZ8(touching, fs));
       _mm512_mask_storeu_pd(FN + p0, mvalid, SelZ(touching, fne));
-      if constexpr (kBonds) {
-        if (mbonded != 0) {
-          // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c (tau_c).
-          D8 c[8], f[8];
-          for (int l = 0; l < 8; ++l) {
-            c[l] = _mm512_loadu_pd(crec[l]);
-            f[l] = _mm512_loadu_pd(frec[l]);
-          }
-          Transpose8(c);
-          // BondForce: fn, mt, fs, mb.
-          Transpose8(f);
-          const D8 kn_a = c[0], ks_a = c[1], kn_i = c[2], ks_j = c[3];
-          const V8 sfs{f[2], f[3], f[4]}, smb{f[5], f[6], f[7]};
-          const V8 dth = Mul8(Sub8(wj, wi), vdt);
-          const D8 bfn = f[0] + kn_a * vn * vdt;
-          const V8 bfs = Sub8(ToPlane8(sfs, n), Mul8(vs, ks_a * vdt));
-          const D8 dtt = Dot8(dth, n);
-          const V8 dtb = Sub8(dth, Mul8(n, dtt));
-          const D8 bmt = f[1] - ks_j * dtt;
-          const V8 bmb = Sub8(ToPlane8(smb, n), Mul8(dtb, kn_i));
-          M8 tension = 0, shear = 0;
-          if (breakable) {
-            const D8 inv_area = c[4], r_over_i = c[5], r_over_j = c[6], sigma_c = c[7];
-            const D8 tau_c = _mm512_setr_pd(crec[0][8], crec[1][8], crec[2][8], crec[3][8],
-                                            crec[4][8], crec[5][8], crec[6][8], crec[7][8]);
-            const D8 rsg = sigma_c - bfn * inv_area;
-            tension = Le(rsg, Zero()) | Ge(Dot8(bmb, bmb) * (r_over_i * r_over_i), rsg * rsg);
-            const D8 rt = tau_c - Abs(bmt) * r_over_j;
-            shear = Le(rt, Zero()) | Ge(Dot8(bfs, bfs) * (inv_area * inv_area), rt * rt);
-          }
-          const M8 intact = mbonded & static_cast<M8>(~(tension | shear));
-          const V8 moment = Add8(Mul8(n, bmt), bmb);
-          const V8 bnxf = Cross8(n, bfs);
-          const V8 bforce = Add8(Mul8(n, -bfn), bfs);
-          force = Sel8(intact, Add8(force, bforce), force);
-          ti = Sel8(intact, Add8(ti, Sub8(Mul8(bnxf, -li), moment)), ti);
-          tj = Sel8(intact, Add8(tj, Add8(Mul8(bnxf, -lj), moment)), tj);
-          // The new bond state (stored even when the bond broke: FinishBreaks reads it).
-          D8 s[8] = {bfn, bmt, bfs.x, bfs.y, bfs.z, bmb.x, bmb.y, bmb.z};
-          Transpose8(s);
-          for (int l = 0; l < 8; ++l) {
-            _mm512_mask_storeu_pd(frec[l], static_cast<__mmask8>((mbonded >> l) & 1 ? 0xff : 0),
-                                  s[l]);
-          }
-          const M8 broke = mbonded & (tension | shear);
-          if (broke != 0) {
-            for (uint32_t l = 0; l < lanes; ++l) {
-              if (!((broke >> l) & 1)) continue;
-              const uint32_t b = bond[l];
-              bstate_[b] = static_cast<uint8_t>((tension >> l) & 1 ? 1 : 2);
-              bbreak_[b] = step_;
-              ++newly_broken;
-            }
+    } else {
+      StoreV8(sh_rec, SelZ8(touching, fs), mvalid);
+      alignas(64) double fn_out[8];
+      _mm512_store_pd(fn_out, SelZ(touching, fne));
+      for (uint32_t l = 0; l < lanes; ++l) FN[q[l]] = fn_out[l];
+    }
+    if constexpr (kBonds) {
+      if (mbonded != 0) {
+        const double* crec[8];
+        double* frec[8];
+        for (int l = 0; l < 8; ++l) {
+          const bool on = (mbonded >> l) & 1;
+          crec[l] = BC + 9 * static_cast<size_t>(on ? bond[l] : 0);
+          frec[l] = BS + 8 * static_cast<size_t>(on ? bond[l] : 0);
+        }
+        // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c (tau_c).
+        D8 c[8], f[8];
+        for (int l = 0; l < 8; ++l) {
+          c[l] = _mm512_loadu_pd(crec[l]);
+          f[l] = _mm512_loadu_pd(frec[l]);
+        }
+        Transpose8(c);
+        // BondForce: fn, mt, fs, mb.
+        Transpose8(f);
+        const D8 kn_a = c[0], ks_a = c[1], kn_i = c[2], ks_j = c[3];
+        const V8 sfs{f[2], f[3], f[4]}, smb{f[5], f[6], f[7]};
+        const V8 dth = Mul8(Sub8(wj, wi), vdt);
+        const D8 bfn = f[0] + kn_a * vn * vdt;
+        const V8 bfs = Sub8(ToPlane8(sfs, n), Mul8(vs, ks_a * vdt));
+        const D8 dtt = Dot8(dth, n);
+        const V8 dtb = Sub8(dth, Mul8(n, dtt));
+        const D8 bmt = f[1] - ks_j * dtt;
+        const V8 bmb = Sub8(ToPlane8(smb, n), Mul8(dtb, kn_i));
+        M8 tension = 0, shear_fail = 0;
+        if (breakable) {
+          const D8 inv_area = c[4], r_over_i = c[5], r_over_j = c[6], sigma_c = c[7];
+          const D8 tau_c = _mm512_setr_pd(crec[0][8], crec[1][8], crec[2][8], crec[3][8],
+                                          crec[4][8], crec[5][8], crec[6][8], crec[7][8]);
+          const D8 rsg = sigma_c - bfn * inv_area;
+          tension = Le(rsg, Zero()) | Ge(Dot8(bmb, bmb) * (r_over_i * r_over_i), rsg * rsg);
+          const D8 rt = tau_c - Abs(bmt) * r_over_j;
+          shear_fail = Le(rt, Zero()) | Ge(Dot8(bfs, bfs) * (inv_area * inv_area), rt * rt);
+        }
+        const M8 intact = mbonded & static_cast<M8>(~(tension | shear_fail));
+        const V8 moment = Add8(Mul8(n, bmt), bmb);
+        const V8 bnxf = Cross8(n, bfs);
+        const V8 bforce = Add8(Mul8(n, -bfn), bfs);
+        force = Sel8(intact, Add8(force, bforce), force);
+        ti = Sel8(intact, Add8(ti, Sub8(Mul8(bnxf, -li), moment)), ti);
+        tj = Sel8(intact, Add8(tj, Add8(Mul8(bnxf, -lj), moment)), tj);
+        // The new bond state (stored even when the bond broke: FinishBreaks reads it).
+        D8 s[8] = {bfn, bmt, bfs.x, bfs.y, bfs.z, bmb.x, bmb.y, bmb.z};
+        Transpose8(s);
+        for (int l = 0; l < 8; ++l) {
+          _mm512_mask_storeu_pd(frec[l], static_cast<__mmask8>((mbonded >> l) & 1 ? 0xff : 0),
+                                s[l]);
+        }
+        const M8 broke = mbonded & (tension | shear_fail);
+        if (broke != 0) {
+          for (uint32_t l = 0; l < lanes; ++l) {
+            if (!((broke >> l) & 1)) continue;
+            const uint32_t b = bond[l];
+            bstate_[b] = static_cast<uint8_t>((tension >> l) & 1 ? 1 : 2);
+            bbreak_[b] = step_;
+            ++newly_broken;
           }
         }
       }
-      _mm512_store_pd(out[0], force.x);
-      _mm512_store_pd(out[1], force.y);
-      _mm512_store_pd(out[2], force.z);
-      _mm512_store_pd(out[3], ti.x);
-      _mm512_store_pd(out[4], ti.y);
-      _mm512_store_pd(out[5], ti.z);
-      _mm512_store_pd(out[6], tj.x);
-      _mm512_store_pd(out[7], tj.y);
-      _mm512_store_pd(out[8], tj.z);
-    } else {
-      // Nothing to do in the group: its history cleared.
-      StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, V8{Zero(), Zero(), Zero()});
-      _mm512_mask_storeu_pd(FN + p0, mvalid, Zero());
     }
-    if constexpr (kBonds) {
-      // Bonded scenes (every pair active while its bond holds: a predictable branch): ball
-      // i's sums held in registers over its row.
-      // Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot).
-      for (uint32_t l = 0; l < lanes; ++l) {
-        const uint32_t j = static_cast<uint32_t>(j1[l]);
-        const bool cross = (cross_lanes >> l) & 1;
-        if (!((active >> l) & 1)) {
-          if (cross) cross_out_[slot++] = {};
-          continue;
+    _mm512_store_pd(&out[0][col], force.x);
+    _mm512_store_pd(&out[1][col], force.y);
+    _mm512_store_pd(&out[2][col], force.z);
+    _mm512_store_pd(&out[3][col], ti.x);
+    _mm512_store_pd(&out[4][col], ti.y);
+    _mm512_store_pd(&out[5][col], ti.z);
+    _mm512_store_pd(&out[6][col], tj.x);
+    _mm512_store_pd(&out[7][col], tj.y);
+    _mm512_store_pd(&out[8][col], tj.z);
+    return touching;
+  };
+
+  if constexpr (kBonds) {
+    constexpr uint32_t kNone = 0xffffffffu;
+    uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
+    Vec3 fi, ti_sum;
+    // The active pairs of a chunk in list order: balls i, j, pair index, bond (kNoBond: none).
+    // Zero-initialised: a lane past the active ones reads a valid index (and is masked off).
+    alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
+    alignas(64) uint32_t ab[kChunk + 8] = {};
+    const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    for (uint32_t c0 = first; c0 < last; c0 += kChunk) {
+      const uint32_t cn = std::min(kChunk, last - c0);
+      uint64_t cross = 0, act = 0;  // per pair of the chunk: ball j in another slab; active
+      uint32_t na = 0;
+      // (1) The active pairs.
+      for (uint32_t g = 0; g < cn; g += 8) {
+        const uint32_t p0 = c0 + g;
+        const uint32_t lanes = std::min(8u, cn - g);
+        const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+        // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
+        const __m256i vi1 = _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
+        const __m256i vj1 = _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+        alignas(32) uint32_t bond[8];
+        M8 mbonded = 0;
+        uint32_t cross_lanes = 0;
+        for (uint32_t l = 0; l < 8; ++l) {
+          const uint32_t b = l < lanes ? pbond_[p0 + l] : kNoBond;
+          const bool on = b != kNoBond && bstate_[b] == 0;
+          bond[l] = on ? b : kNoBond;
+          mbonded |= static_cast<M8>(on ? 1u << l : 0u);
+          if (on) {
+            // Its records are read in step (2), a chunk later at most.
+            const char* cr = reinterpret_cast<const char*>(&bc_[b]);
+            const char* fr = reinterpret_cast<const char*>(&bs_[b]);
+            _mm_prefetch(cr, _MM_HINT_T0);
+            _mm_prefetch(cr + sizeof(BondConst) - 1, _MM_HINT_T0);
+            _mm_prefetch(fr, _MM_HINT_T0);
+            _mm_prefetch(fr + sizeof(BondForce) - 1, _MM_HINT_T0);
+          }
+          if (l < lanes) cross_lanes |= static_cast<uint32_t>(slab_of_[pj_[p0 + l]] != sl) << l;
         }
-        const uint32_t i = static_cast<uint32_t>(i1[l]);
+        M8 active = mbonded;
+        if (mbonded != mvalid) {
+          // The same distance test as `group`'s (the same operations: the same answer).
+          alignas(32) int32_t i3[8], j3[8];
+          _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
+          _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
+          const V8 d = Sub8(LoadV8(X, j3), LoadV8(X, i3));
+          const D8 rs = _mm512_i32gather_pd(vi1, R, 8) + _mm512_i32gather_pd(vj1, R, 8);
+          active |= static_cast<M8>(mvalid & Lt(Dot8(d, d), rs * rs));
+          const M8 idle = mvalid & static_cast<M8>(~active);
+          if (idle != 0) {
+            // Pairs that do nothing: history cleared.
+            ZeroContiguousV8(SH + 3 * static_cast<size_t>(p0), idle);
+            _mm512_mask_storeu_pd(FN + p0, idle, Zero());
+          }
+        }
+        const __m256i vb = _mm256_load_si256(reinterpret_cast<const __m256i*>(bond));
+        const __m256i vp = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(p0)), iota);
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(ai + na),
+                            _mm256_maskz_compress_epi32(active, vi1));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(aj + na),
+                            _mm256_maskz_compress_epi32(active, vj1));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(ap + na),
+                            _mm256_maskz_compress_epi32(active, vp));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(ab + na),
+                            _mm256_maskz_compress_epi32(active, vb));
+        na += static_cast<uint32_t>(__builtin_popcount(active));
+        act |= uint64_t{active} << g;
+        cross |= uint64_t{cross_lanes} << g;
+      }
+      // (2) Groups of eight active pairs.
+      for (uint32_t k = 0; k < na; k += 8) {
+        const uint32_t lanes = std::min(8u, na - k);
+        const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+        const __m256i vi1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(ai + k));
+        const __m256i vj1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(aj + k));
+        const __m256i vb = _mm256_load_si256(reinterpret_cast<const __m256i*>(ab + k));
+        const M8 mbonded =
+            mvalid & _mm256_cmpneq_epi32_mask(vb, _mm256_set1_epi32(static_cast<int32_t>(kNoBond)));
+        const uint32_t p0 = static_cast<uint32_t>(ap[k]);
+        if (static_cast<uint32_t>(ap[k + lanes - 1]) - p0 == lanes - 1) {
+          group.template operator()<true>(p0, nullptr, lanes, mvalid, vi1, vj1, mbonded, ab + k, k);
+        } else {
+          group.template operator()<false>(0, ap + k, lanes, mvalid, vi1, vj1, mbonded, ab + k, k);
+        }
+      }
+      // (3) Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot:
+      // slots in list order, slot + the chunk's cross-slab pairs before it; zeros when the pair
+      // does nothing).
+      for (uint32_t k = 0; k < na; ++k) {
+        const uint32_t pos = static_cast<uint32_t>(ap[k]) - c0;
+        const uint32_t i = static_cast<uint32_t>(ai[k]), j = static_cast<uint32_t>(aj[k]);
         if (i != row_ball) {
-          // A new row: ball i's sums stay in registers over it, as in PairPass.
+          // A new row: ball i's sums stay in registers over it (no other pair of the row
+          // touches ball i), as in PairPass.
           if (row_ball != kNone) {
             acc_f_[row_ball] = fi;
             acc_t_[row_ball] = ti_sum;
@@ -418,28 +524,53 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           fi = acc_f_[i];
           ti_sum = acc_t_[i];
         }
-        const Vec3 force{out[0][l], out[1][l], out[2][l]};
-        const Vec3 tj{out[6][l], out[7][l], out[8][l]};
+        const Vec3 force{out[0][k], out[1][k], out[2][k]};
+        const Vec3 tj{out[6][k], out[7][k], out[8][k]};
         if constexpr (kEnergy) {
-          e_fric += out[9][l];
-          e_visc += out[10][l];
+          e_fric += out[9][k];
+          e_visc += out[10][k];
         }
         fi -= force;
-        ti_sum += Vec3{out[3][l], out[4][l], out[5][l]};
-        if (cross) {
-          cross_out_[slot++] = {force, tj};
+        ti_sum += Vec3{out[3][k], out[4][k], out[5][k]};
+        if ((cross >> pos) & 1) {
+          cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {force, tj};
         } else {
           acc_f_[j] += force;
           acc_t_[j] += tj;
         }
       }
-    } else {
-      // Contact-only (39 % of the bed's pairs do nothing: a branch per lane on it is not
-      // predictable): the additions in list order over the active lanes only. Ball i's sums
-      // go straight to acc_f_[i], acc_t_[i]: the same additions in the same order as sums
-      // held over the row (nothing else adds into ball i during its row: j > i, rows in
-      // ascending index order). A pair whose ball j is in another slab writes its slot (slots
-      // in list order: slot + the cross-slab lanes before it), zeros when it does nothing.
+      for (uint64_t m = cross & ~act; m != 0; m &= m - 1) {
+        const uint32_t pos = static_cast<uint32_t>(__builtin_ctzll(m));
+        cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {};
+      }
+      slot += static_cast<uint32_t>(__builtin_popcountll(cross));
+    }
+    if (row_ball != kNone) {
+      acc_f_[row_ball] = fi;
+      acc_t_[row_ball] = ti_sum;
+    }
+  } else {
+    for (uint32_t p0 = first; p0 < last; p0 += 8) {
+      const uint32_t lanes = std::min(8u, last - p0);
+      const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+      // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
+      const __m256i vi1 = _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
+      const __m256i vj1 = _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+      alignas(32) int32_t i1[8], j1[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);
+      uint32_t cross_lanes = 0;  // lanes whose ball j lies in another slab (outputs to a slot)
+      for (uint32_t l = 0; l < lanes; ++l) {
+        cross_lanes |= static_cast<uint32_t>(slab_of_[static_cast<uint32_t>(j1[l])] != sl) << l;
+      }
+      const M8 active =
+          group.template operator()<true>(p0, nullptr, lanes, mvalid, vi1, vj1, 0, nullptr, 0);
+      // 39 % of the bed's pairs do nothing (a branch per lane on it is not predictable): the
+      // additions in list order over the active lanes only. Ball i's sums go straight to
+      // acc_f_[i], acc_t_[i]: the same additions in the same order as sums held over the row
+      // (nothing else adds into ball i during its row: j > i, rows in ascending index order).
+      // A pair whose ball j is in another slab writes its slot (slots in list order: slot + the
+      // cross-slab lanes before it), zeros when it does nothing.
       for (uint32_t m = active; m != 0; m &= m - 1) {
         const uint32_t l = static_cast<uint32_t>(__builtin_ctz(m));
         const uint32_t i = static_cast<uint32_t>(i1[l]), j = static_cast<uint32_t>(j1[l]);
@@ -464,10 +595,6 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       }
       slot += static_cast<uint32_t>(__builtin_popcount(cross_lanes));
     }
-  }
-  if (row_ball != kNone) {
-    acc_f_[row_ball] = fi;
-    acc_t_[row_ball] = ti_sum;
   }
   if constexpr (kEnergy) {
     block_sums_[2 * sl] = e_fric;

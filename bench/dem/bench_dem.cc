@@ -227,7 +227,17 @@ int Agg(int target, int64_t steps, int threads) {
     zmin = std::min(zmin, x.z - kR);
     zmax = std::max(zmax, x.z + kR);
   }
-  for (const auto& [i, j] : FccBonds(pts)) e.AddBond(i, j);
+  // CT2DEM_BENCH_BOND_FRACTION=f (0 < f < 1): only that fraction of the lattice bonds (every
+  // pair the same odds, seeded by its index): the other neighbours are contact candidates at
+  // exactly 2 r that touch only once pressed, a list of bonded pairs among idle ones as in the
+  // oedometer's (bench/dem/RESULTS.md, session 7). Unset: every bond (the peers' scene).
+  const char* fraction_env = std::getenv("CT2DEM_BENCH_BOND_FRACTION");
+  const double fraction = fraction_env ? std::atof(fraction_env) : 1.0;
+  uint64_t k = 0;
+  for (const auto& [i, j] : FccBonds(pts)) {
+    const uint64_t h = (++k * 0x9e3779b97f4a7c15ull) >> 11;
+    if (fraction >= 1 || static_cast<double>(h) * 0x1p-53 < fraction) e.AddBond(i, j);
+  }
   PlaneWall bot, top;
   // The peers' platens have k_n = 1e5 N/m; ct2dem's wall contact is E* π r = 2 k_n at factor 1.
   bot.stiffness_factor = top.stiffness_factor = 0.5;

@@ -512,6 +512,132 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   EXPECT_EQ(compared, 4 + 8);
 }
 
+TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
+  // The oedometer's lists mix bonded grains with contact candidates that do not touch (between
+  // grains, and pairs whose bond broke). Here: 64 bonded blocks of 5×4×4 balls (radii 0.97–1 r
+  // on a lattice of 2 r: bonded pairs with and without contact), 0.1 r apart, listed with a skin
+  // of the largest radius (so are the blocks' diagonal neighbours, which do not touch): 5120
+  // balls in two slabs, with pairs and bonds across the slab boundary. The blocks are driven
+  // into each other (contacts form, bonds break), then apart (contacts open). The AVX-512 bonded
+  // pass compacts the active pairs of such lists (consecutive ones take contiguous loads, others
+  // a load per lane) and adds their outputs in list order; it, and the AVX2 pass, must give the
+  // scalar pass's numbers bit for bit.
+  struct Result {
+    std::string kernel;
+    std::vector<Vec3> x, v, w;
+    int64_t broken = 0;
+    size_t pairs = 0, cross = 0, slabs = 0, bonds = 0;
+    Energy en;
+  };
+  auto run = [](const char* simd, bool energy) {
+    if (simd) {
+      setenv("CT2DEM_DEM_SIMD", simd, 1);
+    } else {
+      unsetenv("CT2DEM_DEM_SIMD");
+    }
+    EngineOptions o;
+    o.skin = 1.0;
+    o.track_energy = energy;
+    o.local_damping = 0.3;
+    BondParams b = Bond(1.2e6);
+    b.shear.mean = 2.4e6;
+    Engine e(Contact(ContactModel::kLinear, 0.5), b, o);
+    unsetenv("CT2DEM_DEM_SIMD");
+    std::mt19937_64 rng(11);
+    std::uniform_real_distribution<double> size(0.97, 1.0);
+    // 63 blocks of 5 × 4 × 4 balls: the slab boundary (ball 2520) falls inside block 31, so
+    // bonded pairs reach across it too. 0.1 r between the blocks' faces.
+    const Vec3 pitch = Vec3{5, 4, 4} * (2 * kR) + Vec3{0.1, 0.1, 0.1} * kR;
+    for (int c = 0; c < 63; ++c) {
+      const Vec3 corner{(c % 4) * pitch.x, (c / 4 % 4) * pitch.y, (c / 16) * pitch.z};
+      const uint32_t base = static_cast<uint32_t>(e.num_balls());
+      for (int k = 0; k < 80; ++k) {
+        const Vec3 p = corner + Vec3{1.0 * (k % 5), 1.0 * (k / 5 % 4), 1.0 * (k / 20)} * (2 * kR);
+        e.AddBall(p, kR * size(rng), kRho);
+      }
+      for (uint32_t i = 0; i < 80; ++i) {
+        for (uint32_t j = i + 1; j < 80; ++j) {
+          const double d = Norm(e.positions()[base + i] - e.positions()[base + j]);
+          if (std::abs(d - 2 * kR) < 1e-9) e.AddBond(base + i, base + j);
+        }
+      }
+    }
+    e.Initialize(1);
+    Result r;
+    r.kernel = std::string(e.kernel());
+    r.pairs = e.num_pairs();
+    r.cross = e.num_cross_pairs();
+    r.slabs = e.num_slabs();
+    r.bonds = e.num_bonds();
+    // Converging (the gaps between the cubes close within ~250 steps, bonded pairs with a gap
+    // come into contact) plus random velocities and spins.
+    const Vec3 centre = Vec3{2 * pitch.x, 2 * pitch.y, 2 * pitch.z} - Vec3{1, 1, 1} * kR;
+    std::uniform_real_distribution<double> u(-0.3, 0.3);
+    for (uint32_t i = 0; i < e.num_balls(); ++i) {
+      e.mutable_velocities()[i] =
+          (e.positions()[i] - centre) * -300.0 + Vec3{u(rng), u(rng), u(rng)};
+    }
+    for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
+    e.Run(300);
+    // Then apart again: contacts open (between the cubes, and where bonds broke).
+    for (Vec3& vi : e.mutable_velocities()) vi = vi * -1.0;
+    e.Run(200);
+    r.x = e.positions();
+    r.v = e.velocities();
+    r.w = e.angular_velocities();
+    r.broken = e.broken_tension() + e.broken_shear();
+    r.en = e.ComputeEnergy();
+    return r;
+  };
+  omp_set_num_threads(1);
+  const bool have_avx2 = __builtin_cpu_supports("avx2");
+  const bool have_avx512 = __builtin_cpu_supports("avx512f") &&
+                           __builtin_cpu_supports("avx512dq") &&
+                           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw");
+  int compared = 0;
+  for (bool energy : {false, true}) {
+    SCOPED_TRACE(energy ? "energy tracked" : "no energy tracking");
+    const Result ref = run("0", energy);
+    EXPECT_EQ(ref.kernel, "scalar");
+    EXPECT_EQ(ref.slabs, 2u);
+    EXPECT_GT(ref.cross, 0u);
+    // 63 × 184 bonds; the list holds more pairs than that again that do not touch. About half
+    // of the bonds break (not all: bonded lanes stay): more idle lanes as it runs.
+    EXPECT_EQ(ref.bonds, 63 * 184u);
+    EXPECT_GT(ref.pairs, 2 * ref.bonds);
+    EXPECT_GT(ref.broken, static_cast<int64_t>(ref.bonds / 4)) << "broken";
+    EXPECT_LT(ref.broken, static_cast<int64_t>(ref.bonds * 3 / 4)) << "broken";
+    for (const char* simd : {"avx2", static_cast<const char*>(nullptr)}) {
+      const Result r = run(simd, energy);
+      if (r.kernel == "scalar") continue;
+      SCOPED_TRACE(r.kernel);
+      ++compared;
+      EXPECT_EQ(ref.broken, r.broken);
+      for (size_t i = 0; i < ref.x.size(); ++i) {
+        for (int c = 0; c < 3; ++c) {
+          ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
+          ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
+          ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
+        }
+      }
+      EXPECT_EQ(ref.en.friction, r.en.friction);
+      EXPECT_EQ(ref.en.viscous, r.en.viscous);
+      EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
+      EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
+      EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
+      EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
+      EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+    }
+  }
+  omp_set_num_threads(omp_get_num_procs());
+  if (!have_avx2) GTEST_SKIP() << "this CPU has no AVX2: no SIMD pair pass was checked";
+  if (!have_avx512) {
+    GTEST_SKIP() << "this CPU has no AVX-512 (F, DQ, VL, BW): only the AVX2 pass was checked ("
+                 << compared << " runs)";
+  }
+  EXPECT_EQ(compared, 4);
+}
+
 TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {
   // The pass timings are clock reads between passes: fractions of the Run time that sum to 1,
   // no wall time without walls, and the same motion as an engine whose timings are reset.
