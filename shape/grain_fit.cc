@@ -105,12 +105,17 @@ void PrincipalFrame(const std::vector<std::array<double, 3>>& points,
     variances[static_cast<size_t>(k)] = std::max(eig.eigenvalues()(2 - k), 0.0);
   }
   const double scale = std::sqrt(std::max(variances[0], 1e-300));
+  // Third moments along the first two axes, in one pass over the points (each sum in the same
+  // order as alone; flipping axis 0 below does not change axis 1's).
+  double thirds[2] = {0, 0};
+  for (const auto& p : points) {
+    const Eigen::Vector3d q = Eigen::Vector3d(p[0], p[1], p[2]) - mean;
+    const double d0 = q.dot(axes.col(0)), d1 = q.dot(axes.col(1));
+    thirds[0] += d0 * d0 * d0;
+    thirds[1] += d1 * d1 * d1;
+  }
   for (int k = 0; k < 2; ++k) {
-    double third = 0;
-    for (const auto& p : points) {
-      const double d = (Eigen::Vector3d(p[0], p[1], p[2]) - mean).dot(axes.col(k));
-      third += d * d * d;
-    }
+    double third = thirds[k];
     third /= static_cast<double>(points.size()) * scale * scale * scale;
     bool flip;
     if (std::abs(third) > 1e-9) {
