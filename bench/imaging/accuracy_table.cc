@@ -228,11 +228,11 @@ int Stress(bool quick, const std::string& csv_path, const std::string& only,
   // two (the rings' grey offsets add to noise the Gaussian only partly removes): stated 80 %.
   // Without denoising at SNR 2 the threshold mislabels ~16 % of the voxels (Φ(−1) of a
   // one-sigma margin), so a clear refusal (histogram not bimodal) or the SNR 2 bar are accepted.
-  // Each ring case runs with --rings off (the old behaviour: must then at least warn, see
-  // below) and with the default --rings auto. Bounds with the correction: issue 3's 95 % bar
-  // at SNR 5 and the SNR 2 bar (90 %) at SNR 2, the correction removing what made the rings
-  // cases weaker; without it, the old bounds, and a case outside them passes only when the
-  // stage measured a ring strength at or above the warning threshold (a clear warning).
+  // Each ring case runs with --rings off (the default) and with --rings auto. Bounds with the
+  // correction: issue 3's 95 % bar at SNR 5 and the SNR 2 bar (90 %) at SNR 2, which corrected
+  // cases must meet. With off: a strength at or above kRingResidualWarning must stop the stage
+  // (NumericalError naming --rings auto and --allow-rings: "ok (refused)"); below it the old
+  // bounds, and a case outside them passes only when the stage warned (strength >= 0.05).
   std::vector<StressCase> cases{
       {"snr2_gaussian", 2, 0, "gaussian", "auto", 0.90, 0.05, 0.05, false, "CI test bound"},
       {"snr2_nlmeans", 2, 0, "nlmeans", "auto", 0.90, 0.05, 0.05, false, "CI test bound"},
