@@ -68,6 +68,19 @@ inline constexpr double kRingStrengthThreshold = 0.05;
 /// between the two.
 inline constexpr double kRingResidualWarning = 0.115;
 
+/// The accuracy stated for rings left uncorrected below kRingResidualWarning (--rings off with a
+/// strength in [kRingStrengthThreshold, kRingResidualWarning), which warns): at least this
+/// fraction of the grains matched at IoU 0.8, at most kUncorrectedRingMaxOver of them cut into
+/// pieces and kUncorrectedRingMaxUnder merged. The detector's value of amplitude 0.5 and 1.0
+/// overlaps at SNR 2 (256³ seeds 7 and 8 of amplitude 1.0 measure 0.099 and 0.102), so rings
+/// that cut a few grains can stay below the refusal: the worst of the 6 such runs of the 256³
+/// stress table (bench/imaging/RESULTS.md, session 7) matched 92.5 % with 7.5 % cut and 2.8 %
+/// merged; the bounds keep a margin over that (85 % against 92.5 %, 10 % against 7.5 %, 5 %
+/// against 2.8 %). The ring-free bars (95 %, 5 %) hold with --rings auto, which the warning names.
+inline constexpr double kUncorrectedRingMinMatched = 0.85;
+inline constexpr double kUncorrectedRingMaxOver = 0.10;
+inline constexpr double kUncorrectedRingMaxUnder = 0.05;
+
 /// The rotation centre (x, y) in voxels of the (cropped) slices, from --ring-centre: "slice"
 /// (the centre of the slices as read: ((nx − 1)/2, (ny − 1)/2)), "fov" (the centre of the field
 /// of view `fov`; the slice centre when there is none) or "cx,cy" (pixels of the original,

@@ -336,13 +336,23 @@ bool DecideRings(const RingMeasure& m, const SegmentOptions& o, SegmentResult& r
   }
   if (strong && o.rings == "off") {
     result.rings_allowed = m.strength >= kRingResidualWarning;
-    LogWarning(
-        "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}) with "
-        "--rings off{}; rings this strong can cut grains along them: use --rings auto or on "
-        "(check --ring-centre)",
-        m.strength, kRingStrengthThreshold,
-        result.rings_allowed ? fmt::format(" and --allow-rings (kept, >= {})", kRingResidualWarning)
-                             : "");
+    if (result.rings_allowed) {
+      LogWarning(
+          "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}) kept "
+          "by --rings off --allow-rings: no accuracy is stated for the result (48-74 % of the "
+          "grains matched on the 256^3 phantom); use --rings auto or on (check --ring-centre)",
+          m.strength, kRingResidualWarning);
+    } else {
+      LogWarning(
+          "imaging: ring artefacts: ring strength {:.3f} of the grain/pore contrast (>= {}) with "
+          "--rings off: rings this strong can cut grains along them (stated accuracy for "
+          "uncorrected rings below {}: >= {:.0f} % of the grains matched, <= {:.0f} % cut, "
+          "<= {:.0f} % merged, against 95 % / 5 % / 5 % when corrected): use --rings auto or on "
+          "(check --ring-centre)",
+          m.strength, kRingStrengthThreshold, kRingResidualWarning,
+          100 * kUncorrectedRingMinMatched, 100 * kUncorrectedRingMaxOver,
+          100 * kUncorrectedRingMaxUnder);
+    }
   }
   if (correct && m.strength >= kRingResidualWarning) {
     LogWarning(

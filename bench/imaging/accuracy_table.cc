@@ -232,7 +232,9 @@ int Stress(bool quick, const std::string& csv_path, const std::string& only,
   // correction: issue 3's 95 % bar at SNR 5 and the SNR 2 bar (90 %) at SNR 2, which corrected
   // cases must meet. With off: a strength at or above kRingResidualWarning must stop the stage
   // (NumericalError naming --rings auto and --allow-rings: "ok (refused)"); below it the old
-  // bounds, and a case outside them passes only when the stage warned (strength >= 0.05).
+  // bounds, and a case outside them passes only when the stage warned (strength >= 0.05) and it
+  // is within the bound the warning states (kUncorrectedRing*: 85 % matched, 10 % cut, 5 %
+  // merged).
   std::vector<StressCase> cases{
       {"snr2_gaussian", 2, 0, "gaussian", "auto", 0.90, 0.05, 0.05, false, "CI test bound"},
       {"snr2_nlmeans", 2, 0, "nlmeans", "auto", 0.90, 0.05, 0.05, false, "CI test bound"},
@@ -297,13 +299,17 @@ int Stress(bool quick, const std::string& csv_path, const std::string& only,
           verdict = "FAIL: non-finite number in the result";
         } else if (m.matched_fraction() < c.min_matched || m.over_fraction() > c.max_over ||
                    m.under_fraction() > c.max_under) {
-          // Outside the bound is acceptable only as a warned case: --rings off with a measured
-          // strength at or above the warning threshold (DecideRings in imaging/segment.cc
-          // warns; from kRingResidualWarning it stops instead, below). Corrected rings must
-          // meet their bound (session 7: the 31 px window and the edge windows).
-          if (c.ring_mode == "off" && strength >= im::kRingStrengthThreshold) {
+          // Outside the case's bound: --rings off with a measured strength in the warning band
+          // (DecideRings in imaging/segment.cc warns there; from kRingResidualWarning it stops
+          // instead, below) has its own stated bound, the one the warning prints
+          // (kUncorrectedRing* in imaging/rings.h). Corrected rings must meet their bound
+          // (session 7: the 31 px window and the edge windows).
+          if (c.ring_mode == "off" && strength >= im::kRingStrengthThreshold &&
+              m.matched_fraction() >= im::kUncorrectedRingMinMatched &&
+              m.over_fraction() <= im::kUncorrectedRingMaxOver &&
+              m.under_fraction() <= im::kUncorrectedRingMaxUnder) {
             outcome = "result + warning";
-            verdict = "ok (warned)";
+            verdict = "ok (warned bound)";
           } else {
             verdict = "FAIL: outside the stated accuracy";
           }
@@ -333,13 +339,23 @@ int Stress(bool quick, const std::string& csv_path, const std::string& only,
       for (char& ch : shown) {
         if (ch == '|') ch = '/';
       }
+      // The bound the verdict used: a warned uncorrected case is held to the warning's bound.
+      const bool warned_bound = verdict == "ok (warned bound)";
+      const std::string stated =
+          warned_bound ? fmt::format(
+                             "≥ {:.0f} %, ≤ {:.0f} % (the warning's bound for uncorrected rings "
+                             "below {})",
+                             100 * im::kUncorrectedRingMinMatched,
+                             100 * im::kUncorrectedRingMaxOver, im::kRingResidualWarning)
+                       : fmt::format("≥ {:.0f} %, ≤ {:.0f} % ({})", 100 * c.min_matched,
+                                     100 * c.max_over, c.why);
       std::cout << fmt::format(
                        "| {} | {} | {}³ | {} | {:.3f}{} | {} | {} / {} | {:.1f} % | {:.1f} % | "
-                       "{:.1f} % | {:.3f} | {:.1f} | ≥ {:.0f} %, ≤ {:.0f} % ({}) | {} |",
+                       "{:.1f} % | {:.3f} | {:.1f} | {} | {} |",
                        c.name, c.ring_mode, size, seed, strength, corrected ? " (corrected)" : "",
                        shown, m.truth_grains, m.found_grains, 100 * m.matched_fraction(),
                        100 * m.over_fraction(), 100 * m.under_fraction(), m.median_volume_error,
-                       cpu, 100 * c.min_matched, 100 * c.max_over, c.why, verdict)
+                       cpu, stated, verdict)
                 << std::endl;
       if (csv) {
         std::string quoted = outcome;
@@ -352,8 +368,8 @@ int Stress(bool quick, const std::string& csv_path, const std::string& only,
             "{},{}\n",
             c.name, size, seed, c.snr, c.rings, c.denoise, c.ring_mode, strength, corrected ? 1 : 0,
             quoted, m.truth_grains, m.found_grains, m.matched_fraction(), m.over_fraction(),
-            m.under_fraction(), m.median_volume_error, cpu, correct_s, threads, c.min_matched,
-            verdict);
+            m.under_fraction(), m.median_volume_error, cpu, correct_s, threads,
+            warned_bound ? im::kUncorrectedRingMinMatched : c.min_matched, verdict);
       }
     }
   }
@@ -364,6 +380,17 @@ int Stress(bool quick, const std::string& csv_path, const std::string& only,
   return failures == 0 ? 0 : 1;
 }
 
+constexpr const char* kUsage =
+    "usage:\n"
+    "  imaging_accuracy_table [SIZE=256] [THREADS] [FIRST_CASE]   issue 3's phantom table\n"
+    "  imaging_accuracy_table --tradeoff-csv FILE [--quick] [--threads N]\n"
+    "      run time against error (bench/TRADEOFF.md CSV)\n"
+    "  imaging_accuracy_table --stress [--quick] [--csv FILE] [--threads N] [--only NAME]\n"
+    "                         [--seeds 3,4,5]\n"
+    "      issue 9's numerical stress cases at 256^3 (--quick: 128^3); exit 1 if a case breaks\n"
+    "      the contract (a result within its stated accuracy, or a clear error)\n"
+    "See bench/imaging/RESULTS.md.\n";
+
 int Table(int argc, char** argv) {
   // --tradeoff-csv FILE [--quick] [--threads N]
   std::string tradeoff, stress_csv, only;
@@ -372,6 +399,10 @@ int Table(int argc, char** argv) {
   std::vector<char*> positional{argv[0]};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::cout << kUsage;
+      return 0;
+    }
     if (a == "--tradeoff-csv" && i + 1 < argc) {
       tradeoff = argv[++i];
     } else if (a == "--quick") {

@@ -247,7 +247,9 @@ TEST(ImagingCommand, StrongRingsStopUnlessCorrectedOrAllowed) {
 
   r = Imaging({in, "-o", out.string(), "--allow-rings"});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.err.find("--allow-rings (kept"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("kept by --rings off --allow-rings: no accuracy is stated"),
+            std::string::npos)
+      << r.err;
   {
     h5::File f = OpenLabelsFile(out);
     h5::Dataset labels = f.OpenDataset("labels");

@@ -19,6 +19,7 @@
 
 #include "core/error.h"
 #include "imaging/evaluate.h"
+#include "imaging/internal/steps.h"
 #include "imaging/phantom/phantom.h"
 #include "imaging/segment.h"
 
@@ -339,6 +340,61 @@ TEST(Rings, CentreOptionAndValidation) {
   EXPECT_THROW(o.Validate(), InvalidArgument);
   o.ring_window = 15;
   EXPECT_NO_THROW(o.Validate());
+}
+
+// The decision alone, for each band of the measured strength (no phantom: a RingMeasure as
+// MeasureRings returns it): below kRingStrengthThreshold nothing is said or done; in the
+// warning band --rings off runs uncorrected and the warning states the accuracy stated for
+// that case (kUncorrectedRing*, the bounds bench/imaging/accuracy_table.cc holds such runs to);
+// from kRingResidualWarning --rings off stops unless --allow-rings, whose warning says that no
+// accuracy is stated; auto corrects from the threshold, with the wider window from the limit.
+TEST(Rings, DecisionAndMessagesForEachStrengthBand) {
+  auto decide = [](double strength, const std::string& mode, bool allow, std::string* log) {
+    SegmentOptions o;
+    o.rings = mode;
+    o.allow_rings = allow;
+    SegmentResult result;
+    const RingMeasure m{.rms = 100 * strength, .contrast = 100, .strength = strength};
+    ::testing::internal::CaptureStderr();
+    bool corrected = false;
+    try {
+      corrected = internal::DecideRings(m, o, result);
+    } catch (...) {
+      *log = ::testing::internal::GetCapturedStderr();
+      throw;
+    }
+    *log = ::testing::internal::GetCapturedStderr();
+    EXPECT_EQ(corrected, result.rings_corrected);
+    return result;
+  };
+  std::string log;
+  SegmentResult r = decide(0.02, "off", false, &log);
+  EXPECT_FALSE(r.rings_corrected);
+  EXPECT_EQ(log.find("ring artefacts"), std::string::npos) << log;
+
+  r = decide(0.09, "off", false, &log);
+  EXPECT_FALSE(r.rings_corrected);
+  EXPECT_FALSE(r.rings_allowed);
+  for (const std::string& needle :
+       {std::string("ring strength 0.090"), std::string("--rings auto"),
+        fmt::format(">= {:.0f} % of the grains matched", 100 * kUncorrectedRingMinMatched),
+        fmt::format("<= {:.0f} % cut", 100 * kUncorrectedRingMaxOver),
+        fmt::format("<= {:.0f} % merged", 100 * kUncorrectedRingMaxUnder)}) {
+    EXPECT_NE(log.find(needle), std::string::npos) << needle << " in: " << log;
+  }
+  r = decide(0.09, "auto", false, &log);
+  EXPECT_TRUE(r.rings_corrected);
+  EXPECT_EQ(r.ring_window, kDefaultRingWindow);
+
+  EXPECT_THROW(decide(0.12, "off", false, &log), NumericalError);
+  r = decide(0.12, "off", true, &log);
+  EXPECT_FALSE(r.rings_corrected);
+  EXPECT_TRUE(r.rings_allowed);
+  EXPECT_NE(log.find("no accuracy is stated"), std::string::npos) << log;
+  r = decide(0.12, "auto", false, &log);
+  EXPECT_TRUE(r.rings_corrected);
+  EXPECT_EQ(r.ring_window, kStrongRingWindow);
+  EXPECT_NE(log.find("may still cut grains"), std::string::npos) << log;
 }
 
 }  // namespace
