@@ -9,6 +9,7 @@ add_library(ct2dem_core
   json.cc
   labels_schema.cc
   log.cc
+  mesh_io.cc
   progress.cc
   provenance.cc
   results_schema.cc

@@ -53,8 +53,7 @@ endif()
 # Readers of the stages; each target exists only when its stage is in CT2DEM_STAGES.
 ct2dem_add_fuzzer(fuzz_imaging_reader fuzz_imaging_reader.cc HDF5 LIBS ct2dem_imaging
                   ENV OPENCV_IO_MAX_IMAGE_PIXELS=4194304)
-ct2dem_add_fuzzer(fuzz_mesh_packing fuzz_mesh_packing.cc LIBS ct2dem_packing)
-ct2dem_add_fuzzer(fuzz_mesh_shape fuzz_mesh_shape.cc LIBS ct2dem_shape)
+ct2dem_add_fuzzer(fuzz_mesh fuzz_mesh.cc LIBS ct2dem_core)
 ct2dem_add_fuzzer(fuzz_dem_scene fuzz_dem_scene.cc LIBS ct2dem_dem)
 ct2dem_add_fuzzer(fuzz_oedometer_scene fuzz_oedometer_scene.cc LIBS ct2dem_oedometer)
 ct2dem_add_fuzzer(fuzz_pipeline_config fuzz_pipeline_config.cc LIBS ct2dem_pipeline)

@@ -164,21 +164,22 @@ def ply_ascii(extra=""):
     return s + "".join("3 %d %d %d\n" % f for f in TET_F)
 
 
-def ply_binary(vtype="float", ctype="uchar", itype="int"):
+def ply_binary(vtype="float", ctype="uchar", itype="int", order="<"):
     codes = {"float": "f", "double": "d", "uchar": "B", "int": "i", "uint": "I", "short": "h",
              "ushort": "H", "char": "b"}
-    s = ("ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty %s x\n"
+    fmt = "binary_little_endian" if order == "<" else "binary_big_endian"
+    s = ("ply\nformat %s 1.0\nelement vertex 4\nproperty %s x\n"
          "property %s y\nproperty %s z\nelement face 4\nproperty list %s %s vertex_indices\n"
-         "end_header\n" % (vtype, vtype, vtype, ctype, itype)).encode()
+         "end_header\n" % (fmt, vtype, vtype, vtype, ctype, itype)).encode()
     for v in TET_V:
-        s += struct.pack("<3" + codes[vtype], *v)
+        s += struct.pack(order + "3" + codes[vtype], *v)
     for f in TET_F:
-        s += struct.pack("<" + codes[ctype], 3) + struct.pack("<3" + codes[itype], *f)
+        s += struct.pack(order + codes[ctype], 3) + struct.pack(order + "3" + codes[itype], *f)
     return s
 
 
 def meshes():
-    for t in ("mesh_packing", "mesh_shape"):
+    for t in ("mesh",):
         stl, objb, ply = b"\x00", b"\x01", b"\x02"
         put(t, "stl_ascii", stl + stl_ascii().encode())
         put(t, "stl_binary", stl + stl_binary())
@@ -202,6 +203,9 @@ def meshes():
         put(t, "ply_binary_huge_count",
             ply + ply_binary().replace(b"element vertex 4", b"element vertex 4611686018427387905"))
         put(t, "ply_no_header_end", ply + b"ply\nformat ascii 1.0\nelement vertex 1\n")
+        put(t, "ply_binary_big_endian", ply + ply_binary(order=">"))
+        put(t, "ply_binary_empty_elements",
+            ply + ply_binary().replace(b"end_header", b"element junk 200000000\nend_header"))
 
 
 # ---- TOML -----------------------------------------------------------------------------------

@@ -3,7 +3,6 @@
 add_library(ct2dem_packing
   cli.cc
   envelope.cc
-  mesh_io.cc
   mesh_query.cc
   packing.cc
 )

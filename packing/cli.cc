@@ -18,12 +18,12 @@
 #include "core/error.h"
 #include "core/h5.h"
 #include "core/log.h"
+#include "core/mesh_io.h"
 #include "core/progress.h"
 #include "core/provenance.h"
 #include "core/shapes_schema.h"
 #include "core/vtk_io.h"
 #include "packing/internal/mesh_query.h"
-#include "packing/mesh_io.h"
 #include "packing/packing.h"
 
 namespace ct2dem {
@@ -80,7 +80,7 @@ GrainInput GrainFromFile(const fs::path& path) {
   GrainInput g;
   g.id = 1;
   g.name = path.filename().string();
-  g.mesh = packing::ReadMeshFile(path);
+  g.mesh = ReadMeshFile(path, "packing");
   const packing::internal::MeshMeasures m = packing::internal::CheckMesh(g.mesh, g.name);
   Eigen::Vector3d first = Eigen::Vector3d::Zero();
   Eigen::Matrix3d second = Eigen::Matrix3d::Zero();
@@ -149,6 +149,11 @@ std::vector<GrainInput> LoadGrains(const fs::path& input, const std::vector<uint
         grains.push_back(std::move(g));
       }
     } else {
+      if (!IsMeshFileName(input)) {
+        throw InvalidArgument(fmt::format(
+            "packing: {}: unknown input type '{}' (expected shapes.h5, .stl, .obj or .ply)",
+            input.string(), ext));
+      }
       GrainInput g = GrainFromFile(input);
       if (!ids.empty() && !(ids.size() == 1 && ids[0] == 1)) {
         throw InvalidArgument(fmt::format(

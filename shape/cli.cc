@@ -24,6 +24,7 @@
 #include "core/hash.h"
 #include "core/labels_schema.h"
 #include "core/log.h"
+#include "core/mesh_io.h"
 #include "core/progress.h"
 #include "core/provenance.h"
 #include "core/shapes_schema.h"
@@ -36,13 +37,6 @@
 
 namespace ct2dem::shape {
 namespace {
-
-bool IsMeshFile(const std::filesystem::path& p) {
-  std::string ext = p.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(),
-                 [](unsigned char c) { return std::tolower(c); });
-  return ext == ".stl" || ext == ".obj" || ext == ".ply";
-}
 
 int64_t ParseInt(std::string_view s, std::string_view option, std::string_view whole) {
   int64_t v = 0;
@@ -118,7 +112,7 @@ Json ShapeOptions::ToJson() const {
   j["shard"] = shard;
   j["keep_border"] = keep_border;
   j["skip_bad"] = skip_bad;
-  if (IsMeshFile(input)) j["lambda"] = lambda;
+  if (IsMeshFileName(input)) j["lambda"] = lambda;
   return j;
 }
 
@@ -383,7 +377,7 @@ int RunShape(int argc, char** argv) {
   std::string input_schema;
   int failed = 0, skipped_border = 0, selected = 0;
 
-  if (IsMeshFile(o.input)) {
+  if (IsMeshFileName(o.input)) {
     // One grain, id 1 (or the --grains id if one is given).
     uint32_t id = 1;
     if (!o.grains.empty()) {
@@ -395,7 +389,7 @@ int RunShape(int argc, char** argv) {
       throw InvalidArgument(
           fmt::format("shape: --stl-grain {} is not grain {} of the mesh input", o.stl_grain, id));
     }
-    TriangleMesh mesh = ReadMeshFile(o.input);
+    TriangleMesh mesh = ReadMeshFile(o.input, "shape");
     try {
       GrainFit f = FitMesh(mesh, id, o.fit, o.lambda, transforms);
       records.push_back(std::move(f.record));

@@ -1,7 +1,11 @@
-#include "packing/mesh_io.h"
+#include "core/mesh_io.h"
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <bit>
+#include <cstring>
 #include <fstream>
 #include <random>
 
@@ -17,6 +21,11 @@ using ::ct2dem::testing::TempDir;
 
 void WriteText(const std::filesystem::path& p, const std::string& text) {
   std::ofstream(p, std::ios::binary) << text;
+}
+
+// The reader as packing calls it (shape calls the same one with "shape").
+TriangleMesh ReadMeshFile(const std::filesystem::path& p) {
+  return ct2dem::ReadMeshFile(p, "packing");
 }
 
 std::string ReadText(const std::filesystem::path& p) {
@@ -70,6 +79,70 @@ TEST(ReadMeshFile, PlyWithExtraPropertiesAndElements) {
   EXPECT_NEAR(test::Volume(m), 1.0 / 6, 1e-12);
 }
 
+void ExpectInvalid(const std::filesystem::path& p, const std::string& fragment);
+
+// The icosphere as binary PLY of either byte order: float x y z plus a double property that is
+// not read, an int32 flag after the face list, and an extra element after the faces.
+std::string BinaryPly(const TriangleMesh& m, bool big_endian) {
+  auto put = [&](std::string& out, const void* p, size_t n) {
+    std::string b(static_cast<const char*>(p), n);
+    if (big_endian == (std::endian::native == std::endian::little))
+      std::reverse(b.begin(), b.end());
+    out += b;
+  };
+  std::string s = fmt::format(
+      "ply\nformat {} 1.0\ncomment ct2dem test\nelement vertex {}\nproperty float x\n"
+      "property float y\nproperty float z\nproperty double quality\nelement face {}\n"
+      "property list uchar uint vertex_indices\nproperty int flags\nelement extra 1\n"
+      "property list ushort short items\nend_header\n",
+      big_endian ? "binary_big_endian" : "binary_little_endian", m.vertices.size(), m.faces.size());
+  for (const auto& v : m.vertices) {
+    for (double c : v) {
+      const auto f = static_cast<float>(c);
+      put(s, &f, 4);
+    }
+    const double q = 0.5;
+    put(s, &q, 8);
+  }
+  for (const auto& f : m.faces) {
+    const uint8_t n = 3;
+    s += static_cast<char>(n);
+    for (int32_t i : f) {
+      const auto u = static_cast<uint32_t>(i);
+      put(s, &u, 4);
+    }
+    const int32_t flags = 7;
+    put(s, &flags, 4);
+  }
+  const uint16_t items = 2;
+  const int16_t item[2] = {-1, 1};
+  put(s, &items, 2);
+  put(s, &item[0], 2);
+  put(s, &item[1], 2);
+  return s;
+}
+
+// Binary PLY of both byte orders (the shape stage read only little-endian, packing only ASCII
+// before their readers became one): same faces and vertices as the mesh written, volume within
+// float precision; a truncated file names the element and row.
+TEST(ReadMeshFile, BinaryPlyOfBothByteOrders) {
+  TempDir dir;
+  const TriangleMesh m = Icosphere(1e-3, 2);
+  const double volume = test::Volume(m);
+  for (bool big : {false, true}) {
+    const std::string name = big ? "big.ply" : "little.ply";
+    const std::string bytes = BinaryPly(m, big);
+    WriteText(dir / name, bytes);
+    const TriangleMesh r = ReadMeshFile(dir / name);
+    ASSERT_EQ(r.faces.size(), m.faces.size()) << name;
+    ASSERT_EQ(r.vertices.size(), m.vertices.size()) << name;
+    EXPECT_EQ(r.faces, m.faces) << name;
+    EXPECT_NEAR(test::Volume(r) / volume, 1.0, 1e-6) << name;
+    WriteText(dir / ("cut_" + name), bytes.substr(0, bytes.size() - 40));
+    ExpectInvalid(dir / ("cut_" + name), "element 'face'");
+  }
+}
+
 void ExpectInvalid(const std::filesystem::path& p, const std::string& fragment) {
   try {
     ReadMeshFile(p);
@@ -87,7 +160,9 @@ TEST(ReadMeshFile, MalformedFilesNameTheProblem) {
   WriteText(dir / "b.obj", "v 0 0 nan\n");
   ExpectInvalid(dir / "b.obj", "line 1");
   WriteText(dir / "c.ply", "ply\nformat binary_little_endian 1.0\nend_header\n");
-  ExpectInvalid(dir / "c.ply", "ASCII only");
+  ExpectInvalid(dir / "c.ply", "needs 'vertex' and 'face'");
+  WriteText(dir / "c2.ply", "ply\nformat binary_middle_endian 1.0\nend_header\n");
+  ExpectInvalid(dir / "c2.ply", "binary_big_endian");
   WriteText(dir / "d.ply",
             "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
             "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
@@ -98,7 +173,7 @@ TEST(ReadMeshFile, MalformedFilesNameTheProblem) {
   WriteText(dir / "f.stl", std::string(100, '\0'));
   ExpectInvalid(dir / "f.stl", "binary STL");
   WriteText(dir / "g.off", "OFF\n");
-  ExpectInvalid(dir / "g.off", "unknown input type");
+  ExpectInvalid(dir / "g.off", "unknown mesh file type");
   WriteText(dir / "h.obj", "# nothing\n");
   ExpectInvalid(dir / "h.obj", "no faces");
   EXPECT_THROW(ReadMeshFile(dir / "missing.stl"), IoError);
