@@ -292,6 +292,13 @@ size_t PlySize(PlyType t) {
 
 bool PlyIsInteger(PlyType t) { return t != PlyType::kFloat32 && t != PlyType::kFloat64; }
 
+template <typename T>
+double As(const unsigned char* b) {
+  T v;
+  std::memcpy(&v, b, sizeof v);
+  return static_cast<double>(v);
+}
+
 // One value of type `t` at `p`, byte-swapped when the file's order is not this machine's.
 double PlyValue(PlyType t, const char* p, bool swap) {
   unsigned char b[8];
@@ -300,39 +307,21 @@ double PlyValue(PlyType t, const char* p, bool swap) {
   if (swap) std::reverse(b, b + n);
   switch (t) {
     case PlyType::kInt8:
-      return static_cast<signed char>(b[0]);
+      return As<int8_t>(b);
     case PlyType::kUInt8:
-      return b[0];
-    case PlyType::kInt16: {
-      int16_t v;
-      std::memcpy(&v, b, 2);
-      return v;
-    }
-    case PlyType::kUInt16: {
-      uint16_t v;
-      std::memcpy(&v, b, 2);
-      return v;
-    }
-    case PlyType::kInt32: {
-      int32_t v;
-      std::memcpy(&v, b, 4);
-      return v;
-    }
-    case PlyType::kUInt32: {
-      uint32_t v;
-      std::memcpy(&v, b, 4);
-      return v;
-    }
-    case PlyType::kFloat32: {
-      float v;
-      std::memcpy(&v, b, 4);
-      return v;
-    }
-    case PlyType::kFloat64: {
-      double v;
-      std::memcpy(&v, b, 8);
-      return v;
-    }
+      return As<uint8_t>(b);
+    case PlyType::kInt16:
+      return As<int16_t>(b);
+    case PlyType::kUInt16:
+      return As<uint16_t>(b);
+    case PlyType::kInt32:
+      return As<int32_t>(b);
+    case PlyType::kUInt32:
+      return As<uint32_t>(b);
+    case PlyType::kFloat32:
+      return As<float>(b);
+    case PlyType::kFloat64:
+      return As<double>(b);
     case PlyType::kNone:
       break;
   }

@@ -25,11 +25,11 @@ row() {  # row EXPECTED_CODE "description" OUTPUT_PATH cmd...
   # Every file in the working directory and the fixture folder, before the run: anything new
   # afterwards (a temporary file, a half-written output next to the named one) breaks the contract.
   local before after
-  before="$(find . -path ./fx/phantom -prune -o -path ./fx/small -prune -o -print | sort)"
+  before="$(find . -path ./fx/phantom -prune -o -path ./fx/small -prune -o -path ./fx/rings -prune -o -print | sort)"
   local err code
   err="$("$@" 2>&1 >/dev/null)"
   code=$?
-  after="$(find . -path ./fx/phantom -prune -o -path ./fx/small -prune -o -print | sort)"
+  after="$(find . -path ./fx/phantom -prune -o -path ./fx/small -prune -o -path ./fx/rings -prune -o -print | sort)"
   local first
   first="$(printf '%s\n' "$err" | grep -v '^\s*$' | head -n 1 | cut -c1-160 | sed 's/|/\\|/g')"
   # The message names the stage: "stage: ..." (the driver's "ct2dem: ...").
@@ -70,6 +70,10 @@ row() {  # row EXPECTED_CODE "description" OUTPUT_PATH cmd...
 "$bin/ct2dem-packing" fx/shapes.h5 -o fx/agg.h5 --ratio 4 -q --progress none >/dev/null 2>&1 || { echo "bad_inputs: packing fixture failed" >&2; exit 1; }
 mkdir -p fx/empty fx/mixed fx/garbage
 cp fx/phantom/slices/$(ls fx/phantom/slices | head -1) fx/mixed/a.tif
+# The same small chain with the phantom's strongest ring artefacts (seed 4 measures 0.22, above
+# the 0.115 at which --rings off stops).
+"$bin/ct2dem-phantom" -o fx/rings --size 64 --grains 12 --d50 16 --min-solid-fraction 0.3 \
+  --ring-artifacts 1.0 --seed 4 -q --progress none >/dev/null 2>&1 || { echo "bad_inputs: ringed phantom fixture failed" >&2; exit 1; }
 "$bin/ct2dem-phantom" -o fx/small --size 48 --grains 20 --d50 10 --min-solid-fraction 0.2 -q --progress none >/dev/null 2>&1 || { echo "bad_inputs: small phantom fixture failed" >&2; exit 1; }
 cp fx/small/slices/$(ls fx/small/slices | head -1) fx/mixed/b.tif
 printf 'this is not a TIFF' > fx/garbage/slice_0000.tif
@@ -127,6 +131,7 @@ row 2 "imaging: negative voxel size" o.h5 "$bin/ct2dem-imaging" fx/phantom/slice
 row 2 "imaging: ROI outside the volume" o.h5 "$bin/ct2dem-imaging" fx/phantom/slices -o o.h5 --voxel-size 1e-5 --roi 60,60,60,10,10,10 $P
 row 2 "imaging: all-background volume" o.h5 "$bin/ct2dem-imaging" fx/zeros.raw --shape 40,40,40 -o o.h5 --voxel-size 1e-5 $P
 row 2 "imaging: all-solid volume" o.h5 "$bin/ct2dem-imaging" fx/ones.raw --shape 40,40,40 -o o.h5 --voxel-size 1e-5 --fov none $P
+row 1 "imaging: strong ring artefacts with the default --rings off (64³ phantom, --ring-artifacts 1.0)" o.h5 "$bin/ct2dem-imaging" fx/rings/slices -o o.h5 --voxel-size 1e-5 $P
 row 2 "imaging: threshold that leaves no grains" o.h5 "$bin/ct2dem-imaging" fx/phantom/slices -o o.h5 --voxel-size 1e-5 --threshold 300 $P
 row - "shape: labels file missing" o.h5 "$bin/ct2dem-shape" fx/none.h5 -o o.h5 $P
 row 3 "shape: input is not HDF5" o.h5 "$bin/ct2dem-shape" fx/text.h5 -o o.h5 $P

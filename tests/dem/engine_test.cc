@@ -411,6 +411,36 @@ TEST(EngineTest, SameResultForAnyThreadCount) {
   omp_set_num_threads(omp_get_num_procs());
 }
 
+// What a run of the two SIMD-agreement tests below leaves, to compare with the scalar pass.
+struct SimdRun {
+  std::string kernel;
+  std::vector<Vec3> x, v, w;
+  int64_t broken = 0;
+  size_t pairs = 0, cross = 0, slabs = 0, bonds = 0;
+  Energy en;
+};
+
+// Positions, velocities, spins, bonds broken and every energy term equal bit for bit.
+void ExpectSameBits(const SimdRun& ref, const SimdRun& r) {
+  EXPECT_EQ(ref.broken, r.broken);
+  ASSERT_EQ(ref.x.size(), r.x.size());
+  for (size_t i = 0; i < ref.x.size(); ++i) {
+    for (int c = 0; c < 3; ++c) {
+      ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
+      ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
+      ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
+    }
+  }
+  EXPECT_EQ(ref.en.friction, r.en.friction);
+  EXPECT_EQ(ref.en.viscous, r.en.viscous);
+  EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
+  EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
+  EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
+  EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
+  EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
+  EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+}
+
 TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   // The SIMD pair passes (AVX2, AVX-512, chosen at run time) perform the scalar pass's IEEE
   // operations lane by lane, so each must agree exactly with the scalar one, through contacts,
@@ -420,12 +450,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   // several balls i) and long ones (skin 1.5 r: eight lanes of one ball i, and pairs that do
   // not touch). CT2DEM_DEM_SIMD=0 selects the scalar pass and =avx2 caps it at AVX2 when an
   // engine is constructed; unset, the widest the CPU has.
-  struct Result {
-    std::string kernel;
-    std::vector<Vec3> x, v, w;
-    int64_t broken = 0;
-    Energy en;
-  };
+  using Result = SimdRun;
   auto run = [](const char* simd, bool bonds, double skin, bool energy) {
     if (simd) {
       setenv("CT2DEM_DEM_SIMD", simd, 1);
@@ -482,22 +507,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
           if (r.kernel == "scalar") continue;
           SCOPED_TRACE(r.kernel);
           ++compared;
-          EXPECT_EQ(ref.broken, r.broken);
-          for (size_t i = 0; i < ref.x.size(); ++i) {
-            for (int c = 0; c < 3; ++c) {
-              ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
-              ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
-              ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
-            }
-          }
-          EXPECT_EQ(ref.en.friction, r.en.friction);
-          EXPECT_EQ(ref.en.viscous, r.en.viscous);
-          EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
-          EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
-          EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
-          EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
-          EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
-          EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+          ExpectSameBits(ref, r);
         }
       }
     }
@@ -522,13 +532,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
   // pass compacts the active pairs of such lists (consecutive ones take contiguous loads, others
   // a load per lane) and adds their outputs in list order; it, and the AVX2 pass, must give the
   // scalar pass's numbers bit for bit.
-  struct Result {
-    std::string kernel;
-    std::vector<Vec3> x, v, w;
-    int64_t broken = 0;
-    size_t pairs = 0, cross = 0, slabs = 0, bonds = 0;
-    Energy en;
-  };
+  using Result = SimdRun;
   auto run = [](const char* simd, bool energy) {
     if (simd) {
       setenv("CT2DEM_DEM_SIMD", simd, 1);
@@ -612,21 +616,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
       if (r.kernel == "scalar") continue;
       SCOPED_TRACE(r.kernel);
       ++compared;
-      EXPECT_EQ(ref.broken, r.broken);
-      for (size_t i = 0; i < ref.x.size(); ++i) {
-        for (int c = 0; c < 3; ++c) {
-          ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
-          ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
-          ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
-        }
-      }
-      EXPECT_EQ(ref.en.friction, r.en.friction);
-      EXPECT_EQ(ref.en.viscous, r.en.viscous);
-      EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
-      EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
-      EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
-      EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
-      EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+      ExpectSameBits(ref, r);
     }
   }
   omp_set_num_threads(omp_get_num_procs());
