@@ -10,6 +10,7 @@ bin="$(cd "$bin" && pwd)"
 src="$(cd "$(dirname "$0")/.." && pwd)"
 work="${2:-$(mktemp -d)}"
 mkdir -p "$work"
+work="$(cd "$work" && pwd)"
 cd "$work"
 rm -rf fx
 failures=0
@@ -31,7 +32,9 @@ row() {  # row EXPECTED_CODE "description" OUTPUT_PATH cmd...
   code=$?
   after="$(find . -path ./fx/phantom -prune -o -path ./fx/small -prune -o -path ./fx/rings -prune -o -print | sort)"
   local first
-  first="$(printf '%s\n' "$err" | grep -v '^\s*$' | head -n 1 | cut -c1-160 | sed 's/|/\\|/g')"
+  # The working directory's absolute path (the driver prints absolute config paths) is shown as
+  # relative, so the table in docs/bad-inputs.md does not depend on where it was generated.
+  first="$(printf '%s\n' "$err" | grep -v '^\s*$' | head -n 1 | sed "s|$work/||g" | cut -c1-160 | sed 's/|/\\|/g')"
   # The message names the stage: "stage: ..." (the driver's "ct2dem: ...").
   local stage="${what%%:*}"
   [ "$stage" = pipeline ] && stage=ct2dem
