@@ -84,38 +84,58 @@ constexpr size_t kMaxBasisValues = size_t{4} << 20;
 struct MeshBasis {
   TriangleMesh sphere;
   std::vector<sh::Direction> directions;
-  /// The icosphere is centrally symmetric, exactly in floating point (its 12 base vertices come
-  /// in ± pairs, and a normalised midpoint of −a, −b is the negated one of a, b): vertex
-  /// half[i] has its antipode at anti[i]. Since Y_lm(−u) = (−1)^l Y_lm(u), the basis is
-  /// tabulated at the `half` vertices only, and r(±u) = E ± O from one product with the even-l
-  /// and odd-l coefficients: half the table to stream from memory per mesh.
-  std::vector<int32_t> half, anti;
-  /// [half vertex][coefficient], the even-l columns first (in index order), then the odd-l
-  /// ones, so E and O are two matrix-vector products over disjoint columns; empty when not
-  /// tabulated.
+  /// The icosphere is symmetric under each reflection of a coordinate, exactly in floating
+  /// point (its 12 base vertices are (±1, ±t, 0), (0, ±1, ±t), (±t, 0, ±1), and a normalised
+  /// midpoint of reflected vertices is the reflected one): the vertices fall into orbits of the
+  /// group g ∈ {0..7} (bit a of g: coordinate a negated). orbit[i][g] is the image of the orbit's
+  /// representative under g (an orbit on a coordinate plane repeats vertices). Every real SH is
+  /// even or odd under each reflection (x → −x: (−1)^m for m ≥ 0, (−1)^(|m|+1) for m < 0; y → −y:
+  /// −1 for m < 0; z → −z: (−1)^(l+|m|)), so its class c ∈ {0..7} (bit a: odd under reflection
+  /// a) gives Y(g u) = (−1)^popcount(g & c) Y(u). The basis is tabulated at the representatives
+  /// only, the columns grouped by class, and r(g u) = Σ_c (−1)^popcount(g & c) S_c(u) with S_c
+  /// the product over class c's columns (an 8-point Walsh–Hadamard transform): ~1/8 of the full
+  /// table to stream from memory per mesh (1/4 of the earlier antipodal halving's; the sums
+  /// split differently, so vertices differ from that one's in the last bits).
+  std::vector<std::array<int32_t, 8>> orbit;
+  /// [representative][coefficient], class 0's columns first, then class 1's, …; column k of the
+  /// table is coefficient column_index[k]. Empty when not tabulated.
   Eigen::MatrixXd basis;
-  Eigen::Index even_columns = 0;
+  std::array<Eigen::Index, 9> class_start{};
+  std::vector<int> column_index;
 };
 
-// Pairs each vertex of a centrally symmetric vertex set with its exact antipode; empty if some
-// vertex has none (then the full evaluation is used).
-void PairAntipodes(const std::vector<Vec3>& v, std::vector<int32_t>& half,
-                   std::vector<int32_t>& anti) {
+// The orbits of a vertex set under the reflections of the coordinates; empty if some image is
+// not in the set (then the full evaluation is used).
+std::vector<std::array<int32_t, 8>> ReflectionOrbits(const std::vector<Vec3>& v) {
   std::map<Vec3, int32_t> index;
   for (size_t i = 0; i < v.size(); ++i) index.emplace(v[i], static_cast<int32_t>(i));
+  std::vector<std::array<int32_t, 8>> orbits;
   std::vector<bool> done(v.size(), false);
   for (size_t i = 0; i < v.size(); ++i) {
     if (done[i]) continue;
-    auto it = index.find({-v[i][0], -v[i][1], -v[i][2]});
-    if (it == index.end() || static_cast<size_t>(it->second) == i) {
-      half.clear();
-      anti.clear();
-      return;
+    std::array<int32_t, 8> o{};
+    for (int g = 0; g < 8; ++g) {
+      Vec3 w = v[i];
+      for (int a = 0; a < 3; ++a) {
+        if (g & (1 << a)) w[static_cast<size_t>(a)] = -w[static_cast<size_t>(a)];
+      }
+      auto it = index.find(w);
+      if (it == index.end()) return {};
+      o[static_cast<size_t>(g)] = it->second;
+      done[static_cast<size_t>(it->second)] = true;
     }
-    half.push_back(static_cast<int32_t>(i));
-    anti.push_back(it->second);
-    done[i] = done[static_cast<size_t>(it->second)] = true;
+    orbits.push_back(o);
   }
+  return orbits;
+}
+
+// Class of the real SH (l, m) under the coordinate reflections (bit a set: odd under a).
+int ReflectionClass(int l, int m) {
+  const int am = std::abs(m);
+  const bool odd_x = m >= 0 ? (am % 2 == 1) : (am % 2 == 0);
+  const bool odd_y = m < 0;
+  const bool odd_z = (l + am) % 2 == 1;
+  return (odd_x ? 1 : 0) | (odd_y ? 2 : 0) | (odd_z ? 4 : 0);
 }
 
 const MeshBasis& GetMeshBasis(int level, int degree) {
@@ -136,24 +156,52 @@ const MeshBasis& GetMeshBasis(int level, int degree) {
     for (const Vec3& u : b->sphere.vertices) {
       b->directions.push_back(sh::Direction::FromVector(u[0], u[1], u[2]));
     }
-    PairAntipodes(b->sphere.vertices, b->half, b->anti);
-    if (tabulate && !b->half.empty()) {
-      b->basis.resize(static_cast<Eigen::Index>(b->half.size()), nc);
-      std::vector<double> y(static_cast<size_t>(nc));
-      for (size_t i = 0; i < b->half.size(); ++i) {
-        const Vec3& u = b->sphere.vertices[static_cast<size_t>(b->half[i])];
-        const double theta = std::acos(std::clamp(u[2], -1.0, 1.0));
-        const double phi = std::atan2(u[1], u[0]);
+    if (tabulate) b->orbit = ReflectionOrbits(b->sphere.vertices);
+    if (tabulate && !b->orbit.empty()) {
+      for (int c = 0; c < 8; ++c) {
+        b->class_start[static_cast<size_t>(c)] = static_cast<Eigen::Index>(b->column_index.size());
+        for (int l = 0; l <= degree; ++l) {
+          for (int m = -l; m <= l; ++m) {
+            if (ReflectionClass(l, m) == c) b->column_index.push_back(sh::Index(l, m));
+          }
+        }
+      }
+      b->class_start[8] = nc;
+      b->basis.resize(static_cast<Eigen::Index>(b->orbit.size()), nc);
+      std::vector<double> y(static_cast<size_t>(nc)), yg(static_cast<size_t>(nc));
+      auto angles = [](const Vec3& u, double& theta, double& phi) {
+        theta = std::acos(std::clamp(u[2], -1.0, 1.0));
+        phi = std::atan2(u[1], u[0]);
+      };
+      for (size_t i = 0; i < b->orbit.size(); ++i) {
+        const Vec3& u = b->sphere.vertices[static_cast<size_t>(b->orbit[i][0])];
+        double theta, phi;
+        angles(u, theta, phi);
         sh::EvaluateBasis(degree, theta, phi, y);
-        Eigen::Index col = 0;
-        for (int parity = 0; parity < 2; ++parity) {
-          for (int l = parity; l <= degree; l += 2) {
-            for (int m = -l; m <= l; ++m) {
-              b->basis(static_cast<Eigen::Index>(i), col++) =
-                  y[static_cast<size_t>(sh::Index(l, m))];
+        for (Eigen::Index k = 0; k < nc; ++k) {
+          b->basis(static_cast<Eigen::Index>(i), k) =
+              y[static_cast<size_t>(b->column_index[static_cast<size_t>(k)])];
+        }
+      }
+      // The classes checked once against the basis at a generic direction and its images.
+      const Vec3 u0 = Normalized({0.31, 0.52, 0.79});
+      double theta, phi;
+      angles(u0, theta, phi);
+      sh::EvaluateBasis(degree, theta, phi, y);
+      for (int a = 0; a < 3; ++a) {
+        Vec3 w = u0;
+        w[static_cast<size_t>(a)] = -w[static_cast<size_t>(a)];
+        angles(w, theta, phi);
+        sh::EvaluateBasis(degree, theta, phi, yg);
+        for (int l = 0; l <= degree; ++l) {
+          for (int m = -l; m <= l; ++m) {
+            const auto k = static_cast<size_t>(sh::Index(l, m));
+            const double sign = (ReflectionClass(l, m) >> a) & 1 ? -1.0 : 1.0;
+            if (std::abs(yg[k] - sign * y[k]) > 1e-9 * (1 + std::abs(y[k]))) {
+              throw Error(fmt::format("shape: Y_{},{} is not of reflection class {}", l, m,
+                                      ReflectionClass(l, m)));
             }
           }
-          if (parity == 0) b->even_columns = col;
         }
       }
     }
@@ -187,28 +235,36 @@ TriangleMesh BuildShMesh(std::span<const double> coefficients, int level) {
                                       static_cast<Eigen::Index>(coefficients.size()));
   Eigen::VectorXd r(static_cast<Eigen::Index>(b.sphere.vertices.size()));
   if (b.basis.size() > 0) {
-    Eigen::VectorXd ce(b.even_columns), co(b.basis.cols() - b.even_columns);
-    Eigen::Index col = 0;
-    for (int parity = 0; parity < 2; ++parity) {
-      for (int l = parity; l <= degree; l += 2) {
-        for (int m = -l; m <= l; ++m) {
-          (parity == 0 ? ce(col) : co(col - b.even_columns)) = c(sh::Index(l, m));
-          ++col;
-        }
+    const auto reps = static_cast<Eigen::Index>(b.orbit.size());
+    Eigen::VectorXd cc(static_cast<Eigen::Index>(b.column_index.size()));
+    for (Eigen::Index k = 0; k < cc.size(); ++k) {
+      cc(k) = c(b.column_index[static_cast<size_t>(k)]);
+    }
+    Eigen::Matrix<double, Eigen::Dynamic, 8> s(reps, 8);
+    for (int cl = 0; cl < 8; ++cl) {
+      const Eigen::Index first = b.class_start[static_cast<size_t>(cl)];
+      const Eigen::Index count = b.class_start[static_cast<size_t>(cl) + 1] - first;
+      if (count > 0) {
+        s.col(cl).noalias() = b.basis.middleCols(first, count) * cc.segment(first, count);
+      } else {
+        s.col(cl).setZero();
       }
     }
-    Eigen::VectorXd e(static_cast<Eigen::Index>(b.half.size())),
-        o(static_cast<Eigen::Index>(b.half.size()));
-    e.noalias() = b.basis.leftCols(b.even_columns) * ce;
-    if (co.size() > 0) {
-      o.noalias() = b.basis.rightCols(co.size()) * co;
-    } else {
-      o.setZero();
-    }
-    for (size_t i = 0; i < b.half.size(); ++i) {
-      const auto k = static_cast<Eigen::Index>(i);
-      r(b.half[i]) = e(k) + o(k);
-      r(b.anti[i]) = e(k) - o(k);
+    for (Eigen::Index i = 0; i < reps; ++i) {
+      // r(g u) = Σ_c (−1)^popcount(g & c) S_c: the Walsh–Hadamard transform in three stages.
+      std::array<double, 8> h;
+      for (int cl = 0; cl < 8; ++cl) h[static_cast<size_t>(cl)] = s(i, cl);
+      for (size_t bit = 1; bit < 8; bit <<= 1) {
+        for (size_t j = 0; j < 8; ++j) {
+          if (j & bit) continue;
+          const double p = h[j], q = h[j | bit];
+          h[j] = p + q;
+          h[j | bit] = p - q;
+        }
+      }
+      // An orbit on a coordinate plane names a vertex more than once: the first image sets it.
+      const std::array<int32_t, 8>& o = b.orbit[static_cast<size_t>(i)];
+      for (size_t g = 8; g-- > 0;) r(o[g]) = h[g];
     }
   } else {
     for (size_t i = 0; i < b.directions.size(); ++i) {

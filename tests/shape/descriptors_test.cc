@@ -194,6 +194,30 @@ TEST(Mesh, RadialGraphTestCatchesFoldsAndAgreesWithCgal) {
   EXPECT_FALSE(IsRadialGraph(twice));
 }
 
+// BuildShMesh sums the tabulated basis by reflection classes (shape/mesh.cc, MeshBasis): every
+// vertex must still be r(u) u with r evaluated directly. The bound 1e-13 of the radius scale is
+// ~500 ulp: both are sums of ~441 terms of size ≤ the radius, rounded in different orders (the
+// whole command's vertices moved by ≤ 3e-15 relative when the sums were regrouped).
+TEST(Mesh, ShMeshVerticesAreTheDirectlyEvaluatedSurface) {
+  for (int level : {0, 1, 3, 4}) {
+    for (int degree : {0, 1, 2, 7, 20}) {
+      const auto c = testing::RandomGrainCoefficients(degree, 15.0, 0.3, 11 + degree);
+      const TriangleMesh m = BuildShMesh(c, level);
+      const TriangleMesh sphere = Icosphere(level);
+      ASSERT_EQ(m.vertices.size(), sphere.vertices.size());
+      ASSERT_EQ(m.faces, sphere.faces);
+      double worst = 0;
+      for (size_t i = 0; i < m.vertices.size(); ++i) {
+        const auto& u = sphere.vertices[i];
+        const double r = sh::Evaluate(degree, c, sh::Direction::FromVector(u[0], u[1], u[2]));
+        for (size_t a = 0; a < 3; ++a)
+          worst = std::max(worst, std::abs(m.vertices[i][a] - r * u[a]));
+      }
+      EXPECT_LE(worst, 1e-13 * 15.0) << "level " << level << ", degree " << degree;
+    }
+  }
+}
+
 TEST(Mesh, ShMeshOfSphereAndHull) {
   const double radius = 2.0;
   const std::vector<double> c = {radius * 2 * std::sqrt(kPi)};
