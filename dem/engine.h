@@ -338,8 +338,20 @@ class Engine {
   enum class PairKernel { kScalar, kAvx2, kAvx512 };
   PairKernel ChoosePairKernel() const;
 
+  // A force or torque accumulator: a Vec3 padded to 32 bytes (w unused), so that the AVX-512
+  // pair pass adds a pair's output with one 256-bit load, add and store per ball (a masked
+  // 3-double store does not forward to the next load of the same ball: measured, session 8).
+  // Used as a Vec3 everywhere else (+=, copies to and from Vec3).
+  struct alignas(32) Vec3A : Vec3 {
+    double w = 0;
+    Vec3A() = default;
+    Vec3A(const Vec3& v) : Vec3(v) {}  // NOLINT(google-explicit-constructor): as a Vec3
+  };
+  static_assert(sizeof(Vec3A) == 32);
+
   // Ball state (SoA).
-  std::vector<Vec3> x_, v_, w_, f_, t_, acc_f_, acc_t_, x_build_;
+  std::vector<Vec3> x_, v_, w_, f_, t_, x_build_;
+  std::vector<Vec3A> acc_f_, acc_t_;  // force and torque sums of the step (N, N m)
   std::vector<double> r_, m_, inv_m_, inv_i_, density_;
   std::vector<uint32_t> id_;
   std::vector<uint8_t> driven_;
