@@ -62,34 +62,50 @@ inline D8 Abs(D8 a) {
       _mm512_andnot_si512(_mm512_castpd_si512(Splat(-0.0)), _mm512_castpd_si512(a)));
 }
 
-// ToPlane (dem/engine.cc) on eight lanes: every branch computed, the scalar branch's result
-// selected.
-inline V8 ToPlane8(const V8& s, const V8& n) {
+// ToPlane (dem/engine.cc) on eight lanes: every branch the lanes in `use` need computed, the
+// scalar branch's result selected. The exact branch (a divide and a square root) only when a
+// lane of `use` takes it (x ≥ 1e-6: a turn of the normal above 1e-3 rad in one step, rare in
+// quasi-static runs; the series branch is the same operations as before either way); the other
+// lanes' results are not used by the caller.
+inline V8 ToPlane8(const V8& s, const V8& n, M8 use) {
   const D8 s2 = Dot8(s, s);
   const D8 c = Dot8(s, n);
   const V8 p = Sub8(s, Mul8(n, c));
   const D8 x = c * c / s2;
+  const M8 series_lanes = Lt(x, Splat(1e-6));
+  const M8 zero_lanes = Eq(s2, Zero());
   const V8 series = Mul8(p, Splat(1) + x * (Splat(0.5) + Splat(0.375) * x));
-  const D8 p2 = Dot8(p, p);
-  const V8 exact = Mul8(p, _mm512_sqrt_pd(s2 / p2));
-  V8 r = SelZ8(static_cast<M8>(~Eq(p2, Zero())), exact);
-  r = Sel8(Lt(x, Splat(1e-6)), series, r);
-  return Sel8(Eq(s2, Zero()), s, r);
+  V8 r = series;
+  if ((use & static_cast<M8>(~(series_lanes | zero_lanes))) != 0) {
+    const D8 p2 = Dot8(p, p);
+    const V8 exact = Mul8(p, _mm512_sqrt_pd(s2 / p2));
+    r = Sel8(series_lanes, series, SelZ8(static_cast<M8>(~Eq(p2, Zero())), exact));
+  }
+  return Sel8(zero_lanes, s, r);
 }
 
 // Index vectors of vpermt2pd: the even / odd pairs of 128-bit halves of two sources.
 inline __m512i PermLo() { return _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13); }
 inline __m512i PermHi() { return _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15); }
 
-// Eight records of four doubles (lane l at rec[l], the fourth double read only when `four`,
-// otherwise masked off: no access past an array) to four vectors of one field each.
+// Eight records of four doubles (lane l at rec[l]) to four vectors of one field each. Records
+// of three doubles (kFour false): the fourth double read only when `plain` (the caller knows
+// that it lies inside the array: the next record's first), otherwise masked off. Plain loads
+// where possible: a masked load waits for the older stores (these were the hottest samples of
+// the pass; bench/dem/RESULTS.md, session 8).
 template <bool kFour>
-inline void LoadRecords4(const double* const rec[8], D8& a, D8& b, D8& c, D8& d) {
-  constexpr __mmask8 m = kFour ? 0xf : 0x7;
+inline void LoadRecords4(const double* const rec[8], bool plain, D8& a, D8& b, D8& c, D8& d) {
   D8 z[4];
-  for (int l = 0; l < 4; ++l) {
-    z[l] = _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_maskz_loadu_pd(m, rec[l])),
-                              _mm256_maskz_loadu_pd(m, rec[l + 4]), 1);
+  if (kFour || plain) {
+    for (int l = 0; l < 4; ++l) {
+      z[l] = _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_loadu_pd(rec[l])),
+                                _mm256_loadu_pd(rec[l + 4]), 1);
+    }
+  } else {
+    for (int l = 0; l < 4; ++l) {
+      z[l] = _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_maskz_loadu_pd(0x7, rec[l])),
+                                _mm256_maskz_loadu_pd(0x7, rec[l + 4]), 1);
+    }
   }
   // t0 = [r0.0 r1.0 r0.2 r1.2 | r4.0 r5.0 r4.2 r5.2], t1 the same with fields 1 and 3, t2/t3
   // for records 2, 3, 6, 7.
@@ -100,12 +116,14 @@ inline void LoadRecords4(const double* const rec[8], D8& a, D8& b, D8& c, D8& d)
   c = _mm512_permutex2var_pd(t0, PermHi(), t2);
   if constexpr (kFour) d = _mm512_permutex2var_pd(t1, PermHi(), t3);
 }
-inline V8 LoadV8(const double* base, const int32_t idx3[8]) {
+// The Vec3 records base[idx3[l] .. + 2] of eight lanes; `plain`: every record has another
+// after it in the array (4-double loads stay inside it).
+inline V8 LoadV8(const double* base, const int32_t idx3[8], bool plain) {
   const double* rec[8];
   for (int l = 0; l < 8; ++l) rec[l] = base + idx3[l];
   V8 v;
   D8 unused;
-  LoadRecords4<false>(rec, v.x, v.y, v.z, unused);
+  LoadRecords4<false>(rec, plain, v.x, v.y, v.z, unused);
   return v;
 }
 // The inverse of LoadRecords4<false>: lane l's (x, y, z) to rec[l] for the lanes in `m`
@@ -160,9 +178,13 @@ inline __m512i Idx(int a, int b, int c, int d, int e, int f, int g, int h) {
 // n = 3 × valid pairs: nothing past the array) as x, y, z vectors.
 inline V8 LoadContiguousV8(const double* rec, uint32_t n) {
   const uint32_t m = static_cast<uint32_t>((uint64_t{1} << n) - 1);
-  const D8 a0 = _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
-  const D8 a1 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
-  const D8 a2 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
+  // Full groups (the common case) by plain loads: a masked load waits for older stores.
+  const bool full = n == 24;
+  const D8 a0 = full ? _mm512_loadu_pd(rec) : _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
+  const D8 a1 =
+      full ? _mm512_loadu_pd(rec + 8) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
+  const D8 a2 =
+      full ? _mm512_loadu_pd(rec + 16) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
   // a0 = [x0 y0 z0 x1 y1 z1 x2 y2], a1 = [z2 x3 y3 z3 x4 y4 z4 x5], a2 = [y5 z5 x6 y6 z6 x7 y7 z7].
   const D8 tx = _mm512_permutex2var_pd(a0, Idx(0, 3, 6, 9, 12, 15, 0, 0), a1);
   const D8 ty = _mm512_permutex2var_pd(a0, Idx(1, 4, 7, 10, 13, 0, 0, 0), a1);
@@ -197,10 +219,14 @@ inline void ZeroContiguousV8(double* rec, M8 m) {
 // four vectors of one field each.
 inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, D8& d) {
   const uint64_t m = (uint64_t{1} << n) - 1;
-  const D8 z0 = _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
-  const D8 z1 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
-  const D8 z2 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
-  const D8 z3 = _mm512_maskz_loadu_pd(static_cast<M8>(m >> 24), rec + 24);
+  const bool full = n == 32;
+  const D8 z0 = full ? _mm512_loadu_pd(rec) : _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
+  const D8 z1 =
+      full ? _mm512_loadu_pd(rec + 8) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
+  const D8 z2 =
+      full ? _mm512_loadu_pd(rec + 16) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
+  const D8 z3 =
+      full ? _mm512_loadu_pd(rec + 24) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 24), rec + 24);
   // t0 = [p0a p2a p0c p2c p1a p3a p1c p3c], t1 the same with b, d; t2, t3 for pairs 4..7.
   const D8 t0 = _mm512_unpacklo_pd(z0, z1), t1 = _mm512_unpackhi_pd(z0, z1);
   const D8 t2 = _mm512_unpacklo_pd(z2, z3), t3 = _mm512_unpackhi_pd(z2, z3);
@@ -210,6 +236,31 @@ inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, 
   c = _mm512_permutex2var_pd(t0, hi, t2);
   d = _mm512_permutex2var_pd(t1, hi, t3);
 }
+
+// Lane l's (x, y, z) of v to the 32 bytes at base + 12 l (the fourth double a copy of z, not
+// used): the outputs of a group as records that the ordered additions read with one load each.
+inline void StoreAos8(double* base, const V8& v) {
+  const D8 t0 = _mm512_unpacklo_pd(v.x, v.y), t1 = _mm512_unpackhi_pd(v.x, v.y);
+  const D8 t2 = _mm512_unpacklo_pd(v.z, v.z), t3 = _mm512_unpackhi_pd(v.z, v.z);
+  const __m512i lo = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11);
+  const __m512i hi = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
+  const D8 r02 = _mm512_permutex2var_pd(t0, lo, t2), r46 = _mm512_permutex2var_pd(t0, hi, t2);
+  const D8 r13 = _mm512_permutex2var_pd(t1, lo, t3), r57 = _mm512_permutex2var_pd(t1, hi, t3);
+  _mm256_store_pd(base, _mm512_castpd512_pd256(r02));
+  _mm256_store_pd(base + 12, _mm512_castpd512_pd256(r13));
+  _mm256_store_pd(base + 24, _mm512_extractf64x4_pd(r02, 1));
+  _mm256_store_pd(base + 36, _mm512_extractf64x4_pd(r13, 1));
+  _mm256_store_pd(base + 48, _mm512_castpd512_pd256(r46));
+  _mm256_store_pd(base + 60, _mm512_castpd512_pd256(r57));
+  _mm256_store_pd(base + 72, _mm512_extractf64x4_pd(r46, 1));
+  _mm256_store_pd(base + 84, _mm512_extractf64x4_pd(r57, 1));
+}
+// A Vec3 to the first three doubles of its 32 bytes (masked: the next record not touched).
+inline void Store3(Vec3& v, __m256d a) { _mm256_mask_storeu_pd(&v.x, 0x7, a); }
+// An accumulator (Engine::Vec3A: a Vec3 padded to 32 bytes, aligned) as one 256-bit vector, and
+// back; the fourth double is padding, whatever it holds is never read as a force.
+inline __m256d Acc(const Vec3& a) { return _mm256_load_pd(&a.x); }
+inline void AccStore(Vec3& a, __m256d v) { _mm256_store_pd(&a.x, v); }
 
 }  // namespace
 
@@ -235,12 +286,13 @@ inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, 
 // the end); bench/dem/RESULTS.md, session 7.
 template <bool kBonds, bool kEnergy>
 int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) {
-  // Per output column: force, torque on i, torque on j; with kEnergy also friction and dashpot
-  // work.
-  constexpr int kRows = kEnergy ? 11 : 9;
+  // Per output column (a pair): force, torque on i, torque on j as three records of four
+  // doubles (kAos apart), and with kEnergy friction and dashpot work (rows of `ework`).
   constexpr uint32_t kChunk = 64;  // pairs per chunk of the bonded pass (a multiple of 8)
   constexpr uint32_t kCols = kBonds ? kChunk : 8;
-  alignas(64) double out[kRows][kCols];
+  constexpr uint32_t kAos = 12;
+  alignas(64) double out[kCols * kAos];
+  alignas(64) double ework[kEnergy ? 2 : 1][kCols];
   double e_fric = 0, e_visc = 0;
   int64_t newly_broken = 0;
   uint32_t slot = slab_cross_[sl];
@@ -258,6 +310,11 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
   const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
   const __m256i three = _mm256_set1_epi32(3);
+  // Indices from which a 4-double load of a 3-double record would leave the array.
+  const __m256i last_ball = _mm256_set1_epi32(static_cast<int32_t>(x_.size()) - 1);
+  const __m256i last_pair = _mm256_set1_epi32(static_cast<int32_t>(pshear_.size()) - 1);
+  // Accumulators (Vec3A: 32 bytes, aligned) as one 256-bit vector each (Acc, AccStore).
+  static_assert(sizeof(Vec3A) == 4 * sizeof(double) && alignof(Vec3A) == 32);
 
   // One group: lanes l < `lanes` (mvalid) hold pair p0 + l (kContig) or q[l], balls vi1, vj1,
   // bond bond[l] (kNoBond: none or broken; mbonded the lanes with an intact one). Outputs to
@@ -269,7 +326,10 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     alignas(32) int32_t i3[8], j3[8];
     _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
     _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
-    const V8 xi = LoadV8(X, i3), xj = LoadV8(X, j3);
+    // Plain 4-double loads of the ball records unless a lane holds the last ball.
+    const bool plain =
+        (_mm256_cmpge_epu32_mask(vi1, last_ball) | _mm256_cmpge_epu32_mask(vj1, last_ball)) == 0;
+    const V8 xi = LoadV8(X, i3, plain), xj = LoadV8(X, j3, plain);
     const D8 ri = _mm512_i32gather_pd(vi1, R, 8), rj = _mm512_i32gather_pd(vj1, R, 8);
     const V8 d = Sub8(xj, xi);
     const D8 rs = ri + rj;
@@ -296,8 +356,8 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     const V8 n = Mul8(d, Splat(1.0) / dist);
     const D8 delta = rs - dist;
     const D8 li = ri - half * delta, lj = rj - half * delta;
-    const V8 vi = LoadV8(V, i3), vj = LoadV8(V, j3);
-    const V8 wi = LoadV8(W, i3), wj = LoadV8(W, j3);
+    const V8 vi = LoadV8(V, i3, plain), vj = LoadV8(V, j3, plain);
+    const V8 wi = LoadV8(W, i3, plain), wj = LoadV8(W, j3, plain);
     const V8 vrel = Sub8(Sub8(vj, Cross8(wj, Mul8(n, lj))), Add8(vi, Cross8(wi, Mul8(n, li))));
     const D8 vn = Dot8(vrel, n);
     const V8 vs = Sub8(vrel, Mul8(n, vn));
@@ -308,27 +368,39 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       LoadContiguous4(PC + 4 * static_cast<size_t>(p0), 4 * lanes, kn, ks, cnv, csv);
       shear = LoadContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes);
     } else {
-      LoadRecords4<true>(pc_rec, kn, ks, cnv, csv);
+      LoadRecords4<true>(pc_rec, true, kn, ks, cnv, csv);
       D8 unused;
-      LoadRecords4<false>(sh_rec, shear.x, shear.y, shear.z, unused);
+      const bool plain_sh =
+          _mm256_cmpge_epu32_mask(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(q)),
+                                  last_pair) == 0;
+      LoadRecords4<false>(sh_rec, plain_sh, shear.x, shear.y, shear.z, unused);
     }
     const D8 fne = kn * delta;
-    V8 fs = Sub8(ToPlane8(shear, n), Mul8(vs, ks * vdt));
+    V8 fs = Sub8(ToPlane8(shear, n, touching), Mul8(vs, ks * vdt));
     const D8 lim = vmu * fne;
     const D8 fs2 = Dot8(fs, fs);
     const M8 sliding = Gt(fs2, lim * lim);
-    const D8 fs_mag = _mm512_sqrt_pd(fs2);
-    if constexpr (kEnergy) {
-      // As PairSlabAvx2's energy lanes: (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s) when
-      // sliding (T = fs, the trial force), and (c_n vn² + c_s |vs|² when sticking) dt when
-      // touching; a lane that adds nothing in PairPass stores +0 here.
-      const D8 fric =
-          (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot8(vs, fs) / fs_mag) / (Splat(2) * ks);
-      _mm512_store_pd(&out[9][col], SelZ(touching & sliding, fric));
-      const D8 visc = (cnv * vn * vn + SelZ(static_cast<M8>(~sliding), csv * Dot8(vs, vs))) * vdt;
-      _mm512_store_pd(&out[10][col], SelZ(touching, visc));
+    // The return to the friction cone (a square root and a divide) only when a touching lane
+    // slides (rare in quasi-static runs); the other lanes' fs is not used.
+    const M8 slide_t = touching & sliding;
+    if (slide_t != 0) {
+      const D8 fs_mag = _mm512_sqrt_pd(fs2);
+      if constexpr (kEnergy) {
+        // As PairSlabAvx2's energy lanes: (|T| − lim)(|T| + lim + k_s dt v_s·T/|T|)/(2 k_s)
+        // when sliding (T = fs, the trial force); a lane that adds nothing in PairPass stores +0.
+        const D8 fric =
+            (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot8(vs, fs) / fs_mag) / (Splat(2) * ks);
+        _mm512_store_pd(&ework[0][col], SelZ(slide_t, fric));
+      }
+      fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
+    } else if constexpr (kEnergy) {
+      _mm512_store_pd(&ework[0][col], Zero());
     }
-    fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
+    if constexpr (kEnergy) {
+      // (c_n vn² + c_s |vs|² when sticking) dt when touching.
+      const D8 visc = (cnv * vn * vn + SelZ(static_cast<M8>(~sliding), csv * Dot8(vs, vs))) * vdt;
+      _mm512_store_pd(&ework[1][col], SelZ(touching, visc));
+    }
     const V8 fs_total = Sel8(sliding, fs, Sub8(fs, Mul8(vs, csv)));
     const D8 fn_total = fne - cnv * vn;
     const V8 nxf = Cross8(n, fs_total);
@@ -368,11 +440,11 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         const V8 sfs{f[2], f[3], f[4]}, smb{f[5], f[6], f[7]};
         const V8 dth = Mul8(Sub8(wj, wi), vdt);
         const D8 bfn = f[0] + kn_a * vn * vdt;
-        const V8 bfs = Sub8(ToPlane8(sfs, n), Mul8(vs, ks_a * vdt));
+        const V8 bfs = Sub8(ToPlane8(sfs, n, mbonded), Mul8(vs, ks_a * vdt));
         const D8 dtt = Dot8(dth, n);
         const V8 dtb = Sub8(dth, Mul8(n, dtt));
         const D8 bmt = f[1] - ks_j * dtt;
-        const V8 bmb = Sub8(ToPlane8(smb, n), Mul8(dtb, kn_i));
+        const V8 bmb = Sub8(ToPlane8(smb, n, mbonded), Mul8(dtb, kn_i));
         M8 tension = 0, shear_fail = 0;
         if (breakable) {
           const D8 inv_area = c[4], r_over_i = c[5], r_over_j = c[6], sigma_c = c[7];
@@ -394,8 +466,7 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         D8 s[8] = {bfn, bmt, bfs.x, bfs.y, bfs.z, bmb.x, bmb.y, bmb.z};
         Transpose8(s);
         for (int l = 0; l < 8; ++l) {
-          _mm512_mask_storeu_pd(frec[l], static_cast<__mmask8>((mbonded >> l) & 1 ? 0xff : 0),
-                                s[l]);
+          if ((mbonded >> l) & 1) _mm512_storeu_pd(frec[l], s[l]);
         }
         const M8 broke = mbonded & (tension | shear_fail);
         if (broke != 0) {
@@ -409,22 +480,16 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         }
       }
     }
-    _mm512_store_pd(&out[0][col], force.x);
-    _mm512_store_pd(&out[1][col], force.y);
-    _mm512_store_pd(&out[2][col], force.z);
-    _mm512_store_pd(&out[3][col], ti.x);
-    _mm512_store_pd(&out[4][col], ti.y);
-    _mm512_store_pd(&out[5][col], ti.z);
-    _mm512_store_pd(&out[6][col], tj.x);
-    _mm512_store_pd(&out[7][col], tj.y);
-    _mm512_store_pd(&out[8][col], tj.z);
+    StoreAos8(out + kAos * col, force);
+    StoreAos8(out + kAos * col + 4, ti);
+    StoreAos8(out + kAos * col + 8, tj);
     return touching;
   };
 
   if constexpr (kBonds) {
     constexpr uint32_t kNone = 0xffffffffu;
     uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
-    Vec3 fi, ti_sum;
+    __m256d fi = _mm256_setzero_pd(), ti_sum = _mm256_setzero_pd();
     // The active pairs of a chunk in list order: balls i, j, pair index, bond (kNoBond: none).
     // Zero-initialised: a lane past the active ones reads a valid index (and is masked off).
     alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
@@ -440,8 +505,13 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         const uint32_t lanes = std::min(8u, cn - g);
         const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
         // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
-        const __m256i vi1 = _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
-        const __m256i vj1 = _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+        const bool full = lanes == 8;
+        const __m256i vi1 =
+            full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pi_.data() + p0))
+                 : _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
+        const __m256i vj1 =
+            full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pj_.data() + p0))
+                 : _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
         alignas(32) uint32_t bond[8];
         M8 mbonded = 0;
         uint32_t cross_lanes = 0;
@@ -467,7 +537,9 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           alignas(32) int32_t i3[8], j3[8];
           _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
           _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
-          const V8 d = Sub8(LoadV8(X, j3), LoadV8(X, i3));
+          const bool plain = (_mm256_cmpge_epu32_mask(vi1, last_ball) |
+                              _mm256_cmpge_epu32_mask(vj1, last_ball)) == 0;
+          const V8 d = Sub8(LoadV8(X, j3, plain), LoadV8(X, i3, plain));
           const D8 rs = _mm512_i32gather_pd(vi1, R, 8) + _mm512_i32gather_pd(vj1, R, 8);
           active |= static_cast<M8>(mvalid & Lt(Dot8(d, d), rs * rs));
           const M8 idle = mvalid & static_cast<M8>(~active);
@@ -517,26 +589,29 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           // A new row: ball i's sums stay in registers over it (no other pair of the row
           // touches ball i), as in PairPass.
           if (row_ball != kNone) {
-            acc_f_[row_ball] = fi;
-            acc_t_[row_ball] = ti_sum;
+            AccStore(acc_f_[row_ball], fi);
+            AccStore(acc_t_[row_ball], ti_sum);
           }
           row_ball = i;
-          fi = acc_f_[i];
-          ti_sum = acc_t_[i];
+          fi = Acc(acc_f_[i]);
+          ti_sum = Acc(acc_t_[i]);
         }
-        const Vec3 force{out[0][k], out[1][k], out[2][k]};
-        const Vec3 tj{out[6][k], out[7][k], out[8][k]};
+        // Componentwise vector adds: the same additions as the Vec3 ones.
+        const double* o = out + kAos * k;
+        const __m256d force = _mm256_load_pd(o), tj = _mm256_load_pd(o + 8);
         if constexpr (kEnergy) {
-          e_fric += out[9][k];
-          e_visc += out[10][k];
+          e_fric += ework[0][k];
+          e_visc += ework[1][k];
         }
-        fi -= force;
-        ti_sum += Vec3{out[3][k], out[4][k], out[5][k]};
+        fi = _mm256_sub_pd(fi, force);
+        ti_sum = _mm256_add_pd(ti_sum, _mm256_load_pd(o + 4));
         if ((cross >> pos) & 1) {
-          cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {force, tj};
+          OutJ& oj = cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))];
+          Store3(oj.f, force);
+          Store3(oj.t, tj);
         } else {
-          acc_f_[j] += force;
-          acc_t_[j] += tj;
+          AccStore(acc_f_[j], _mm256_add_pd(Acc(acc_f_[j]), force));
+          AccStore(acc_t_[j], _mm256_add_pd(Acc(acc_t_[j]), tj));
         }
       }
       for (uint64_t m = cross & ~act; m != 0; m &= m - 1) {
@@ -546,16 +621,21 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       slot += static_cast<uint32_t>(__builtin_popcountll(cross));
     }
     if (row_ball != kNone) {
-      acc_f_[row_ball] = fi;
-      acc_t_[row_ball] = ti_sum;
+      AccStore(acc_f_[row_ball], fi);
+      AccStore(acc_t_[row_ball], ti_sum);
     }
   } else {
     for (uint32_t p0 = first; p0 < last; p0 += 8) {
       const uint32_t lanes = std::min(8u, last - p0);
       const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
       // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
-      const __m256i vi1 = _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
-      const __m256i vj1 = _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+      const bool full = lanes == 8;
+      const __m256i vi1 =
+          full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pi_.data() + p0))
+               : _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
+      const __m256i vj1 =
+          full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pj_.data() + p0))
+               : _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
       alignas(32) int32_t i1[8], j1[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
       _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);
@@ -574,19 +654,21 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       for (uint32_t m = active; m != 0; m &= m - 1) {
         const uint32_t l = static_cast<uint32_t>(__builtin_ctz(m));
         const uint32_t i = static_cast<uint32_t>(i1[l]), j = static_cast<uint32_t>(j1[l]);
-        const Vec3 force{out[0][l], out[1][l], out[2][l]};
-        const Vec3 tj{out[6][l], out[7][l], out[8][l]};
+        const double* o = out + kAos * l;
+        const __m256d force = _mm256_load_pd(o), tj = _mm256_load_pd(o + 8);
         if constexpr (kEnergy) {
-          e_fric += out[9][l];
-          e_visc += out[10][l];
+          e_fric += ework[0][l];
+          e_visc += ework[1][l];
         }
-        acc_f_[i] -= force;
-        acc_t_[i] += Vec3{out[3][l], out[4][l], out[5][l]};
+        AccStore(acc_f_[i], _mm256_sub_pd(Acc(acc_f_[i]), force));
+        AccStore(acc_t_[i], _mm256_add_pd(Acc(acc_t_[i]), _mm256_load_pd(o + 4)));
         if ((cross_lanes >> l) & 1) {
-          cross_out_[slot + __builtin_popcount(cross_lanes & ((1u << l) - 1))] = {force, tj};
+          OutJ& oj = cross_out_[slot + __builtin_popcount(cross_lanes & ((1u << l) - 1))];
+          Store3(oj.f, force);
+          Store3(oj.t, tj);
         } else {
-          acc_f_[j] += force;
-          acc_t_[j] += tj;
+          AccStore(acc_f_[j], _mm256_add_pd(Acc(acc_f_[j]), force));
+          AccStore(acc_t_[j], _mm256_add_pd(Acc(acc_t_[j]), tj));
         }
       }
       for (uint32_t m = cross_lanes & static_cast<uint32_t>(~active); m != 0; m &= m - 1) {
