@@ -130,8 +130,11 @@ bool ChunkReader::Supports(const h5::Dataset& ds, h5::Type want) {
          f == std::vector<int>{kShuffle, kDeflate};
 }
 
-ChunkReader::ChunkReader(const h5::Dataset& ds, h5::Type want)
-    : ds_(&ds), type_(want), element_size_(ElementSize(want)) {
+ChunkReader::ChunkReader(const h5::Dataset& ds, h5::Type want, bool saturate16)
+    : ds_(&ds), type_(want), element_size_(ElementSize(want)), saturate16_(saturate16) {
+  if (saturate16 && want != h5::Type::kUInt32) {
+    throw Error(fmt::format("{}: ChunkReader saturates only uint32 to uint16", ds.Where()));
+  }
   const h5::Dims d = ds.dims();
   const h5::ChunkLayout layout = ds.Layout();
   for (size_t a = 0; a < 3; ++a) {
@@ -164,7 +167,17 @@ void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& 
   }
   const uint64_t run = b[2] - a[2] + 1;  // elements per row
   const size_t es = element_size_;
+  const size_t os = saturate16_ ? 2 : es;  // bytes per element written
   auto* dst = static_cast<uint8_t*>(out);
+  // A row of `run` uint32 values (any alignment) as uint16 min(v, 65535).
+  auto saturate_row = [run](const uint8_t* src, uint8_t* d) {
+    for (uint64_t k = 0; k < run; ++k) {
+      uint32_t v;
+      std::memcpy(&v, src + 4 * k, 4);
+      const auto w = static_cast<uint16_t>(std::min<uint32_t>(v, 0xffff));
+      std::memcpy(d + 2 * k, &w, 2);
+    }
+  };
   auto dst_index = [&](uint64_t z, uint64_t y) {
     return ((z - box.lo[0]) * box.Extent(1) + (y - box.lo[1])) * box.Extent(2) + (a[2] - box.lo[2]);
   };
@@ -201,7 +214,11 @@ void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& 
     const uint8_t* src = scratch.slab.data();
     for (uint64_t z = a[0]; z <= b[0]; ++z) {
       for (uint64_t y = a[1]; y <= b[1]; ++y, src += run * es) {
-        std::memcpy(dst + dst_index(z, y) * es, src, run * es);
+        if (saturate16_) {
+          saturate_row(src, dst + dst_index(z, y) * os);
+        } else {
+          std::memcpy(dst + dst_index(z, y) * es, src, run * es);
+        }
       }
     }
     return;
@@ -239,9 +256,37 @@ void ChunkReader::Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& 
     for (uint64_t y = a[1]; y <= b[1]; ++y) {
       const uint64_t e = ((z - origin[0]) * chunk_[1] + (y - origin[1])) * chunk_[2] +
                          (a[2] - origin[2]);  // element in the chunk
-      uint8_t* d = dst + dst_index(z, y) * es;
+      uint8_t* d = dst + dst_index(z, y) * os;
       if (!shuffled) {
-        std::memcpy(d, cur + e * es, run * es);
+        if (saturate16_) {
+          saturate_row(cur + e * es, d);
+        } else {
+          std::memcpy(d, cur + e * es, run * es);
+        }
+      } else if (saturate16_) {
+        // Bytes 0 and 1 of each element from their planes; a non-zero byte 2 or 3 saturates.
+        const uint8_t *p0 = cur + e, *p1 = cur + n + e, *p2 = cur + 2 * n + e,
+                      *p3 = cur + 3 * n + e;
+        uint64_t k = 0;
+#if defined(__SSE2__)
+        const __m128i zero = _mm_setzero_si128(), ones = _mm_set1_epi8(-1);
+        for (; k + 16 <= run; k += 16) {
+          const __m128i b0 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p0 + k));
+          const __m128i b1 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p1 + k));
+          const __m128i high =
+              _mm_or_si128(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p2 + k)),
+                           _mm_loadu_si128(reinterpret_cast<const __m128i*>(p3 + k)));
+          const __m128i big = _mm_xor_si128(_mm_cmpeq_epi8(high, zero), ones);  // 0xff: ≥ 65536
+          auto* q = reinterpret_cast<__m128i*>(d + 2 * k);
+          _mm_storeu_si128(q, _mm_or_si128(_mm_unpacklo_epi8(b0, b1), _mm_unpacklo_epi8(big, big)));
+          _mm_storeu_si128(q + 1,
+                           _mm_or_si128(_mm_unpackhi_epi8(b0, b1), _mm_unpackhi_epi8(big, big)));
+        }
+#endif
+        for (; k < run; ++k) {
+          const auto w = static_cast<uint16_t>((p2[k] | p3[k]) != 0 ? 0xffff : p0[k] | p1[k] << 8);
+          std::memcpy(d + 2 * k, &w, 2);
+        }
       } else if (es == 4) {
         // Byte plane j holds byte j of every element; reassemble little-endian (the stored type
         // is the native one, so the host is little-endian).

@@ -45,17 +45,20 @@ class ChunkReader {
   /// conversion) and whose filters are only shuffle and deflate: what this class decodes.
   static bool Supports(const h5::Dataset& ds, h5::Type want);
 
-  /// `ds` must outlive the reader; precondition Supports(ds, want).
-  ChunkReader(const h5::Dataset& ds, h5::Type want);
+  /// `ds` must outlive the reader; precondition Supports(ds, want). With `saturate16` (only for
+  /// want = kUInt32) Decode writes uint16 elements min(v, 65535) instead of the uint32 ones:
+  /// labels of fewer than 65,535 grains in half the memory, every id and 0 kept and every other
+  /// value still neither (bench/shape/RESULTS.md, session 8).
+  ChunkReader(const h5::Dataset& ds, h5::Type want, bool saturate16 = false);
 
   /// Origins (z, y, x) of the chunks meeting `box`, z-major then y then x.
   std::vector<std::array<uint64_t, 3>> ChunksMeeting(const VoxelBox& box) const;
 
   /// Reads the chunk at `origin` and writes the part of it inside `box` into `out`, the box's
-  /// voxels z-y-x (box.Count() elements of element_size bytes). Thread-safe for distinct
-  /// `scratch`es; the HDF5 calls are made holding `io` (one mutex for every reader of the file),
-  /// the inflating without it. Throws IoError naming the file, dataset and chunk if the stored
-  /// bytes do not inflate to one chunk.
+  /// voxels z-y-x (box.Count() elements of element_size bytes, or uint16 with saturate16).
+  /// Thread-safe for distinct `scratch`es; the HDF5 calls are made holding `io` (one mutex for
+  /// every reader of the file), the inflating without it. Throws IoError naming the file, dataset
+  /// and chunk if the stored bytes do not inflate to one chunk.
   void Decode(const std::array<uint64_t, 3>& origin, const VoxelBox& box, void* out,
               ChunkScratch& scratch, std::mutex& io) const;
 
@@ -65,6 +68,7 @@ class ChunkReader {
   const h5::Dataset* ds_;
   h5::Type type_;
   size_t element_size_;
+  bool saturate16_ = false;
   std::array<uint64_t, 3> dims_{}, chunk_{};
   std::vector<int> filters_;
 };

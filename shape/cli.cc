@@ -184,6 +184,7 @@ struct Slab {
   std::array<int64_t, 3> lo{}, hi{};  // voxel index (x, y, z), inclusive
   std::array<int64_t, 3> n{};         // voxels (x, y, z)
   uint32_t* labels = nullptr;
+  uint16_t* labels16 = nullptr;  // instead of `labels`: min(label, 65535), ids all below that
   float* gray = nullptr;
   size_t size() const { return static_cast<size_t>(n[0] * n[1] * n[2]); }
   VoxelBox Box() const {
@@ -272,8 +273,13 @@ void CutBox(const Slab& slab, const GrainRecord& g, const VolumeGeometry& geo, d
     for (int64_t y = a[1]; y <= b[1]; ++y) {
       const auto row = static_cast<size_t>(
           ((z - slab.lo[2]) * slab.n[1] + (y - slab.lo[1])) * slab.n[0] + (a[0] - slab.lo[0]));
-      std::copy_n(slab.labels + row, box.size[0],
-                  box.labels.begin() + static_cast<std::ptrdiff_t>(k));
+      if (slab.labels16) {
+        std::copy_n(slab.labels16 + row, box.size[0],
+                    box.labels.begin() + static_cast<std::ptrdiff_t>(k));
+      } else {
+        std::copy_n(slab.labels + row, box.size[0],
+                    box.labels.begin() + static_cast<std::ptrdiff_t>(k));
+      }
       if (slab.gray) {
         std::copy_n(slab.gray + row, box.size[0],
                     box.gray.begin() + static_cast<std::ptrdiff_t>(k));
@@ -371,6 +377,16 @@ int RunShape(int argc, char** argv) {
   PageBuffer<Vertex> vertex_column;
   std::vector<size_t> record_slot;            // slot of each record
   std::vector<char> in_column, shared_faces;  // per slot
+  // Without --skip-bad, --vtp and --stl (which need the vertices again after the fits, or may
+  // drop grains and so move rows), each grain's vertices go to shapes.h5 as soon as it is
+  // fitted, at rows slot · V of /meshes/vertices (created at the start, the file committed at
+  // the end as before): no column of 70 MB of fresh pages for the 1,152 grains of the bench
+  // (the kernel zeroes fresh pages at ~0.6 GB/s on this kind of VM: ~3 % of the whole
+  // command's CPU, bench/shape/RESULTS.md, session 8), and no copy into it and out of it.
+  std::optional<h5::File> early_out;
+  std::optional<h5::Dataset> early_vertices;
+  std::vector<char> in_file;  // per slot: its vertices are in early_vertices
+  bool vertices_streamed = false;
   // The input's hash for the provenance, computed beside the fits (labels input; it was ~2 % of
   // the wall time in the serial tail) instead of after them.
   std::future<std::string> input_hash;
@@ -486,16 +502,32 @@ int RunShape(int argc, char** argv) {
     std::vector<GrainFit> fits(kept.size());
     sphere = Icosphere(o.fit.mesh_level);
     const size_t nv = sphere.vertices.size();
-    vertex_column = PageBuffer<Vertex>(kept.size() * nv);
+    if (!kept.empty() && !o.skip_bad && o.vtp.empty() && o.stl_grain < 0) {
+      early_out.emplace(h5::File::Create(o.output));
+      h5::Group m = early_out->RequireGroup("meshes");
+      early_vertices.emplace(
+          m.CreateDataset<double>("vertices", {kept.size() * nv, 3}, h5::DatasetOptions{}));
+      vertices_streamed = true;
+    } else {
+      vertex_column = PageBuffer<Vertex>(kept.size() * nv);
+    }
     in_column.assign(kept.size(), 0);
+    in_file.assign(kept.size(), 0);
     shared_faces.assign(kept.size(), 0);
     std::vector<std::exception_ptr> errors(kept.size());
     std::atomic<bool> stop{false};
     // Chunks are inflated outside HDF5 on every thread (ChunkReader) when the layout allows it
     // (imaging's and core's: chunked, shuffle + deflate); otherwise H5Dread by runs of z planes.
+    // With every grain id below 65,535 the labels slab holds uint16 min(label, 65535): a box
+    // needs only "this grain", "pore" (0) and "neither", which that keeps; half the labels'
+    // memory, 48 of the 193 MB of fresh pages of the bench's 1,152 grains (page zeroing was ~7 %
+    // of the command's CPU, bench/shape/RESULTS.md, session 8).
+    uint32_t max_id = 0;
+    for (const GrainRecord& g : table) max_id = std::max(max_id, g.id);
     std::optional<ChunkReader> label_chunks, gray_chunks;
     if (ChunkReader::Supports(labels, h5::Type::kUInt32))
-      label_chunks.emplace(labels, h5::Type::kUInt32);
+      label_chunks.emplace(labels, h5::Type::kUInt32, max_id < 0xffff);
+    const bool labels16 = label_chunks && max_id < 0xffff;
     if (gray && ChunkReader::Supports(*gray, h5::Type::kFloat))
       gray_chunks.emplace(*gray, h5::Type::kFloat);
     // The last plane that comes with plane z: the end of its chunk row in each volume read by
@@ -565,7 +597,8 @@ int RunShape(int argc, char** argv) {
       }
       slab_voxels = std::max(slab_voxels, sl.size());
     }
-    PageBuffer<uint32_t> label_buffer(slab_voxels);
+    PageBuffer<uint32_t> label_buffer(labels16 ? 0 : slab_voxels);
+    PageBuffer<uint16_t> label16_buffer(labels16 ? slab_voxels : 0);
     PageBuffer<float> gray_buffer(gray ? slab_voxels : 0);
     const int threads = std::max(1, omp_get_max_threads());
     std::vector<ChunkScratch> scratch(static_cast<size_t>(threads));
@@ -578,6 +611,7 @@ int RunShape(int argc, char** argv) {
       const std::vector<Job>& jobs = batches[bi];
       Slab& slab = slabs[bi];
       slab.labels = label_buffer.get();
+      slab.labels16 = label16_buffer.get();
       slab.gray = gray ? gray_buffer.get() : nullptr;
       // Planes [slab.lo[2], carried] are those the previous slab ends with: moved to the front of
       // the buffers (same x-y extent), not read again.
@@ -590,7 +624,11 @@ int RunShape(int argc, char** argv) {
           const auto pl = static_cast<size_t>(slab.n[0] * slab.n[1]);
           const auto shift = static_cast<size_t>(slab.lo[2] - prev.lo[2]) * pl;
           const auto count = static_cast<size_t>(carried - slab.lo[2] + 1) * pl;
-          std::memmove(slab.labels, slab.labels + shift, count * sizeof(uint32_t));
+          if (slab.labels16) {
+            std::memmove(slab.labels16, slab.labels16 + shift, count * sizeof(uint16_t));
+          } else {
+            std::memmove(slab.labels, slab.labels + shift, count * sizeof(uint32_t));
+          }
           if (slab.gray) std::memmove(slab.gray, slab.gray + shift, count * sizeof(float));
         }
       }
@@ -658,7 +696,9 @@ int RunShape(int argc, char** argv) {
             try {
               if (t.chunk) {
                 const ChunkReader& r = t.gray ? *gray_chunks : *label_chunks;
-                void* out = t.gray ? static_cast<void*>(slab.gray) : slab.labels;
+                void* out = t.gray          ? static_cast<void*>(slab.gray)
+                            : slab.labels16 ? static_cast<void*>(slab.labels16)
+                                            : static_cast<void*>(slab.labels);
                 r.Decode(t.origin, vbox, out, scratch[tid], io_mutex);
               } else {
                 std::lock_guard lock(io_mutex);
@@ -701,10 +741,18 @@ int RunShape(int argc, char** argv) {
                 std::all_of(mesh.vertices.begin(), mesh.vertices.end(), [](const Vertex& v) {
                   return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
                 })) {  // (a non-finite one stays for RequireFinite below to report)
-              std::copy(mesh.vertices.begin(), mesh.vertices.end(),
-                        vertex_column.get() + slot * nv);
+              if (early_vertices) {
+                std::lock_guard lock(io_mutex);
+                early_vertices->WriteSlab<double>(
+                    {slot * nv, 0}, {nv, 3},
+                    std::span<const double>(mesh.vertices[0].data(), nv * 3));
+                in_file[slot] = 1;
+              } else {
+                std::copy(mesh.vertices.begin(), mesh.vertices.end(),
+                          vertex_column.get() + slot * nv);
+                in_column[slot] = 1;
+              }
               std::vector<Vertex>().swap(mesh.vertices);
-              in_column[slot] = 1;
             }
             if (mesh.faces == sphere.faces) {
               std::vector<Face>().swap(mesh.faces);
@@ -720,6 +768,7 @@ int RunShape(int argc, char** argv) {
       if (read_error) std::rethrow_exception(read_error);
     }
     progress.End();
+    early_vertices.reset();  // closed before the writer opens it again
     mark("read and fit");
     if (CancelRequested()) throw Cancelled("shape: cancelled");
     for (size_t i = 0; i < kept.size(); ++i) {
@@ -752,6 +801,11 @@ int RunShape(int argc, char** argv) {
       views.vertices.push_back(in_column[slot]
                                    ? std::span<const Vertex>(vertex_column.get() + slot * nv, nv)
                                    : std::span<const Vertex>(records[k].mesh.vertices));
+      if (vertices_streamed) {
+        // Row slot · V is row k · V: without --skip-bad every kept grain is a record, in order.
+        if (slot != k) throw Error("shape: a grain's vertices were written to the wrong rows");
+        views.written_vertices.push_back(in_file[slot] ? nv : 0);
+      }
       views.faces.push_back(shared_faces[slot] ? std::span<const Face>(sphere.faces)
                                                : std::span<const Face>(records[k].mesh.faces));
     }
@@ -808,7 +862,7 @@ int RunShape(int argc, char** argv) {
     WriteStl(o.stl, world, !o.stl_ascii);
   }
   mark("collect");
-  h5::File out = h5::File::Create(o.output);
+  h5::File out = early_out ? std::move(*early_out) : h5::File::Create(o.output);
   Provenance prov;
   prov.schema = std::string(kShapesSchema);
   prov.version = kShapesVersion;

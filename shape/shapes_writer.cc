@@ -102,8 +102,11 @@ void WriteShapesParallel(h5::Group& root, const std::vector<ShapeRecord>& grains
   const size_t ncoef = static_cast<size_t>(sh::CoefficientCount(max_degree));
   WriteShapeGrainTable(root, grains);  // /grains as WriteShapes writes it
   std::vector<uint64_t> voff(n + 1, 0), foff(n + 1, 0);
+  auto written = [&](size_t i) -> uint64_t {
+    return meshes.written_vertices.empty() ? 0 : meshes.written_vertices[i];
+  };
   for (size_t i = 0; i < n; ++i) {
-    voff[i + 1] = voff[i] + vertices_of(i).size();
+    voff[i + 1] = voff[i] + (written(i) ? written(i) : vertices_of(i).size());
     foff[i + 1] = foff[i] + faces_of(i).size();
   }
 
@@ -112,7 +115,13 @@ void WriteShapesParallel(h5::Group& root, const std::vector<ShapeRecord>& grains
   const h5::DatasetOptions coef_options = table::ColumnOptions(n * ncoef);
   h5::Dataset cds = s.CreateDataset<double>("coefficients", {n, ncoef}, coef_options);
   h5::Group m = root.RequireGroup("meshes");
-  h5::Dataset vds = m.CreateDataset<double>("vertices", {voff[n], 3}, h5::DatasetOptions{});
+  h5::Dataset vds = meshes.written_vertices.empty()
+                        ? m.CreateDataset<double>("vertices", {voff[n], 3}, h5::DatasetOptions{})
+                        : m.OpenDataset("vertices");
+  if (vds.dims() != h5::Dims{voff[n], 3}) {
+    throw Error(fmt::format("shape: /meshes/vertices has {} rows written, the meshes have {}",
+                            vds.dims().empty() ? 0 : vds.dims()[0], voff[n]));
+  }
   const h5::DatasetOptions face_options = table::ColumnOptions(foff[n]);
   h5::Dataset fds = m.CreateDataset<int32_t>("faces", {foff[n], 3}, face_options);
 
@@ -192,12 +201,16 @@ void WriteShapesParallel(h5::Group& root, const std::vector<ShapeRecord>& grains
       if (omp_get_thread_num() == 0) {
         // Runs of grains whose vertices are contiguous in memory go out in one H5Dwrite.
         for (size_t i = 0; i < n;) {
+          if (written(i)) {
+            ++i;
+            continue;
+          }
           const std::span<const Vertex> first = vertices_of(i);
           const Vertex* start = first.data();
           size_t count = first.size(), j = i + 1;
           for (; j < n; ++j) {
             const std::span<const Vertex> v = vertices_of(j);
-            if (!v.empty() && v.data() != start + count) break;
+            if (written(j) || (!v.empty() && v.data() != start + count)) break;
             count += v.size();
           }
           if (count) {

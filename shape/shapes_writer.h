@@ -35,6 +35,11 @@ namespace ct2dem::shape {
 struct MeshViews {
   std::vector<std::span<const std::array<double, 3>>> vertices;
   std::vector<std::span<const std::array<int32_t, 3>>> faces;
+  /// Not empty: /meshes/vertices already exists under the root (contiguous, with the rows of
+  /// every grain), and written_vertices[i] > 0 rows of grain i, at its offset, are already in
+  /// it (ct2dem-shape writes them while fitting); grain i's `vertices[i]` are written only
+  /// where written_vertices[i] is 0.
+  std::vector<uint64_t> written_vertices;
 };
 
 /// Writes /grains, /sh and /meshes for `grains` (in order) with the content of

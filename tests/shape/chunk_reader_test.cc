@@ -152,6 +152,55 @@ TEST(ChunkReader, UnwrittenChunksReadAsFillValue) {
   ExpectSameAsH5Dread<uint32_t>(l, {{60, 5, 3}, {79, 20, 29}});
 }
 
+// With saturate16 every element comes out as uint16 min(v, 65535) — shuffled + deflated (the
+// SSE2 path and its tail), deflated only, unfiltered, and never-written chunks — for values at
+// the limit (65534, 65535, 65536), far above it and random (the random upper half of the
+// volume), in boxes that cut chunks at odd places.
+TEST(ChunkReader, Saturate16GivesTheValuesClampedTo65535) {
+  TempDir dir;
+  const std::array<uint64_t, 3> d{70, 131, 97};
+  auto labels = TestVolume<uint32_t>(d, 5);
+  const uint32_t special[] = {0, 1, 255, 256, 65534, 65535, 65536, 65537, 0x00ff0000u, 0xffffffffu};
+  for (size_t i = 0; i < labels.size(); i += 3) labels[i] = special[(i / 3) % std::size(special)];
+  {
+    h5::File f = h5::File::Create(dir / "v.h5");
+    VolumeGeometry geo;
+    geo.shape = d;
+    CreateLabelVolume(f, geo).Write<uint32_t>(labels);
+    f.Write<uint32_t>("deflate_only", labels, {d[0], d[1], d[2]}, {{17, 33, 20}, 6, false});
+    f.Write<uint32_t>("plain", labels, {d[0], d[1], d[2]}, {{9, 64, 50}, 0, false});
+    // Only the first 64 planes written: the rest is the fill value.
+    h5::Dataset part = f.CreateDataset<uint32_t>("part", {d[0], d[1], d[2]}, {{64, 64, 64}, 4});
+    part.WriteSlab<uint32_t>({0, 0, 0}, {64, d[1], d[2]},
+                             std::span<const uint32_t>(labels.data(), 64 * d[1] * d[2]));
+    f.Commit();
+  }
+  h5::File f = h5::File::Open(dir / "v.h5");
+  for (const char* name : {"labels", "deflate_only", "plain", "part"}) {
+    const h5::Dataset ds = f.OpenDataset(name);
+    ASSERT_TRUE(ChunkReader::Supports(ds, h5::Type::kUInt32)) << name;
+    const ChunkReader reader(ds, h5::Type::kUInt32, true);
+    for (const VoxelBox& box : TestBoxes(d, 6)) {
+      std::vector<uint16_t> got(box.Count(), 0xabab);
+      std::mutex io;
+      ChunkScratch scratch;
+      for (const auto& c : reader.ChunksMeeting(box))
+        reader.Decode(c, box, got.data(), scratch, io);
+      std::vector<uint32_t> want(box.Count());
+      ds.ReadSlab<uint32_t>({box.lo[0], box.lo[1], box.lo[2]},
+                            {box.Extent(0), box.Extent(1), box.Extent(2)},
+                            std::span<uint32_t>(want));
+      size_t bad = 0;
+      for (size_t i = 0; i < want.size(); ++i) {
+        bad += got[i] != std::min<uint32_t>(want[i], 65535) ? 1 : 0;
+      }
+      EXPECT_EQ(bad, 0u) << name << " box z " << box.lo[0] << "-" << box.hi[0] << " y " << box.lo[1]
+                         << "-" << box.hi[1] << " x " << box.lo[2] << "-" << box.hi[2];
+    }
+  }
+  EXPECT_THROW(ChunkReader(f.OpenDataset("labels"), h5::Type::kFloat, true), Error);
+}
+
 // What the class leaves to H5Dread: contiguous storage, a type that needs conversion, other
 // filters.
 TEST(ChunkReader, RefusesLayoutsItDoesNotDecode) {

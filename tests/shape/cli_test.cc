@@ -254,6 +254,33 @@ TEST(ShapeCli, BatchesSharingAChunkRowGiveTheSameOutput) {
   EXPECT_EQ(ReadShapes(OpenShapesFile(dir / "one.h5")).size(), 5u);
 }
 
+// Without --skip-bad, --vtp and --stl each grain's vertices go to shapes.h5 as soon as it is
+// fitted (at its row of /meshes/vertices, in whatever order the threads finish), otherwise they
+// are kept until the end and written with the rest: the same file content either way, on 1 and
+// 2 threads, in one batch or several (--read-budget-mb 1: two batches, the fits out of grain
+// order).
+TEST(ShapeCli, VerticesWrittenWhileFittingGiveTheSameContent) {
+  TempDir dir;
+  Fixture fx;
+  fx.Write(dir / "labels.h5");
+  const std::string in = (dir / "labels.h5").string();
+  ASSERT_EQ(RunCli({in, "-o", (dir / "kept.h5").string(), "--keep-border", "--skip-bad"}), 0);
+  for (const char* threads : {"1", "2"}) {
+    for (const char* budget : {"256", "1"}) {
+      SCOPED_TRACE(std::string("threads ") + threads + ", read budget " + budget + " MB");
+      ASSERT_EQ(RunCli({in, "-o", (dir / "streamed.h5").string(), "--keep-border", "--threads",
+                        threads, "--read-budget-mb", budget}),
+                0);
+      ExpectSameContent(dir / "kept.h5", dir / "streamed.h5");
+      ASSERT_EQ(RunCli({in, "-o", (dir / "vtp.h5").string(), "--keep-border", "--threads", threads,
+                        "--read-budget-mb", budget, "--vtp", (dir / "m.vtp").string()}),
+                0);
+      ExpectSameContent(dir / "kept.h5", dir / "vtp.h5");
+    }
+  }
+  EXPECT_EQ(ReadShapes(OpenShapesFile(dir / "streamed.h5")).size(), 3u);
+}
+
 TEST(ShapeCli, BadInputExitsWithoutOutput) {
   TempDir dir;
   Fixture fx(true);
