@@ -311,7 +311,9 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
   const __m256i three = _mm256_set1_epi32(3);
   // Indices from which a 4-double load of a 3-double record would leave the array.
-  const __m256i last_ball = _mm256_set1_epi32(static_cast<int32_t>(x_.size()) - 1);
+  // (The shortest of the three ball arrays the group reads that way.)
+  const size_t nball = std::min({x_.size(), v_.size(), w_.size()});
+  const __m256i last_ball = _mm256_set1_epi32(static_cast<int32_t>(nball) - 1);
   const __m256i last_pair = _mm256_set1_epi32(static_cast<int32_t>(pshear_.size()) - 1);
   // Accumulators (Vec3A: 32 bytes, aligned) as one 256-bit vector each (Acc, AccStore).
   static_assert(sizeof(Vec3A) == 4 * sizeof(double) && alignof(Vec3A) == 32);
