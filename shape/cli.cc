@@ -12,6 +12,7 @@
 #include <cstring>
 #include <exception>
 #include <future>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -516,6 +517,14 @@ int RunShape(int argc, char** argv) {
     shared_faces.assign(kept.size(), 0);
     std::vector<std::exception_ptr> errors(kept.size());
     std::atomic<bool> stop{false};
+    // Without --skip-bad the run fails on the bad grain of the lowest slot, whatever the thread
+    // count and timing: after a failure only grains of lower slots are still fitted (a later
+    // one cannot change which error is reported), so the message is the same on every run.
+    // Before, the first failure stopped every thread and the reported grain depended on which
+    // grains happened to be fitted by then (docs/bad-inputs.md's "degree too high" row
+    // alternated between grains 3 and 4 on 2 threads).
+    constexpr size_t kNoBad = std::numeric_limits<size_t>::max();
+    std::atomic<size_t> first_bad{kNoBad};
     // Chunks are inflated outside HDF5 on every thread (ChunkReader) when the layout allows it
     // (imaging's and core's: chunked, shuffle + deflate); otherwise H5Dread by runs of z planes.
     // With every grain id below 65,535 the labels slab holds uint16 min(label, 65535): a box
@@ -607,16 +616,24 @@ int RunShape(int argc, char** argv) {
     Progress progress(common.progress_mode());
     mark("set-up");
     progress.Start("fitting grains", kept.size());
+    bool prev_read = false;  // the previous batch's slab is in the buffers
     for (size_t bi = 0; bi < batches.size() && !stop; ++bi) {
       const std::vector<Job>& jobs = batches[bi];
       Slab& slab = slabs[bi];
+      // A batch whose grains all come after a failed one is not read at all.
+      if (first_bad.load() != kNoBad && std::all_of(jobs.begin(), jobs.end(), [&](const Job& job) {
+            return job.slot > first_bad.load();
+          })) {
+        prev_read = false;
+        continue;
+      }
       slab.labels = label_buffer.get();
       slab.labels16 = label16_buffer.get();
       slab.gray = gray ? gray_buffer.get() : nullptr;
       // Planes [slab.lo[2], carried] are those the previous slab ends with: moved to the front of
       // the buffers (same x-y extent), not read again.
       int64_t carried = slab.lo[2] - 1;
-      if (bi > 0) {
+      if (bi > 0 && prev_read) {
         const Slab& prev = slabs[bi - 1];
         if (prev.lo[0] == slab.lo[0] && prev.lo[1] == slab.lo[1] && prev.n[0] == slab.n[0] &&
             prev.n[1] == slab.n[1] && slab.lo[2] >= prev.lo[2] && slab.lo[2] <= prev.hi[2]) {
@@ -733,6 +750,7 @@ int RunShape(int argc, char** argv) {
           }
           if (ready_z.load(std::memory_order_acquire) < top) break;  // read failed or cancelled
           const size_t slot = jobs[j].slot;
+          if (slot > first_bad.load()) continue;  // cannot change the error reported
           try {
             CutBox(slab, jobs[j].grain, geo, threshold, bright, margin, boxes[tid]);
             fits[slot] = FitGrain(boxes[tid], o.fit, transforms);
@@ -760,12 +778,17 @@ int RunShape(int argc, char** argv) {
             }
           } catch (...) {
             errors[slot] = std::current_exception();
-            if (!o.skip_bad) stop = true;
+            if (!o.skip_bad) {
+              size_t seen = first_bad.load();
+              while (slot < seen && !first_bad.compare_exchange_weak(seen, slot)) {
+              }
+            }
           }
           if (!progress.Advance()) stop = true;
         }
       }
       if (read_error) std::rethrow_exception(read_error);
+      prev_read = true;
     }
     progress.End();
     early_vertices.reset();  // closed before the writer opens it again

@@ -340,6 +340,31 @@ TEST(ShapeCli, BadInputExitsWithoutOutput) {
   no_output();
 }
 
+// Without --skip-bad the error names the bad grain of the lowest id, whatever the order the
+// grains are fitted in and the thread count. The ids are reversed against z, so the grains are
+// fitted (in the order of their boxes' last plane) from the highest id down: before the rule,
+// the first failure stopped the run and 1 thread reported grain 4, 2 threads either.
+TEST(ShapeCli, BadGrainReportedIsTheLowestIdOnAnyThreadCount) {
+  TempDir dir;
+  Fixture fx(true);
+  auto labels = fx.labels;
+  for (uint32_t& l : labels) {
+    if (l != 0) l = 5 - l;  // z = 20 -> 4, the small one (z = 35) -> 1, z = 50 -> 3, z = 78 -> 2
+  }
+  testing::WriteLabels(dir / "labels.h5", fx.shape, labels, kVoxel, &fx.gray);
+  const std::string in = (dir / "labels.h5").string();
+  const std::string out = (dir / "out.h5").string();
+  for (const char* threads : {"1", "2", "2", "2"}) {
+    ::testing::internal::CaptureStderr();
+    const int code =
+        RunCli({in, "-o", out, "--degree", "150", "--keep-border", "--threads", threads});
+    const std::string err = ::testing::internal::GetCapturedStderr();
+    EXPECT_EQ(code, 2);
+    EXPECT_NE(err.find("shape: grain 1: has"), std::string::npos) << threads << " threads: " << err;
+    EXPECT_FALSE(std::filesystem::exists(out));
+  }
+}
+
 TEST(ShapeCli, ExecutableRuns) {
   if (::ct2dem::testing::BinDir().empty()) GTEST_SKIP() << "CT2DEM_BIN_DIR not set (run via ctest)";
   const auto r = ::ct2dem::testing::RunCommand(
