@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <numeric>
 #include <random>
@@ -460,7 +461,7 @@ void Engine::Initialize(uint64_t seed) {
     PairPass<ContactModel::kHertzMindlin, false>();
   }
   if (!bi_.empty()) BondPass<false>();
-  GatherIntegrate<false>();
+  GatherIntegrate<false>(false);
   options_.track_energy = energy;
   dt_ = dt;
 
@@ -767,6 +768,7 @@ void Engine::BuildNeighbors() {
     list.fn.assign(list.ball.size(), 0);
     list.fe.assign(list.ball.size(), 0);
     list.ks.assign(list.ball.size(), 0);
+    list.linear.clear();  // the wall pass computes them for the new list
     for (size_t k = 0; k < list.ball.size(); ++k) {
       auto it = std::lower_bound(hist.begin(), hist.end(), id_[list.ball[k]],
                                  [](const auto& e, uint32_t key) { return e.first < key; });
@@ -899,6 +901,18 @@ void Engine::WallPass() {
     const size_t nl = list.ball.size();
     const size_t nbk = NumBlocks(nl);
     std::vector<double> fric(energy ? nbk : 0), visc(energy ? nbk : 0);
+    if (linear && (list.linear.size() != nl || list.linear_factor != factor)) {
+      list.linear.resize(nl);
+      list.linear_factor = factor;
+      for (size_t k = 0; k < nl; ++k) {
+        const uint32_t i = list.ball[k];
+        const double mass = 1.0 / inv_m_[i];
+        const double kn = modulus * M_PI * r_[i];
+        const double ks = kn / contact_.stiffness_ratio;
+        list.linear[k] = {kn, ks, beta > 0 ? 2 * beta * std::sqrt(mass * kn) : 0,
+                          beta > 0 ? 2 * beta * std::sqrt(mass * ks) : 0};
+      }
+    }
 #pragma omp parallel for schedule(static) if (nbk > 1)
     for (size_t blk = 0; blk < nbk; ++blk) {
       double e_fric = 0, e_visc = 0;
@@ -919,15 +933,15 @@ void Engine::WallPass() {
         const Vec3 vrel = v_[i] + Cross(w_[i], arm) - vw;
         const double vn = Dot(vrel, n);
         const Vec3 vs = vrel - vn * n;
-        const double mass = 1.0 / inv_m_[i];
         double fne, kn, ks, cn, cs;
         if (linear) {
-          kn = modulus * M_PI * r_[i];
-          ks = kn / contact_.stiffness_ratio;
+          kn = list.linear[k][0];
+          ks = list.linear[k][1];
+          cn = list.linear[k][2];
+          cs = list.linear[k][3];
           fne = kn * delta;
-          cn = beta > 0 ? 2 * beta * std::sqrt(mass * kn) : 0;
-          cs = beta > 0 ? 2 * beta * std::sqrt(mass * ks) : 0;
         } else {
+          const double mass = 1.0 / inv_m_[i];
           const double srd = std::sqrt(r_[i] * delta);
           const double kh = 4.0 / 3.0 * e_star * std::sqrt(r_[i]);
           fne = 4.0 / 3.0 * e_star * srd * delta;
@@ -1675,103 +1689,351 @@ double Engine::BondEnergy(size_t b) const {
                 Norm2(st.mb) / c.kn_i);
 }
 
-template <bool kEnergy>
-void Engine::GatherIntegrate() {
-  const size_t n = num_owned_;
-  const double h = 0.5 * dt_;
+// The integration of balls [b, e) of one block (see GatherIntegrate). Per ball: the force and
+// moment are the pair passes' accumulators, then the cross-slab slots in list order, then the
+// bonds outside the list, then gravity; local damping; the second half kick; with kDrift the
+// next step's first half kick and drift, as Drift does them (the same operations on the same
+// values, so results are those of the two separate passes).
+template <bool kEnergy, bool kDrift>
+void Engine::IntegrateBlock(size_t b, size_t e, double& e_damp, double& wsum, double& max_d2) {
+  const double dt = dt_, h = 0.5 * dt_;
   const double alpha = options_.local_damping;
   const Vec3 g = options_.gravity;
   const bool gravity = Norm2(g) > 0;
   const bool bonds = !orphan_.empty();
-  const size_t nbk = NumBlocks(n);
-  if constexpr (kEnergy) block_sums_.assign(nbk, 0);
-#pragma omp parallel for schedule(static) if (nbk > 1)
-  for (size_t blk = 0; blk < nbk; ++blk) {
-    double e_damp = 0;
-    const size_t end = std::min(n, (blk + 1) * kBlock);
-    for (size_t i = blk * kBlock; i < end; ++i) {
-      Vec3 f = acc_f_[i], t = acc_t_[i];
-      acc_f_[i] = {};
-      acc_t_[i] = {};
-      // Pairs of other slabs, in list order (slots are numbered in list order).
-      for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
-        const OutJ& o = cross_out_[gather_idx_[k]];
-        f += o.f;
-        t += o.t;
-      }
-      if (bonds) {
-        for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
-          const uint32_t e = bgather_idx_[k];
-          const uint32_t b = e >> 1;
-          if (bstate_[b] != 0) continue;
-          const Out& o = bout_[b];
-          if (e & 1) {
-            f += o.f;
-            t += o.tj;
-          } else {
-            f -= o.f;
-            t += o.ti;
-          }
+  Vec3A* __restrict acc_f = acc_f_.data();  // padded records (Vec3A), not Vec3 arrays
+  Vec3A* __restrict acc_t = acc_t_.data();
+  Vec3* __restrict x = x_.data();
+  Vec3* __restrict v = v_.data();
+  Vec3* __restrict w = w_.data();
+  const Vec3* __restrict xb = x_build_.data();
+  const double* __restrict m = m_.data();
+  const double* __restrict inv_m = inv_m_.data();
+  const double* __restrict inv_i = inv_i_.data();
+  const uint8_t* __restrict driven = driven_.data();
+  for (size_t i = b; i < e; ++i) {
+    Vec3 f = acc_f[i], t = acc_t[i];
+    acc_f[i] = {};
+    acc_t[i] = {};
+    // Pairs of other slabs, in list order (slots are numbered in list order).
+    for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+      const OutJ& o = cross_out_[gather_idx_[k]];
+      f += o.f;
+      t += o.t;
+    }
+    if (bonds) {
+      for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
+        const uint32_t eb = bgather_idx_[k];
+        const uint32_t bb = eb >> 1;
+        if (bstate_[bb] != 0) continue;
+        const Out& o = bout_[bb];
+        if (eb & 1) {
+          f += o.f;
+          t += o.tj;
+        } else {
+          f -= o.f;
+          t += o.ti;
         }
       }
-      if (gravity) f += m_[i] * g;
-      if (driven_[i]) {
-        f_[i] = f;
-        t_[i] = t;
-        continue;
-      }
+    }
+    if (gravity) f += m[i] * g;
+    if (!driven[i]) {
       if (alpha > 0) {
         // PFC local damping: −α|F| sign(v) per component, on forces and moments.
         Vec3 df, dm;
         for (int c = 0; c < 3; ++c) {
-          df[c] = -alpha * std::abs(f[c]) * Sign(v_[i][c]);
-          dm[c] = -alpha * std::abs(t[c]) * Sign(w_[i][c]);
+          df[c] = -alpha * std::abs(f[c]) * Sign(v[i][c]);
+          dm[c] = -alpha * std::abs(t[c]) * Sign(w[i][c]);
         }
         // Its work at the velocity the step ends with (the second half kick below): velocity
         // Verlet changes the half-step kinetic energy by exactly dt F·v(t) a step, v(t) the
-        // full-step velocity, for every part of the force F. The half-step v_[i] (the one the
+        // full-step velocity, for every part of the force F. The half-step v (the one the
         // sign uses) was off by α h dt |F| F/m a component and step, first order and not
         // cancelling: most of the oedometer's balance error (bench/dem/STRESS.md, session 6).
         if constexpr (kEnergy) {
-          e_damp -= (Dot(df, v_[i] + (h * inv_m_[i]) * (f + df)) +
-                     Dot(dm, w_[i] + (h * inv_i_[i]) * (t + dm))) *
+          e_damp -= (Dot(df, v[i] + (h * inv_m[i]) * (f + df)) +
+                     Dot(dm, w[i] + (h * inv_i[i]) * (t + dm))) *
                     dt_;
         }
         f += df;
         t += dm;
       }
+      if constexpr (!kDrift) {
+        f_[i] = f;
+        t_[i] = t;
+      }
+      v[i] += (h * inv_m[i]) * f;
+      w[i] += (h * inv_i[i]) * t;
+      if constexpr (kDrift) {
+        v[i] += (h * inv_m[i]) * f;
+        w[i] += (h * inv_i[i]) * t;
+      }
+    } else if constexpr (!kDrift) {
       f_[i] = f;
       t_[i] = t;
-      v_[i] += (h * inv_m_[i]) * f;
-      w_[i] += (h * inv_i_[i]) * t;
+    }
+    if constexpr (kDrift) {
+      const Vec3 dx = dt * v[i];
+      x[i] += dx;
+      if (gravity) wsum += m[i] * Dot(g, dx);
+      max_d2 = std::max(max_d2, Norm2(x[i] - xb[i]));
+    }
+  }
+}
+
+#if CT2DEM_DEM_X86
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx512bw")
+// GCC 12 flags the intrinsics' own undefined-vector idiom (as in dem/pair_avx512.cc).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+namespace {
+static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 arrays are read as plain doubles");
+using D8 = __m512d;
+// Eight consecutive Vec3 records are 24 doubles, three vectors: lane l of vector k holds
+// component (8k + l) % 3 of record (8k + l) / 3. A per-record value (eight lanes) is spread
+// over the three with one permutation each (no arithmetic).
+inline void Spread(D8 s, D8 out[3]) {
+  out[0] = _mm512_permutexvar_pd(_mm512_setr_epi64(0, 0, 0, 1, 1, 1, 2, 2), s);
+  out[1] = _mm512_permutexvar_pd(_mm512_setr_epi64(2, 3, 3, 3, 4, 4, 4, 5), s);
+  out[2] = _mm512_permutexvar_pd(_mm512_setr_epi64(5, 5, 6, 6, 6, 7, 7, 7), s);
+}
+// The three vectors of records as x, y and z of the eight records (moves only).
+inline void Components(const D8 a[3], D8& x, D8& y, D8& z) {
+  x = _mm512_permutex2var_pd(
+      _mm512_permutex2var_pd(a[0], _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), a[1]),
+      _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13), a[2]);
+  y = _mm512_permutex2var_pd(
+      _mm512_permutex2var_pd(a[0], _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), a[1]),
+      _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14), a[2]);
+  z = _mm512_permutex2var_pd(
+      _mm512_permutex2var_pd(a[0], _mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0), a[1]),
+      _mm512_setr_epi64(0, 1, 2, 3, 4, 9, 12, 15), a[2]);
+}
+inline void Load3(const Vec3* p, D8 a[3]) {
+  const double* d = &p->x;
+  a[0] = _mm512_loadu_pd(d);
+  a[1] = _mm512_loadu_pd(d + 8);
+  a[2] = _mm512_loadu_pd(d + 16);
+}
+inline void Store3(Vec3* p, const D8 a[3]) {
+  double* d = &p->x;
+  _mm512_storeu_pd(d, a[0]);
+  _mm512_storeu_pd(d + 8, a[1]);
+  _mm512_storeu_pd(d + 16, a[2]);
+}
+// Eight padded accumulator records (Vec3A: x, y, z, unused w; four vectors) as the three
+// vectors of records above (moves only).
+template <typename Padded>
+inline void LoadPadded3(const Padded* p, D8 a[3]) {
+  static_assert(sizeof(Padded) == 4 * sizeof(double), "padded records of four doubles");
+  const double* d = &p->x;
+  const D8 r0 = _mm512_loadu_pd(d), r1 = _mm512_loadu_pd(d + 8), r2 = _mm512_loadu_pd(d + 16),
+           r3 = _mm512_loadu_pd(d + 24);
+  a[0] = _mm512_permutex2var_pd(r0, _mm512_setr_epi64(0, 1, 2, 4, 5, 6, 8, 9), r1);
+  a[1] = _mm512_permutex2var_pd(r1, _mm512_setr_epi64(2, 4, 5, 6, 8, 9, 10, 12), r2);
+  a[2] = _mm512_permutex2var_pd(r2, _mm512_setr_epi64(5, 6, 8, 9, 10, 12, 13, 14), r3);
+}
+// Eight padded records set to zero (w too, as assigning Vec3{} does).
+template <typename Padded>
+inline void ZeroPadded8(Padded* p) {
+  static_assert(sizeof(Padded) == 4 * sizeof(double), "padded records of four doubles");
+  double* d = &p->x;
+  for (int k = 0; k < 4; ++k) _mm512_storeu_pd(d + 8 * k, _mm512_setzero_pd());
+}
+// Sign(v) per lane: 1, −1 or +0 (also for NaN), as Sign.
+inline D8 Sign8(D8 v) {
+  const D8 zero = _mm512_setzero_pd();
+  const __mmask8 gt = _mm512_cmp_pd_mask(v, zero, _CMP_GT_OQ);
+  const __mmask8 lt = _mm512_cmp_pd_mask(v, zero, _CMP_LT_OQ);
+  return _mm512_mask_mov_pd(_mm512_maskz_mov_pd(lt, _mm512_set1_pd(-1.0)), gt, _mm512_set1_pd(1.0));
+}
+}  // namespace
+
+void Engine::IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, double& max_d2) {
+  const double dt = dt_, h = 0.5 * dt_;
+  const double alpha = options_.local_damping;
+  const Vec3 g = options_.gravity;
+  const bool gravity = Norm2(g) > 0;
+  const bool bonds = !orphan_.empty();
+  const D8 vh = _mm512_set1_pd(h), vdt = _mm512_set1_pd(dt), vmalpha = _mm512_set1_pd(-alpha);
+  const D8 sign_bit = _mm512_set1_pd(-0.0);
+  // g over the three record vectors (lane l of vector k: component (8k + l) % 3).
+  const D8 g3[3] = {_mm512_setr_pd(g.x, g.y, g.z, g.x, g.y, g.z, g.x, g.y),
+                    _mm512_setr_pd(g.z, g.x, g.y, g.z, g.x, g.y, g.z, g.x),
+                    _mm512_setr_pd(g.y, g.z, g.x, g.y, g.z, g.x, g.y, g.z)};
+  const D8 gx = _mm512_set1_pd(g.x), gy = _mm512_set1_pd(g.y), gz = _mm512_set1_pd(g.z);
+  D8 vmax = _mm512_setzero_pd();
+  size_t i0 = b;
+  for (; i0 + 8 <= e; i0 += 8) {
+    // The cross-slab slots and bonds of these eight balls, added into their accumulators
+    // first (in place, in the order of IntegrateBlock: the same sums).
+    if (gather_off_[i0] != gather_off_[i0 + 8]) {
+      for (size_t i = i0; i < i0 + 8; ++i) {
+        for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+          const OutJ& o = cross_out_[gather_idx_[k]];
+          acc_f_[i] += o.f;
+          acc_t_[i] += o.t;
+        }
+      }
+    }
+    if (bonds && bgather_off_[i0] != bgather_off_[i0 + 8]) {
+      for (size_t i = i0; i < i0 + 8; ++i) {
+        for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
+          const uint32_t eb = bgather_idx_[k];
+          const uint32_t bb = eb >> 1;
+          if (bstate_[bb] != 0) continue;
+          const Out& o = bout_[bb];
+          if (eb & 1) {
+            acc_f_[i] += o.f;
+            acc_t_[i] += o.tj;
+          } else {
+            acc_f_[i] -= o.f;
+            acc_t_[i] += o.ti;
+          }
+        }
+      }
+    }
+    // Lanes of balls that are not driven, over the three record vectors.
+    uint64_t drv;
+    std::memcpy(&drv, driven_.data() + i0, 8);
+    uint32_t live = 0xffffffu;
+    if (drv != 0) {
+      live = 0;
+      for (int l = 0; l < 8; ++l) {
+        if (driven_[i0 + l] == 0) live |= 7u << (3 * l);
+      }
+    }
+    const __mmask8 lk[3] = {static_cast<__mmask8>(live), static_cast<__mmask8>(live >> 8),
+                            static_cast<__mmask8>(live >> 16)};
+    D8 f[3], t[3], v[3], w[3];
+    LoadPadded3(&acc_f_[i0], f);
+    LoadPadded3(&acc_t_[i0], t);
+    ZeroPadded8(&acc_f_[i0]);
+    ZeroPadded8(&acc_t_[i0]);
+    Load3(&v_[i0], v);
+    Load3(&w_[i0], w);
+    const D8 m8 = _mm512_loadu_pd(&m_[i0]);
+    if (gravity) {
+      D8 m3[3];
+      Spread(m8, m3);
+      for (int k = 0; k < 3; ++k) f[k] = _mm512_add_pd(f[k], _mm512_mul_pd(g3[k], m3[k]));
+    }
+    if (alpha > 0) {
+      for (int k = 0; k < 3; ++k) {
+        const D8 df =
+            _mm512_mul_pd(_mm512_mul_pd(vmalpha, _mm512_andnot_pd(sign_bit, f[k])), Sign8(v[k]));
+        const D8 dm =
+            _mm512_mul_pd(_mm512_mul_pd(vmalpha, _mm512_andnot_pd(sign_bit, t[k])), Sign8(w[k]));
+        f[k] = _mm512_mask_add_pd(f[k], lk[k], f[k], df);
+        t[k] = _mm512_mask_add_pd(t[k], lk[k], t[k], dm);
+      }
+    }
+    if (!drift) {
+      Store3(&f_[i0], f);
+      Store3(&t_[i0], t);
+    }
+    D8 sm[3], si[3];
+    Spread(_mm512_mul_pd(vh, _mm512_loadu_pd(&inv_m_[i0])), sm);
+    Spread(_mm512_mul_pd(vh, _mm512_loadu_pd(&inv_i_[i0])), si);
+    for (int k = 0; k < 3; ++k) {
+      v[k] = _mm512_mask_add_pd(v[k], lk[k], v[k], _mm512_mul_pd(sm[k], f[k]));
+      w[k] = _mm512_mask_add_pd(w[k], lk[k], w[k], _mm512_mul_pd(si[k], t[k]));
+    }
+    if (drift) {
+      D8 x[3], dx[3], d[3];
+      Load3(&x_[i0], x);
+      Load3(&x_build_[i0], d);
+      for (int k = 0; k < 3; ++k) {
+        v[k] = _mm512_mask_add_pd(v[k], lk[k], v[k], _mm512_mul_pd(sm[k], f[k]));
+        w[k] = _mm512_mask_add_pd(w[k], lk[k], w[k], _mm512_mul_pd(si[k], t[k]));
+        dx[k] = _mm512_mul_pd(vdt, v[k]);
+        x[k] = _mm512_add_pd(x[k], dx[k]);
+        d[k] = _mm512_sub_pd(x[k], d[k]);
+      }
+      Store3(&x_[i0], x);
+      if (gravity) {
+        // m (g·Δx), added ball by ball in index order.
+        D8 ax, ay, az;
+        Components(dx, ax, ay, az);
+        const D8 dot = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(gx, ax), _mm512_mul_pd(gy, ay)),
+                                     _mm512_mul_pd(gz, az));
+        alignas(64) double work[8];
+        _mm512_store_pd(work, _mm512_mul_pd(m8, dot));
+        for (int l = 0; l < 8; ++l) wsum += work[l];
+      }
+      D8 ax, ay, az;
+      Components(d, ax, ay, az);
+      const D8 n2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)),
+                                  _mm512_mul_pd(az, az));
+      // max(n2, vmax): a NaN n2 keeps vmax, as std::max(max_d2, NaN) keeps max_d2.
+      vmax = _mm512_max_pd(n2, vmax);
+    }
+    Store3(&v_[i0], v);
+    Store3(&w_[i0], w);
+  }
+  alignas(64) double lanes[8];
+  _mm512_store_pd(lanes, vmax);
+  for (double l : lanes) max_d2 = std::max(max_d2, l);
+  double e_damp = 0;
+  if (i0 < e) {
+    drift ? IntegrateBlock<false, true>(i0, e, e_damp, wsum, max_d2)
+          : IntegrateBlock<false, false>(i0, e, e_damp, wsum, max_d2);
+  }
+}
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+#else
+void Engine::IntegrateBlockAvx512(size_t, size_t, bool, double&, double&) {}
+#endif
+
+template <bool kEnergy>
+void Engine::GatherIntegrate(bool drift) {
+  const size_t n = num_owned_;
+  const bool gravity = Norm2(options_.gravity) > 0;
+  const size_t nbk = NumBlocks(n);
+  if constexpr (kEnergy) block_sums_.assign(nbk, 0);
+  if (drift) {
+    gravity_sums_.assign(nbk, 0);
+    block_max_.assign(nbk, 0);
+  }
+  const bool avx512 = !kEnergy && simd_ >= 2 && CT2DEM_DEM_X86;
+#pragma omp parallel for schedule(static) if (nbk > 1)
+  for (size_t blk = 0; blk < nbk; ++blk) {
+    double e_damp = 0, wsum = 0, max_d2 = 0;
+    const size_t b = blk * kBlock, end = std::min(n, (blk + 1) * kBlock);
+    if (avx512) {
+      IntegrateBlockAvx512(b, end, drift, wsum, max_d2);
+    } else if (drift) {
+      IntegrateBlock<kEnergy, true>(b, end, e_damp, wsum, max_d2);
+    } else {
+      IntegrateBlock<kEnergy, false>(b, end, e_damp, wsum, max_d2);
     }
     if constexpr (kEnergy) block_sums_[blk] = e_damp;
+    if (drift) {
+      if (gravity) gravity_sums_[blk] = wsum;
+      block_max_[blk] = max_d2;
+    }
   }
   if constexpr (kEnergy) {
     for (size_t b = 0; b < nbk; ++b) acc_energy_.local_damping += block_sums_[b];
+  }
+  if (drift) {
+    double max_d2 = 0;
+    for (double d : block_max_) max_d2 = std::max(max_d2, d);
+    drift_max_d2_ = max_d2;
+    drifted_ = true;
   }
 }
 
 // --- stepping ---
 
-void Engine::Step() {
+double Engine::Drift() {
   const size_t n = num_owned_;
   const double dt = dt_, h = 0.5 * dt_;
-  // Servo walls: velocity from the stress of the last step (PFC servo), then move every wall.
-  for (size_t k = 0; k < planes_.size(); ++k) {
-    PlaneWall& w = planes_[k];
-    if (w.servo.enabled) {
-      // plane_force_ is the force of the balls on the wall; compression pushes it along −n.
-      const double s = -Dot(plane_force_[k], w.normal) / w.servo.area;
-      const double speed = std::clamp(w.servo.gain * (w.servo.target_stress - s),
-                                      -w.servo.max_speed, w.servo.max_speed);
-      w.velocity = speed * w.normal;
-    }
-    w.point += dt * w.velocity;
-  }
   double max_d2 = 0;
   const Vec3 g = options_.gravity;
-  const double t_drift = Now();
   if (Norm2(g) > 0) {
     // Gravity work of this step, Σ m g·Δx with Δx = dt v(t + dt/2), summed over fixed blocks
     // (thread-count independent), so the energy budget closes at every step.
@@ -1806,6 +2068,36 @@ void Engine::Step() {
       max_d2 = std::max(max_d2, Norm2(x_[i] - x_build_[i]));
     }
   }
+  return max_d2;
+}
+
+void Engine::Step(bool fuse_next) {
+  const double dt = dt_;
+  // Servo walls: velocity from the stress of the last step (PFC servo), then move every wall.
+  for (size_t k = 0; k < planes_.size(); ++k) {
+    PlaneWall& w = planes_[k];
+    if (w.servo.enabled) {
+      // plane_force_ is the force of the balls on the wall; compression pushes it along −n.
+      const double s = -Dot(plane_force_[k], w.normal) / w.servo.area;
+      const double speed = std::clamp(w.servo.gain * (w.servo.target_stress - s),
+                                      -w.servo.max_speed, w.servo.max_speed);
+      w.velocity = speed * w.normal;
+    }
+    w.point += dt * w.velocity;
+  }
+  const double t_drift = Now();
+  double max_d2 = 0;
+  if (drifted_) {
+    // The last step's GatherIntegrate did this step's half kick and drift (nothing between
+    // them reads the balls: the servo above uses the wall forces only).
+    drifted_ = false;
+    max_d2 = drift_max_d2_;
+    if (Norm2(options_.gravity) > 0) {
+      for (double w : gravity_sums_) acc_energy_.gravity_work += w;
+    }
+  } else {
+    max_d2 = Drift();
+  }
   double wall_d = 0;
   for (size_t k = 0; k < planes_.size(); ++k) {
     wall_d = std::max(wall_d, std::abs(Dot(planes_[k].point - plane_build_[k], planes_[k].normal)));
@@ -1837,7 +2129,7 @@ void Engine::Step() {
   if (!bi_.empty()) energy ? BondPass<true>() : BondPass<false>();
   const double t_pair = Now();
   timings_.pair += t_pair - t_last;
-  energy ? GatherIntegrate<true>() : GatherIntegrate<false>();
+  energy ? GatherIntegrate<true>(fuse_next) : GatherIntegrate<false>(fuse_next);
   timings_.integrate += Now() - t_pair;
   time_ += dt;
   ++step_;
@@ -1862,7 +2154,9 @@ void Engine::Run(int64_t steps) {
     }
   } total_timer{timings_};
   for (int64_t s = 0; s < steps; ++s) {
-    Step();
+    // Fused with the next step's drift unless the Run ends or a check follows (both read the
+    // full-step state: velocities, f_, t_).
+    Step(s + 1 < steps && (step_ + 1) % options_.check_interval != 0);
     if (step_ % options_.check_interval == 0) {
       const double t = Now();
       struct CheckTimer {
@@ -1983,6 +2277,7 @@ void Engine::RestoreGood() {
   for (OutJ& o : cross_out_) o = {};
   for (Out& o : bout_) o = {};
   rebuild_pending_ = true;
+  drifted_ = false;
 }
 
 void Engine::Check() {

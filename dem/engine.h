@@ -301,7 +301,12 @@ class Engine {
   struct Snapshot;
   void BuildNeighbors();
   void BuildBondGather();
-  void Step();
+  // One step. fuse_next: the next step follows in this Run with no check in between, so this
+  // step's integration also does the next step's half kick and drift (GatherIntegrate).
+  void Step(bool fuse_next);
+  // The first half kick and the drift of a step (when the step before did not do them), with
+  // the gravity work and the largest squared displacement since the last rebuild.
+  double Drift();
   void WallPass();
   template <ContactModel kModel, bool kEnergy>
   void PairPass();
@@ -319,8 +324,22 @@ class Engine {
   template <bool kEnergy>
   void BondPass();
   void FinishBreaks();
+  // Gathers the cross-slab and bond outputs, adds gravity and local damping, stores f_ and
+  // t_ (unless drift) and does the second half kick. drift: then also the next step's first
+  // half kick and drift (the same operations in the same order as Drift, on the same values:
+  // bit-identical), its gravity work into gravity_sums_ (added at the next step) and its
+  // largest displacement into drift_max_d2_; f_ and t_ are then not stored (nothing reads them
+  // before the next non-fused step, which stores them: forces() at the end of a Run, Check,
+  // SaveGood).
   template <bool kEnergy>
-  void GatherIntegrate();
+  void GatherIntegrate(bool drift);
+  // GatherIntegrate<false> over the balls [b, e) of one block, eight at a time in AVX-512 with
+  // a scalar tail (dem/engine.cc; CPU with AVX-512 only), bit-identical to IntegrateBlock:
+  // the same IEEE operations per ball in the same order. The block's gravity work is added to
+  // wsum ball by ball in index order, and max_d2 raised to its squared displacements.
+  void IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, double& max_d2);
+  template <bool kEnergy, bool kDrift>
+  void IntegrateBlock(size_t b, size_t e, double& e_damp, double& wsum, double& max_d2);
   void Check();
   void SaveGood();
   void RestoreGood();
@@ -436,6 +455,12 @@ class Engine {
     std::vector<double> fn;   // normal force on the ball (N), with damping
     std::vector<double> fe;   // elastic normal force (N)
     std::vector<double> ks;   // shear stiffness at the last step (N/m)
+    // Linear model: k_n, k_s, c_n, c_s of each listed ball against this wall (they depend on
+    // its radius and mass and the wall's stiffness factor only), computed by the wall pass
+    // with the expressions it used per step, when the list was rebuilt (cleared) or the
+    // factor changed.
+    std::vector<std::array<double, 4>> linear;
+    double linear_factor = 0;
   };
   std::vector<WallList> plane_lists_, cyl_lists_;
 
@@ -473,6 +498,10 @@ class Engine {
     std::vector<WallList> plane_lists, cyl_lists;
   } good_;
   bool rebuild_pending_ = false;  // after RestoreGood: rebuild the lists at the next step
+  // The last step's GatherIntegrate did this step's half kick and drift (Step(fuse_next)).
+  bool drifted_ = false;
+  double drift_max_d2_ = 0;
+  std::vector<double> block_max_;  // per-block largest squared displacement (fused drift)
 };
 
 }  // namespace ct2dem::dem

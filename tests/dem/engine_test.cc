@@ -411,6 +411,103 @@ TEST(EngineTest, SameResultForAnyThreadCount) {
   omp_set_num_threads(omp_get_num_procs());
 }
 
+TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
+  // Inside a Run, each step's integration also does the next step's half kick and drift
+  // (GatherIntegrate with drift), except before a check and at the end of the Run; with
+  // AVX-512 the integration runs eight balls per instruction. Neither may change a bit: the
+  // same scene run in one Run and in pieces (1 and 7 steps: mostly unfused steps), on the
+  // scalar and the widest integration, must agree on positions, velocities, spins, forces,
+  // torques and energies (gravity work included). The scene exercises every branch of the
+  // integration: 4101 balls (three blocks, two slabs with cross-slab pairs, a tail of five
+  // balls after the last group of eight), bonds half kept (bonds outside the list too, after
+  // rebuilds), gravity, local damping, a driven ball, walls, checks every 50 steps.
+  struct Result {
+    std::vector<Vec3> x, v, w, f, t;
+    Energy en;
+    std::string kernel;
+  };
+  auto run = [](const char* simd, int piece, bool energy) {
+    setenv("CT2DEM_DEM_SIMD", simd, 1);
+    EngineOptions o;
+    o.local_damping = 0.7;
+    o.gravity = {0, 0, -9.81};
+    o.check_interval = 50;
+    o.skin = 0.1;
+    o.track_energy = energy;
+    Engine e(Contact(ContactModel::kLinear, 0.5), Bond(3e5), o);
+    unsetenv("CT2DEM_DEM_SIMD");
+    for (int z = 0; z < 16; ++z) {
+      for (int y = 0; y < 16; ++y) {
+        for (int x = 0; x < 16; ++x)
+          e.AddBall(Vec3{1.0 * x, 1.0 * y, 1.0 * z} * (2 * kR), kR, kRho);
+      }
+    }
+    for (int k = 0; k < 5; ++k) e.AddBall(Vec3{3.0 * k, 2, 35} * kR, kR, kRho);
+    std::mt19937_64 rng(3);
+    for (uint32_t i = 0; i < 4096; ++i) {
+      for (uint32_t j : {i + 1, i + 16, i + 256}) {
+        if (j < 4096 && std::abs(Norm(e.positions()[i] - e.positions()[j]) - 2 * kR) < 1e-9 &&
+            rng() % 2 == 0) {
+          e.AddBond(i, j);
+        }
+      }
+    }
+    PlaneWall bottom;
+    bottom.point = {0, 0, -kR - 1e-6};
+    e.AddPlane(bottom);
+    PlaneWall top;
+    top.normal = {0, 0, -1};
+    top.point = {0, 0, 40 * kR};
+    top.velocity = {0, 0, -2};
+    e.AddPlane(top);
+    e.SetDriven(100, true);
+    e.Initialize(1);
+    std::uniform_real_distribution<double> u(-0.5, 0.5);
+    for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
+    for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
+    for (int done = 0; done < 420; done += piece) e.Run(std::min(piece, 420 - done));
+    Result r{e.positions(), e.velocities(),    e.angular_velocities(), e.forces(),
+             e.torques(),   e.ComputeEnergy(), std::string(e.kernel())};
+    EXPECT_GT(e.rebuilds(), 1);
+    EXPECT_GT(e.num_cross_pairs(), 0u);
+    EXPECT_EQ(e.num_slabs(), 2u);
+    return r;
+  };
+  omp_set_num_threads(1);
+  for (bool energy : {false, true}) {
+    const Result ref = run("0", 420, energy);
+    EXPECT_EQ(ref.kernel, "scalar");
+    if (energy) {
+      EXPECT_GT(ref.en.local_damping, 0.0);  // the damping branch with energy is exercised
+    }
+    for (const char* simd : {"0", "1"}) {
+      for (int piece : {420, 7, 1}) {
+        if (piece == 420 && simd[0] == '0') continue;
+        SCOPED_TRACE(fmt::format("CT2DEM_DEM_SIMD={}, Run({}), energy {}", simd, piece, energy));
+        const Result r = run(simd, piece, energy);
+        ASSERT_EQ(r.x.size(), ref.x.size());
+        for (size_t i = 0; i < ref.x.size(); ++i) {
+          for (int c = 0; c < 3; ++c) {
+            ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
+            ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
+            ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
+            ASSERT_EQ(ref.f[i][c], r.f[i][c]) << "ball " << i;
+            ASSERT_EQ(ref.t[i][c], r.t[i][c]) << "ball " << i;
+          }
+        }
+        EXPECT_EQ(ref.en.gravity_work, r.en.gravity_work);
+        EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
+        EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+        EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
+        EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
+        EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
+        EXPECT_EQ(ref.en.friction, r.en.friction);
+      }
+    }
+  }
+  omp_set_num_threads(omp_get_num_procs());
+}
+
 // What a run of the two SIMD-agreement tests below leaves, to compare with the scalar pass.
 struct SimdRun {
   std::string kernel;
