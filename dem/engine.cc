@@ -508,6 +508,59 @@ void Engine::BuildBondGather() {
   }
 }
 
+// The candidate scan of BuildNeighbors over cell-ordered slots [s0, s1): writes to out, in slot
+// order, each j = by_cell[s] with j > i and (x_s − x_i)² < (r_i + r_s + skin)², the same
+// expressions as the scalar scan (Norm2 of the difference, left to right; no FMA), eight slots
+// per instruction; returns how many. out must have room for the count plus eight (each
+// store writes eight lanes). Masked loads read no slot outside [s0, s1).
+#if CT2DEM_DEM_X86
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx512bw,popcnt")
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+namespace {
+size_t ScanCandidatesAvx512(const uint32_t* by_cell, const double* xs, const double* ys,
+                            const double* zs, const double* rc, uint32_t i, const Vec3& xi,
+                            double ri, double skin, uint32_t s0, uint32_t s1, uint32_t* out) {
+  const __m256i vi = _mm256_set1_epi32(static_cast<int>(i));
+  const __m512d px = _mm512_set1_pd(xi.x), py = _mm512_set1_pd(xi.y), pz = _mm512_set1_pd(xi.z);
+  const __m512d vr = _mm512_set1_pd(ri), vskin = _mm512_set1_pd(skin);
+  size_t count = 0;
+  for (uint32_t s = s0; s < s1; s += 8) {
+    const __mmask8 in =
+        s1 - s >= 8 ? static_cast<__mmask8>(0xff) : static_cast<__mmask8>((1u << (s1 - s)) - 1);
+    const __m256i j = _mm256_maskz_loadu_epi32(in, by_cell + s);
+    const __mmask8 after = _mm256_mask_cmpgt_epu32_mask(in, j, vi);
+    if (after == 0) continue;
+    const __m512d dx = _mm512_sub_pd(_mm512_maskz_loadu_pd(after, xs + s), px);
+    const __m512d dy = _mm512_sub_pd(_mm512_maskz_loadu_pd(after, ys + s), py);
+    const __m512d dz = _mm512_sub_pd(_mm512_maskz_loadu_pd(after, zs + s), pz);
+    const __m512d d2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                     _mm512_mul_pd(dz, dz));
+    const __m512d cut =
+        _mm512_add_pd(_mm512_add_pd(vr, _mm512_maskz_loadu_pd(after, rc + s)), vskin);
+    const __mmask8 near = _mm512_mask_cmp_pd_mask(after, d2, _mm512_mul_pd(cut, cut), _CMP_LT_OQ);
+    // Register compress (the memory form is slow on this CPU), then a plain store.
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + count),
+                        _mm256_maskz_compress_epi32(near, j));
+    count += static_cast<size_t>(__builtin_popcount(near));
+  }
+  return count;
+}
+}  // namespace
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+#else
+namespace {
+size_t ScanCandidatesAvx512(const uint32_t*, const double*, const double*, const double*,
+                            const double*, uint32_t, const Vec3&, double, double, uint32_t,
+                            uint32_t, uint32_t*) {
+  return 0;
+}
+}  // namespace
+#endif
+
 void Engine::BuildNeighbors() {
   const size_t n = x_.size();
   ++rebuilds_;
@@ -608,16 +661,25 @@ void Engine::BuildNeighbors() {
       for (uint32_t i = slab_row_[t]; i < slab_row_[t + 1]; ++i)
         slab_of_[i] = static_cast<uint16_t>(t);
     }
-    // Cell-ordered copies of the positions and radii: a cell's candidates are contiguous.
-    std::vector<Vec3>& xc = sc.xc;
-    std::vector<double>& rc = sc.rc;
-    xc.resize(n);
+    // Cell-ordered copies of the positions (by component) and radii: a cell's candidates are
+    // contiguous.
+    std::vector<double>&xs = sc.xs, &ys = sc.ys, &zs = sc.zs, &rc = sc.rc;
+    xs.resize(n);
+    ys.resize(n);
+    zs.resize(n);
     rc.resize(n);
     for (size_t s = 0; s < n; ++s) {
-      xc[s] = x_[by_cell[s]];
-      rc[s] = r_[by_cell[s]];
+      const uint32_t i = by_cell[s];
+      xs[s] = x_[i].x;
+      ys[s] = x_[i].y;
+      zs[s] = x_[i].z;
+      rc[s] = r_[i];
     }
     const double skin = skin_;
+    const bool avx512 = simd_ >= 2 && CT2DEM_DEM_X86;
+    // Appends ball q's row: the j > i of the 27 cells around i's whose distance is below
+    // r_i + r_j + skin, in cell order (sorted by the caller). The AVX-512 scan tests eight
+    // candidates per instruction with the same operations (the same pairs are found).
     auto visit = [&](size_t q, std::vector<uint32_t>& out) {
       const uint32_t i = order_[q];
       const uint32_t c = cell_of[i];
@@ -625,17 +687,39 @@ void Engine::BuildNeighbors() {
       const double ri = r_[i];
       const int64_t c2 = c % d2, c1 = (c / d2) % d1, c0 = c / (d1 * d2);
       const int64_t x_lo = std::max<int64_t>(c2 - 1, 0), x_hi = std::min<int64_t>(c2 + 1, d2 - 1);
+      // The cells x_lo..x_hi of one (z, y) line are consecutive: one range of by_cell.
+      uint32_t lines[9][2];
+      int nlines = 0;
+      uint32_t candidates = 0;
       for (int64_t z = std::max<int64_t>(c0 - 1, 0); z <= std::min<int64_t>(c0 + 1, d0 - 1); ++z) {
         for (int64_t y = std::max<int64_t>(c1 - 1, 0); y <= std::min<int64_t>(c1 + 1, d1 - 1);
              ++y) {
-          // The cells x_lo..x_hi of one (z, y) line are consecutive: one range of by_cell.
           const int64_t line = (z * d1 + y) * d2;
-          for (uint32_t s = start[line + x_lo]; s < start[line + x_hi + 1]; ++s) {
-            const uint32_t j = by_cell[s];
-            if (j <= i) continue;
-            const double cut = ri + rc[s] + skin;
-            if (Norm2(xc[s] - xi) < cut * cut) out.push_back(j);
-          }
+          lines[nlines][0] = start[line + x_lo];
+          lines[nlines][1] = start[line + x_hi + 1];
+          candidates += lines[nlines][1] - lines[nlines][0];
+          ++nlines;
+        }
+      }
+      const size_t before = out.size();
+      if (avx512) {
+        out.resize(before + candidates + 8);  // the vector stores write eight lanes
+        size_t found = before;
+        for (int l = 0; l < nlines; ++l) {
+          found +=
+              ScanCandidatesAvx512(by_cell.data(), xs.data(), ys.data(), zs.data(), rc.data(), i,
+                                   xi, ri, skin, lines[l][0], lines[l][1], out.data() + found);
+        }
+        out.resize(found);
+        return;
+      }
+      for (int l = 0; l < nlines; ++l) {
+        for (uint32_t s = lines[l][0]; s < lines[l][1]; ++s) {
+          const uint32_t j = by_cell[s];
+          if (j <= i) continue;
+          const double cut = ri + rc[s] + skin;
+          const Vec3 d{xs[s] - xi.x, ys[s] - xi.y, zs[s] - xi.z};
+          if (Norm2(d) < cut * cut) out.push_back(j);
         }
       }
     };
@@ -919,6 +1003,18 @@ void Engine::WallPass() {
       const size_t end = std::min(nl, (blk + 1) * kBlock);
       for (size_t k = blk * kBlock; k < end; ++k) {
         const uint32_t i = list.ball[k];
+        // The listed balls are scattered over the ball arrays (a side wall's are 20 indices
+        // apart in the bed): their records are fetched a few entries ahead (changes nothing).
+        constexpr size_t kAhead = 8;
+        if (k + kAhead < end) {
+          const uint32_t ia = list.ball[k + kAhead];
+          __builtin_prefetch(&x_[ia]);
+          __builtin_prefetch(&v_[ia]);
+          __builtin_prefetch(&w_[ia]);
+          __builtin_prefetch(&r_[ia]);
+          __builtin_prefetch(&acc_f_[ia], 1);
+          __builtin_prefetch(&acc_t_[ia], 1);
+        }
         Vec3 n, vw;
         const double d = geometry(i, n, vw);
         const double delta = r_[i] - d;
@@ -1865,36 +1961,39 @@ void Engine::IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, 
                     _mm512_setr_pd(g.y, g.z, g.x, g.y, g.z, g.x, g.y, g.z)};
   const D8 gx = _mm512_set1_pd(g.x), gy = _mm512_set1_pd(g.y), gz = _mm512_set1_pd(g.z);
   D8 vmax = _mm512_setzero_pd();
-  size_t i0 = b;
-  for (; i0 + 8 <= e; i0 += 8) {
-    // The cross-slab slots and bonds of these eight balls, added into their accumulators
-    // first (in place, in the order of IntegrateBlock: the same sums).
-    if (gather_off_[i0] != gather_off_[i0 + 8]) {
-      for (size_t i = i0; i < i0 + 8; ++i) {
-        for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
-          const OutJ& o = cross_out_[gather_idx_[k]];
+  // The cross-slab slots and bonds of the balls of whole groups of eight, added into their
+  // accumulators first (in place, per ball in the order of IntegrateBlock: the same sums), in
+  // one pass before the groups (right before each group, its stores stalled the group's
+  // vector loads).
+  const size_t e8 = b + (e - b) / 8 * 8;
+  if (gather_off_[b] != gather_off_[e8]) {
+    for (size_t i = b; i < e8; ++i) {
+      for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+        const OutJ& o = cross_out_[gather_idx_[k]];
+        acc_f_[i] += o.f;
+        acc_t_[i] += o.t;
+      }
+    }
+  }
+  if (bonds && bgather_off_[b] != bgather_off_[e8]) {
+    for (size_t i = b; i < e8; ++i) {
+      for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
+        const uint32_t eb = bgather_idx_[k];
+        const uint32_t bb = eb >> 1;
+        if (bstate_[bb] != 0) continue;
+        const Out& o = bout_[bb];
+        if (eb & 1) {
           acc_f_[i] += o.f;
-          acc_t_[i] += o.t;
+          acc_t_[i] += o.tj;
+        } else {
+          acc_f_[i] -= o.f;
+          acc_t_[i] += o.ti;
         }
       }
     }
-    if (bonds && bgather_off_[i0] != bgather_off_[i0 + 8]) {
-      for (size_t i = i0; i < i0 + 8; ++i) {
-        for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
-          const uint32_t eb = bgather_idx_[k];
-          const uint32_t bb = eb >> 1;
-          if (bstate_[bb] != 0) continue;
-          const Out& o = bout_[bb];
-          if (eb & 1) {
-            acc_f_[i] += o.f;
-            acc_t_[i] += o.tj;
-          } else {
-            acc_f_[i] -= o.f;
-            acc_t_[i] += o.ti;
-          }
-        }
-      }
-    }
+  }
+  size_t i0 = b;
+  for (; i0 < e8; i0 += 8) {
     // Lanes of balls that are not driven, over the three record vectors.
     uint64_t drv;
     std::memcpy(&drv, driven_.data() + i0, 8);

@@ -412,7 +412,7 @@ class Engine {
     std::vector<Vec3> old_shear;
     std::vector<PairConst> old_pc;
     std::vector<uint32_t> cell_of, start, by_cell;
-    std::vector<Vec3> xc;
+    std::vector<double> xs, ys, zs;  // positions in cell order, by component
     std::vector<double> rc;
     std::vector<std::vector<uint32_t>> found;
   } scratch_;
