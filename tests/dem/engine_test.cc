@@ -854,6 +854,53 @@ TEST(EngineTest, ContactHistorySurvivesListRebuilds) {
   EXPECT_GT(Norm(many.plane_force(0)), 0.0);
 }
 
+TEST(EngineTest, FastWallMeetsEveryBallInItsPath) {
+  // A wall's list holds the balls within r + skin of it at the last rebuild, and a rebuild
+  // comes as soon as the largest ball displacement plus the wall's own since then exceeds the
+  // skin: an unlisted ball was ≥ r + skin away, so the wall can reach it (distance < r) only
+  // after moves that add up to more than the skin. Here the wall moves 0.4 of the skin per
+  // step, so lists age quickly; against a skin so large that every ball stays listed with no
+  // rebuild, the first wall contact must come at the same step and the motion agree (to the
+  // summation order of the longer pair list: 1e-9 r).
+  auto make = [](double skin) {
+    EngineOptions o = Quiet(0.25);
+    o.skin = skin;
+    Engine e(Contact(ContactModel::kLinear, 0.5), BondParams{}, o);
+    for (int z = 0; z < 3; ++z) {
+      for (int y = 0; y < 5; ++y) {
+        for (int x = 0; x < 5; ++x) e.AddBall(Vec3{2.2 * x, 2.2 * y, 2.2 * z} * kR, kR, kRho);
+      }
+    }
+    PlaneWall bottom;
+    bottom.point = {0, 0, -kR - 1e-6};
+    e.AddPlane(bottom);
+    PlaneWall top;
+    top.normal = {0, 0, -1};
+    top.point = {0, 0, (4.4 + 7) * kR};  // 6 r above the top layer's surfaces
+    e.AddPlane(top);
+    e.Initialize(1);
+    e.plane(1).velocity = {0, 0, -0.04 * kR / e.time_step()};  // 0.04 r a step
+    return e;
+  };
+  Engine tight = make(0.1), loose = make(30);
+  int64_t first_tight = -1, first_loose = -1;
+  for (int s = 0; s < 200; ++s) {
+    tight.Run(1);
+    loose.Run(1);
+    if (first_tight < 0 && Norm(tight.plane_force(1)) > 0) first_tight = tight.step();
+    if (first_loose < 0 && Norm(loose.plane_force(1)) > 0) first_loose = loose.step();
+  }
+  EXPECT_GT(tight.rebuilds(), 20);  // rebuilt by the wall's motion
+  EXPECT_EQ(loose.rebuilds(), 1);
+  ASSERT_GT(first_loose, 0);
+  EXPECT_EQ(first_tight, first_loose);
+  EXPECT_NEAR(tight.plane_force(1).z, loose.plane_force(1).z,
+              1e-9 * std::abs(loose.plane_force(1).z));
+  for (size_t i = 0; i < loose.num_balls(); ++i) {
+    EXPECT_NEAR(Norm(tight.positions()[i] - loose.positions()[i]), 0.0, 1e-9 * kR) << i;
+  }
+}
+
 TEST(EngineTest, WallStartingInsideABallIsRefused) {
   Engine e(Contact(ContactModel::kLinear), BondParams{}, EngineOptions{});
   e.AddBall({0, 0, 0}, kR, kRho);
