@@ -977,10 +977,8 @@ void Engine::WallPass() {
   const bool linear = contact_.model == ContactModel::kLinear;
   const double nu = contact_.poisson;
   const bool energy = options_.track_energy;
-  // The linear model's plane contacts without energy accounting: eight per AVX-512 instruction.
-  const bool vector_planes = simd_ >= 2 && linear && !energy && CT2DEM_DEM_X86;
   auto run = [&](WallList& list, double mu, double factor, auto&& geometry, Vec3& total,
-                 double& normal_sum, const PlaneWall* plane) {
+                 double& normal_sum) {
     const double modulus = factor * contact_.modulus;
     const double e_star = modulus / (1 - nu * nu);
     const double g_star = modulus / (2 * (1 + nu)) / (2 - nu);
@@ -1003,9 +1001,7 @@ void Engine::WallPass() {
     for (size_t blk = 0; blk < nbk; ++blk) {
       double e_fric = 0, e_visc = 0;
       const size_t end = std::min(nl, (blk + 1) * kBlock);
-      size_t k0 = blk * kBlock;
-      if (vector_planes && plane) k0 = WallPlaneAvx512(list, k0, end, *plane, mu);
-      for (size_t k = k0; k < end; ++k) {
+      for (size_t k = blk * kBlock; k < end; ++k) {
         const uint32_t i = list.ball[k];
         Vec3 n, vw;
         const double d = geometry(i, n, vw);
@@ -1094,7 +1090,7 @@ void Engine::WallPass() {
           vw = w.velocity;
           return Dot(x_[i] - w.point, w.normal);
         },
-        plane_force_[k], nsum, &w);
+        plane_force_[k], nsum);
     // Boundary work: the trapezoid of the wall's force over its move dt·velocity this step,
     // from last step's force (at the old position) to this one's, as velocity Verlet does
     // for the balls (the stored contact energy changes by −½ (F_old + F_new)·(Δx − Δw) to
@@ -1114,7 +1110,7 @@ void Engine::WallPass() {
           vw = {};
           return c.radius - rr;
         },
-        cyl_force_[k], cyl_normal_sum_[k], nullptr);
+        cyl_force_[k], cyl_normal_sum_[k]);
   }
 }
 
@@ -1937,153 +1933,7 @@ inline D8 Sign8(D8 v) {
   const __mmask8 lt = _mm512_cmp_pd_mask(v, zero, _CMP_LT_OQ);
   return _mm512_mask_mov_pd(_mm512_maskz_mov_pd(lt, _mm512_set1_pd(-1.0)), gt, _mm512_set1_pd(1.0));
 }
-// Eight (x, y, z) lanes back to three vectors of records (the inverse of Components).
-inline void Records(D8 x, D8 y, D8 z, D8 a[3]) {
-  a[0] = _mm512_permutex2var_pd(
-      _mm512_permutex2var_pd(x, _mm512_setr_epi64(0, 8, 0, 1, 9, 0, 2, 10), y),
-      _mm512_setr_epi64(0, 1, 8, 3, 4, 9, 6, 7), z);
-  a[1] = _mm512_permutex2var_pd(
-      _mm512_permutex2var_pd(x, _mm512_setr_epi64(0, 3, 11, 0, 4, 12, 0, 5), y),
-      _mm512_setr_epi64(10, 1, 2, 11, 4, 5, 12, 7), z);
-  a[2] = _mm512_permutex2var_pd(
-      _mm512_permutex2var_pd(x, _mm512_setr_epi64(13, 0, 6, 14, 0, 7, 15, 0), y),
-      _mm512_setr_epi64(0, 13, 2, 3, 14, 5, 6, 15), z);
-}
-inline D8 Dot8(D8 ax, D8 ay, D8 az, D8 bx, D8 by, D8 bz) {
-  return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, bx), _mm512_mul_pd(ay, by)),
-                       _mm512_mul_pd(az, bz));
-}
 }  // namespace
-
-// The linear model's ball–plane contacts of list entries [b, e) in groups of eight (the rest
-// is left to the scalar loop of WallPass: returns where it starts), without energy
-// accounting: per lane the scalar loop's IEEE operations in its order, its branches as selects
-// of the value the scalar branch computes (ToPlane's three, no contact, sliding). A ball is
-// listed once per wall, so the eight accumulator updates of a group never collide.
-size_t Engine::WallPlaneAvx512(WallList& list, size_t b, size_t e, const PlaneWall& w, double mu) {
-  const size_t e8 = b + (e - b) / 8 * 8;
-  const D8 zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
-  const D8 vdt = _mm512_set1_pd(dt_), vmu = _mm512_set1_pd(mu);
-  const D8 nx = _mm512_set1_pd(w.normal.x), ny = _mm512_set1_pd(w.normal.y),
-           nz = _mm512_set1_pd(w.normal.z);
-  const D8 px = _mm512_set1_pd(w.point.x), py = _mm512_set1_pd(w.point.y),
-           pz = _mm512_set1_pd(w.point.z);
-  const D8 ux = _mm512_set1_pd(w.velocity.x), uy = _mm512_set1_pd(w.velocity.y),
-           uz = _mm512_set1_pd(w.velocity.z);
-  const double* xb = &x_[0].x;
-  const double* vb = &v_[0].x;
-  const double* wb = &w_[0].x;
-  double* fb = &acc_f_[0].x;
-  double* tb = &acc_t_[0].x;
-  const __m256i rec4 = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
-  for (size_t k = b; k < e8; k += 8) {
-    const __m256i bi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(list.ball.data() + k));
-    const __m256i i3 = _mm256_mullo_epi32(bi, _mm256_set1_epi32(3));
-    // d = (x − p)·n, δ = r − d; no contact where δ ≤ 0 (a NaN δ computes on, as the scalar).
-    const D8 rx = _mm512_sub_pd(_mm512_i32gather_pd(i3, xb, 8), px);
-    const D8 ry = _mm512_sub_pd(_mm512_i32gather_pd(i3, xb + 1, 8), py);
-    const D8 rz = _mm512_sub_pd(_mm512_i32gather_pd(i3, xb + 2, 8), pz);
-    const D8 d = Dot8(rx, ry, rz, nx, ny, nz);
-    const D8 delta = _mm512_sub_pd(_mm512_i32gather_pd(bi, r_.data(), 8), d);
-    const __mmask8 on = _mm512_cmp_pd_mask(delta, zero, _CMP_NLE_UQ);
-    if (on == 0) {
-      const D8 z3[3] = {zero, zero, zero};
-      Store3(&list.shear[k], z3);
-      Store3(&list.force[k], z3);
-      _mm512_storeu_pd(&list.fn[k], zero);
-      _mm512_storeu_pd(&list.fe[k], zero);
-      continue;
-    }
-    // arm = −d n; v_rel = v + ω × arm − v_wall; v_n = v_rel·n; v_s = v_rel − v_n n.
-    const D8 md = _mm512_xor_pd(d, _mm512_set1_pd(-0.0));
-    const D8 ax = _mm512_mul_pd(nx, md), ay = _mm512_mul_pd(ny, md), az = _mm512_mul_pd(nz, md);
-    const D8 wx = _mm512_i32gather_pd(i3, wb, 8), wy = _mm512_i32gather_pd(i3, wb + 1, 8),
-             wz = _mm512_i32gather_pd(i3, wb + 2, 8);
-    const D8 cx = _mm512_sub_pd(_mm512_mul_pd(wy, az), _mm512_mul_pd(wz, ay));
-    const D8 cy = _mm512_sub_pd(_mm512_mul_pd(wz, ax), _mm512_mul_pd(wx, az));
-    const D8 cz = _mm512_sub_pd(_mm512_mul_pd(wx, ay), _mm512_mul_pd(wy, ax));
-    const D8 vx = _mm512_sub_pd(_mm512_add_pd(_mm512_i32gather_pd(i3, vb, 8), cx), ux);
-    const D8 vy = _mm512_sub_pd(_mm512_add_pd(_mm512_i32gather_pd(i3, vb + 1, 8), cy), uy);
-    const D8 vz = _mm512_sub_pd(_mm512_add_pd(_mm512_i32gather_pd(i3, vb + 2, 8), cz), uz);
-    const D8 vn = Dot8(vx, vy, vz, nx, ny, nz);
-    const D8 sx = _mm512_sub_pd(vx, _mm512_mul_pd(nx, vn));
-    const D8 sy = _mm512_sub_pd(vy, _mm512_mul_pd(ny, vn));
-    const D8 sz = _mm512_sub_pd(vz, _mm512_mul_pd(nz, vn));
-    const double* lin = list.linear[k].data();
-    const D8 kn = _mm512_i32gather_pd(rec4, lin, 8), ks = _mm512_i32gather_pd(rec4, lin + 1, 8);
-    const D8 cn = _mm512_i32gather_pd(rec4, lin + 2, 8), cs = _mm512_i32gather_pd(rec4, lin + 3, 8);
-    const D8 fne = _mm512_mul_pd(kn, delta);
-    // ToPlane(shear, n).
-    D8 h3[3], hx, hy, hz;
-    Load3(&list.shear[k], h3);
-    Components(h3, hx, hy, hz);
-    const D8 s2 = Dot8(hx, hy, hz, hx, hy, hz);
-    const D8 c = Dot8(hx, hy, hz, nx, ny, nz);
-    const D8 qx = _mm512_sub_pd(hx, _mm512_mul_pd(nx, c));
-    const D8 qy = _mm512_sub_pd(hy, _mm512_mul_pd(ny, c));
-    const D8 qz = _mm512_sub_pd(hz, _mm512_mul_pd(nz, c));
-    const D8 xq = _mm512_div_pd(_mm512_mul_pd(c, c), s2);
-    const D8 series = _mm512_add_pd(
-        one, _mm512_mul_pd(
-                 xq, _mm512_add_pd(_mm512_set1_pd(0.5), _mm512_mul_pd(_mm512_set1_pd(0.375), xq))));
-    const D8 p2 = Dot8(qx, qy, qz, qx, qy, qz);
-    const D8 back = _mm512_sqrt_pd(_mm512_div_pd(s2, p2));
-    const __mmask8 s_zero = _mm512_cmp_pd_mask(s2, zero, _CMP_EQ_OQ);
-    const __mmask8 small = _mm512_cmp_pd_mask(xq, _mm512_set1_pd(1e-6), _CMP_LT_OQ);
-    const __mmask8 p_zero = _mm512_cmp_pd_mask(p2, zero, _CMP_EQ_OQ);
-    // s2 == 0: s; else x < 1e-6: p·series; else p2 == 0: 0; else p·√(s2/p2).
-    const __mmask8 use_series = static_cast<__mmask8>(~s_zero & small);
-    const __mmask8 use_zero = static_cast<__mmask8>(~s_zero & ~small & p_zero);
-    auto turn = [&](D8 s, D8 q) {
-      D8 t = _mm512_mul_pd(q, back);
-      t = _mm512_mask_mov_pd(t, use_series, _mm512_mul_pd(q, series));
-      t = _mm512_mask_mov_pd(t, use_zero, zero);
-      return _mm512_mask_mov_pd(t, s_zero, s);
-    };
-    const D8 kdt = _mm512_mul_pd(ks, vdt);
-    D8 fx = _mm512_sub_pd(turn(hx, qx), _mm512_mul_pd(sx, kdt));
-    D8 fy = _mm512_sub_pd(turn(hy, qy), _mm512_mul_pd(sy, kdt));
-    D8 fz = _mm512_sub_pd(turn(hz, qz), _mm512_mul_pd(sz, kdt));
-    const D8 lim = _mm512_mul_pd(vmu, fne);
-    const D8 fs_mag = _mm512_sqrt_pd(Dot8(fx, fy, fz, fx, fy, fz));
-    const __mmask8 sliding = _mm512_cmp_pd_mask(fs_mag, lim, _CMP_GT_OQ);
-    const __mmask8 positive = _mm512_cmp_pd_mask(fs_mag, zero, _CMP_GT_OQ);
-    const D8 scale = _mm512_div_pd(lim, fs_mag);
-    // Sliding: fs·(lim/|fs|) when |fs| > 0, else 0.
-    fx = _mm512_mask_mov_pd(fx, sliding, _mm512_maskz_mul_pd(positive, fx, scale));
-    fy = _mm512_mask_mov_pd(fy, sliding, _mm512_maskz_mul_pd(positive, fy, scale));
-    fz = _mm512_mask_mov_pd(fz, sliding, _mm512_maskz_mul_pd(positive, fz, scale));
-    D8 out3[3];
-    Records(_mm512_maskz_mov_pd(on, fx), _mm512_maskz_mov_pd(on, fy), _mm512_maskz_mov_pd(on, fz),
-            out3);
-    Store3(&list.shear[k], out3);
-    // Dashpot in shear only when sticking.
-    const D8 tx = _mm512_mask_mov_pd(_mm512_sub_pd(fx, _mm512_mul_pd(sx, cs)), sliding, fx);
-    const D8 ty = _mm512_mask_mov_pd(_mm512_sub_pd(fy, _mm512_mul_pd(sy, cs)), sliding, fy);
-    const D8 tz = _mm512_mask_mov_pd(_mm512_sub_pd(fz, _mm512_mul_pd(sz, cs)), sliding, fz);
-    const D8 fnt = _mm512_sub_pd(fne, _mm512_mul_pd(cn, vn));
-    const D8 gx = _mm512_add_pd(_mm512_mul_pd(nx, fnt), tx);
-    const D8 gy = _mm512_add_pd(_mm512_mul_pd(ny, fnt), ty);
-    const D8 gz = _mm512_add_pd(_mm512_mul_pd(nz, fnt), tz);
-    Records(_mm512_maskz_mov_pd(on, gx), _mm512_maskz_mov_pd(on, gy), _mm512_maskz_mov_pd(on, gz),
-            out3);
-    Store3(&list.force[k], out3);
-    _mm512_storeu_pd(&list.fn[k], _mm512_maskz_mov_pd(on, fnt));
-    _mm512_storeu_pd(&list.fe[k], _mm512_maskz_mov_pd(on, fne));
-    _mm512_mask_storeu_pd(&list.ks[k], on, ks);
-    // acc_f += force, acc_t += arm × fs_total, on the touching lanes.
-    const D8 mx = _mm512_sub_pd(_mm512_mul_pd(ay, tz), _mm512_mul_pd(az, ty));
-    const D8 my = _mm512_sub_pd(_mm512_mul_pd(az, tx), _mm512_mul_pd(ax, tz));
-    const D8 mz = _mm512_sub_pd(_mm512_mul_pd(ax, ty), _mm512_mul_pd(ay, tx));
-    const D8 acc[6] = {gx, gy, gz, mx, my, mz};
-    for (int q = 0; q < 6; ++q) {
-      double* base = (q < 3 ? fb : tb) + q % 3;
-      const D8 old = _mm512_mask_i32gather_pd(zero, on, i3, base, 8);
-      _mm512_mask_i32scatter_pd(base, on, i3, _mm512_add_pd(old, acc[q]), 8);
-    }
-  }
-  return e8;
-}
 
 void Engine::IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, double& max_d2) {
   const double dt = dt_, h = 0.5 * dt_;
@@ -2223,7 +2073,6 @@ void Engine::IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, 
 #pragma GCC pop_options
 #else
 void Engine::IntegrateBlockAvx512(size_t, size_t, bool, double&, double&) {}
-size_t Engine::WallPlaneAvx512(WallList&, size_t b, size_t, const PlaneWall&, double) { return b; }
 #endif
 
 template <bool kEnergy>

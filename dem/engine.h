@@ -463,9 +463,6 @@ class Engine {
     double linear_factor = 0;
   };
   std::vector<WallList> plane_lists_, cyl_lists_;
-  // WallPass's linear-model, no-energy plane contacts of list entries [b, e), eight per
-  // AVX-512 instruction, bit-identical to its scalar loop; returns the first entry left to it.
-  size_t WallPlaneAvx512(WallList& list, size_t b, size_t e, const PlaneWall& w, double mu);
 
   // Time.
   double dt_ = 0, dt_crit_ = 0, time_ = 0;
