@@ -360,11 +360,27 @@ class Engine {
   // A force or torque accumulator: a Vec3 padded to 32 bytes (w unused), so that the AVX-512
   // pair pass adds a pair's output with one 256-bit load, add and store per ball (a masked
   // 3-double store does not forward to the next load of the same ball: measured, session 8).
-  // Used as a Vec3 everywhere else (+=, copies to and from Vec3).
-  struct alignas(32) Vec3A : Vec3 {
-    double w = 0;
+  // Used as a Vec3 everywhere else (+=, -=, copies to and from Vec3). Not derived from Vec3
+  // on purpose: a Vec3A* must not convert to a Vec3* silently (such a view steps 24 bytes over
+  // 32-byte records and gave wrong results without a compiler message, session 8).
+  struct alignas(32) Vec3A {
+    double x = 0, y = 0, z = 0, w = 0;
     Vec3A() = default;
-    Vec3A(const Vec3& v) : Vec3(v) {}  // NOLINT(google-explicit-constructor): as a Vec3
+    Vec3A(const Vec3& v) : x(v.x), y(v.y), z(v.z) {}  // NOLINT(google-explicit-constructor)
+    operator Vec3() const { return {x, y, z}; }       // NOLINT(google-explicit-constructor)
+    // Vec3's operators, component by component in the same order (the same bits).
+    Vec3A& operator+=(const Vec3& o) {
+      x += o.x;
+      y += o.y;
+      z += o.z;
+      return *this;
+    }
+    Vec3A& operator-=(const Vec3& o) {
+      x -= o.x;
+      y -= o.y;
+      z -= o.z;
+      return *this;
+    }
   };
   static_assert(sizeof(Vec3A) == 32);
 

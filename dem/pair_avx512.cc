@@ -257,10 +257,19 @@ inline void StoreAos8(double* base, const V8& v) {
 }
 // A Vec3 to the first three doubles of its 32 bytes (masked: the next record not touched).
 inline void Store3(Vec3& v, __m256d a) { _mm256_mask_storeu_pd(&v.x, 0x7, a); }
-// An accumulator (Engine::Vec3A: a Vec3 padded to 32 bytes, aligned) as one 256-bit vector, and
-// back; the fourth double is padding, whatever it holds is never read as a force.
-inline __m256d Acc(const Vec3& a) { return _mm256_load_pd(&a.x); }
-inline void AccStore(Vec3& a, __m256d v) { _mm256_store_pd(&a.x, v); }
+// An accumulator (Engine::Vec3A: x, y, z padded to 32 bytes, aligned) as one 256-bit vector, and
+// back; the fourth double is padding, whatever it holds is never read as a force. A template
+// so that only a padded record compiles (a Vec3 would be read 8 bytes past its end).
+template <typename Padded>
+inline __m256d Acc(const Padded& a) {
+  static_assert(sizeof(Padded) == 4 * sizeof(double) && alignof(Padded) == 32);
+  return _mm256_load_pd(&a.x);
+}
+template <typename Padded>
+inline void AccStore(Padded& a, __m256d v) {
+  static_assert(sizeof(Padded) == 4 * sizeof(double) && alignof(Padded) == 32);
+  _mm256_store_pd(&a.x, v);
+}
 
 }  // namespace
 
