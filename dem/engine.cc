@@ -1773,6 +1773,33 @@ double Engine::BondEnergy(size_t b) const {
                 Norm2(st.mb) / c.kn_i);
 }
 
+// Adds to ball i's force f and moment t what the pair passes left outside its accumulators:
+// the pairs of other slabs, in list order (slots are numbered in list order), then (bonds) its
+// intact bonds outside the list. One order for the scalar and the AVX-512 integration (V: a
+// Vec3 sum in registers or the padded accumulator itself), so both give the same bits.
+template <typename V>
+void Engine::AddOuterOutputs(size_t i, bool bonds, V& f, V& t) const {
+  for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
+    const OutJ& o = cross_out_[gather_idx_[k]];
+    f += o.f;
+    t += o.t;
+  }
+  if (!bonds) return;
+  for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
+    const uint32_t eb = bgather_idx_[k];
+    const uint32_t bb = eb >> 1;
+    if (bstate_[bb] != 0) continue;
+    const Out& o = bout_[bb];
+    if (eb & 1) {
+      f += o.f;
+      t += o.tj;
+    } else {
+      f -= o.f;
+      t += o.ti;
+    }
+  }
+}
+
 // The integration of balls [b, e) of one block (see GatherIntegrate). Per ball: the force and
 // moment are the pair passes' accumulators, then the cross-slab slots in list order, then the
 // bonds outside the list, then gravity; local damping; the second half kick; with kDrift the
@@ -1799,27 +1826,7 @@ void Engine::IntegrateBlock(size_t b, size_t e, double& e_damp, double& wsum, do
     Vec3 f = acc_f[i], t = acc_t[i];
     acc_f[i] = {};
     acc_t[i] = {};
-    // Pairs of other slabs, in list order (slots are numbered in list order).
-    for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
-      const OutJ& o = cross_out_[gather_idx_[k]];
-      f += o.f;
-      t += o.t;
-    }
-    if (bonds) {
-      for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
-        const uint32_t eb = bgather_idx_[k];
-        const uint32_t bb = eb >> 1;
-        if (bstate_[bb] != 0) continue;
-        const Out& o = bout_[bb];
-        if (eb & 1) {
-          f += o.f;
-          t += o.tj;
-        } else {
-          f -= o.f;
-          t += o.ti;
-        }
-      }
-    }
+    AddOuterOutputs(i, bonds, f, t);
     if (gravity) f += m[i] * g;
     if (!driven[i]) {
       if (alpha > 0) {
@@ -1954,31 +1961,8 @@ void Engine::IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, 
   // one pass before the groups (right before each group, its stores stalled the group's
   // vector loads).
   const size_t e8 = b + (e - b) / 8 * 8;
-  if (gather_off_[b] != gather_off_[e8]) {
-    for (size_t i = b; i < e8; ++i) {
-      for (uint32_t k = gather_off_[i]; k < gather_off_[i + 1]; ++k) {
-        const OutJ& o = cross_out_[gather_idx_[k]];
-        acc_f_[i] += o.f;
-        acc_t_[i] += o.t;
-      }
-    }
-  }
-  if (bonds && bgather_off_[b] != bgather_off_[e8]) {
-    for (size_t i = b; i < e8; ++i) {
-      for (uint32_t k = bgather_off_[i]; k < bgather_off_[i + 1]; ++k) {
-        const uint32_t eb = bgather_idx_[k];
-        const uint32_t bb = eb >> 1;
-        if (bstate_[bb] != 0) continue;
-        const Out& o = bout_[bb];
-        if (eb & 1) {
-          acc_f_[i] += o.f;
-          acc_t_[i] += o.tj;
-        } else {
-          acc_f_[i] -= o.f;
-          acc_t_[i] += o.ti;
-        }
-      }
-    }
+  if (gather_off_[b] != gather_off_[e8] || (bonds && bgather_off_[b] != bgather_off_[e8])) {
+    for (size_t i = b; i < e8; ++i) AddOuterOutputs(i, bonds, acc_f_[i], acc_t_[i]);
   }
   size_t i0 = b;
   for (; i0 < e8; i0 += 8) {

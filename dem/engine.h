@@ -333,6 +333,9 @@ class Engine {
   // SaveGood).
   template <bool kEnergy>
   void GatherIntegrate(bool drift);
+  // The cross-slab slots and outer bonds of ball i added to f and t (dem/engine.cc).
+  template <typename V>
+  void AddOuterOutputs(size_t i, bool bonds, V& f, V& t) const;
   // GatherIntegrate<false> over the balls [b, e) of one block, eight at a time in AVX-512 with
   // a scalar tail (dem/engine.cc; CPU with AVX-512 only), bit-identical to IntegrateBlock:
   // the same IEEE operations per ball in the same order. The block's gravity work is added to

@@ -126,9 +126,8 @@ inline V8 LoadV8(const double* base, const int32_t idx3[8], bool plain) {
   LoadRecords4<false>(rec, plain, v.x, v.y, v.z, unused);
   return v;
 }
-// The inverse of LoadRecords4<false>: lane l's (x, y, z) to rec[l] for the lanes in `m`
-// (masked stores of three doubles; the other lanes write nothing).
-inline void StoreV8(double* const rec[8], const V8& v, M8 m) {
+// Lane l's (x, y, z) of v as r[l], four doubles (the fourth a copy of z, not used).
+inline void ToRecords4(const V8& v, __m256d r[8]) {
   const D8 t0 = _mm512_unpacklo_pd(v.x, v.y), t1 = _mm512_unpackhi_pd(v.x, v.y);
   const D8 t2 = _mm512_unpacklo_pd(v.z, v.z), t3 = _mm512_unpackhi_pd(v.z, v.z);
   // r02 = [x0 y0 z0 z0 | x2 y2 z2 z2], and so on.
@@ -136,10 +135,20 @@ inline void StoreV8(double* const rec[8], const V8& v, M8 m) {
   const __m512i hi = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
   const D8 r02 = _mm512_permutex2var_pd(t0, lo, t2), r46 = _mm512_permutex2var_pd(t0, hi, t2);
   const D8 r13 = _mm512_permutex2var_pd(t1, lo, t3), r57 = _mm512_permutex2var_pd(t1, hi, t3);
-  const __m256d r[8] = {_mm512_castpd512_pd256(r02),    _mm512_castpd512_pd256(r13),
-                        _mm512_extractf64x4_pd(r02, 1), _mm512_extractf64x4_pd(r13, 1),
-                        _mm512_castpd512_pd256(r46),    _mm512_castpd512_pd256(r57),
-                        _mm512_extractf64x4_pd(r46, 1), _mm512_extractf64x4_pd(r57, 1)};
+  r[0] = _mm512_castpd512_pd256(r02);
+  r[1] = _mm512_castpd512_pd256(r13);
+  r[2] = _mm512_extractf64x4_pd(r02, 1);
+  r[3] = _mm512_extractf64x4_pd(r13, 1);
+  r[4] = _mm512_castpd512_pd256(r46);
+  r[5] = _mm512_castpd512_pd256(r57);
+  r[6] = _mm512_extractf64x4_pd(r46, 1);
+  r[7] = _mm512_extractf64x4_pd(r57, 1);
+}
+// The inverse of LoadRecords4<false>: lane l's (x, y, z) to rec[l] for the lanes in `m`
+// (masked stores of three doubles; the other lanes write nothing).
+inline void StoreV8(double* const rec[8], const V8& v, M8 m) {
+  __m256d r[8];
+  ToRecords4(v, r);
   for (int l = 0; l < 8; ++l) {
     _mm256_mask_storeu_pd(rec[l], static_cast<__mmask8>((m >> l) & 1 ? 0x7 : 0), r[l]);
   }
@@ -174,17 +183,20 @@ namespace {
 inline __m512i Idx(int a, int b, int c, int d, int e, int f, int g, int h) {
   return _mm512_setr_epi64(a, b, c, d, e, f, g, h);
 }
+// Doubles 8k .. 8k + 7 of consecutive pair records at rec, of which bits 8k.. of m are read:
+// full groups (the common case) by a plain load (a masked load waits for older stores), the
+// last group masked (nothing read past the array).
+inline D8 LoadPart8(const double* rec, bool full, uint64_t m, int k) {
+  return full ? _mm512_loadu_pd(rec + 8 * k)
+              : _mm512_maskz_loadu_pd(static_cast<M8>(m >> (8 * k)), rec + 8 * k);
+}
 // The Vec3 records of eight consecutive pairs (24 doubles at rec; the first `n` doubles read,
 // n = 3 × valid pairs: nothing past the array) as x, y, z vectors.
 inline V8 LoadContiguousV8(const double* rec, uint32_t n) {
-  const uint32_t m = static_cast<uint32_t>((uint64_t{1} << n) - 1);
-  // Full groups (the common case) by plain loads: a masked load waits for older stores.
+  const uint64_t m = (uint64_t{1} << n) - 1;
   const bool full = n == 24;
-  const D8 a0 = full ? _mm512_loadu_pd(rec) : _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
-  const D8 a1 =
-      full ? _mm512_loadu_pd(rec + 8) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
-  const D8 a2 =
-      full ? _mm512_loadu_pd(rec + 16) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
+  const D8 a0 = LoadPart8(rec, full, m, 0), a1 = LoadPart8(rec, full, m, 1),
+           a2 = LoadPart8(rec, full, m, 2);
   // a0 = [x0 y0 z0 x1 y1 z1 x2 y2], a1 = [z2 x3 y3 z3 x4 y4 z4 x5], a2 = [y5 z5 x6 y6 z6 x7 y7 z7].
   const D8 tx = _mm512_permutex2var_pd(a0, Idx(0, 3, 6, 9, 12, 15, 0, 0), a1);
   const D8 ty = _mm512_permutex2var_pd(a0, Idx(1, 4, 7, 10, 13, 0, 0, 0), a1);
@@ -220,13 +232,8 @@ inline void ZeroContiguousV8(double* rec, M8 m) {
 inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, D8& d) {
   const uint64_t m = (uint64_t{1} << n) - 1;
   const bool full = n == 32;
-  const D8 z0 = full ? _mm512_loadu_pd(rec) : _mm512_maskz_loadu_pd(static_cast<M8>(m), rec);
-  const D8 z1 =
-      full ? _mm512_loadu_pd(rec + 8) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 8), rec + 8);
-  const D8 z2 =
-      full ? _mm512_loadu_pd(rec + 16) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 16), rec + 16);
-  const D8 z3 =
-      full ? _mm512_loadu_pd(rec + 24) : _mm512_maskz_loadu_pd(static_cast<M8>(m >> 24), rec + 24);
+  const D8 z0 = LoadPart8(rec, full, m, 0), z1 = LoadPart8(rec, full, m, 1),
+           z2 = LoadPart8(rec, full, m, 2), z3 = LoadPart8(rec, full, m, 3);
   // t0 = [p0a p2a p0c p2c p1a p3a p1c p3c], t1 the same with b, d; t2, t3 for pairs 4..7.
   const D8 t0 = _mm512_unpacklo_pd(z0, z1), t1 = _mm512_unpackhi_pd(z0, z1);
   const D8 t2 = _mm512_unpacklo_pd(z2, z3), t3 = _mm512_unpackhi_pd(z2, z3);
@@ -240,23 +247,18 @@ inline void LoadContiguous4(const double* rec, uint32_t n, D8& a, D8& b, D8& c, 
 // Lane l's (x, y, z) of v to the 32 bytes at base + 12 l (the fourth double a copy of z, not
 // used): the outputs of a group as records that the ordered additions read with one load each.
 inline void StoreAos8(double* base, const V8& v) {
-  const D8 t0 = _mm512_unpacklo_pd(v.x, v.y), t1 = _mm512_unpackhi_pd(v.x, v.y);
-  const D8 t2 = _mm512_unpacklo_pd(v.z, v.z), t3 = _mm512_unpackhi_pd(v.z, v.z);
-  const __m512i lo = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11);
-  const __m512i hi = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
-  const D8 r02 = _mm512_permutex2var_pd(t0, lo, t2), r46 = _mm512_permutex2var_pd(t0, hi, t2);
-  const D8 r13 = _mm512_permutex2var_pd(t1, lo, t3), r57 = _mm512_permutex2var_pd(t1, hi, t3);
-  _mm256_store_pd(base, _mm512_castpd512_pd256(r02));
-  _mm256_store_pd(base + 12, _mm512_castpd512_pd256(r13));
-  _mm256_store_pd(base + 24, _mm512_extractf64x4_pd(r02, 1));
-  _mm256_store_pd(base + 36, _mm512_extractf64x4_pd(r13, 1));
-  _mm256_store_pd(base + 48, _mm512_castpd512_pd256(r46));
-  _mm256_store_pd(base + 60, _mm512_castpd512_pd256(r57));
-  _mm256_store_pd(base + 72, _mm512_extractf64x4_pd(r46, 1));
-  _mm256_store_pd(base + 84, _mm512_extractf64x4_pd(r57, 1));
+  __m256d r[8];
+  ToRecords4(v, r);
+  for (int l = 0; l < 8; ++l) _mm256_store_pd(base + 12 * l, r[l]);
 }
 // A Vec3 to the first three doubles of its 32 bytes (masked: the next record not touched).
 inline void Store3(Vec3& v, __m256d a) { _mm256_mask_storeu_pd(&v.x, 0x7, a); }
+// Eight consecutive pair indices: a plain load for a full group (a masked load waits for older
+// stores, bench/dem/RESULTS.md session 8), masked otherwise (nothing read past the list).
+inline __m256i LoadIndices8(const uint32_t* p, bool full, M8 mvalid) {
+  return full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p))
+              : _mm256_maskz_loadu_epi32(mvalid, p);
+}
 // An accumulator (Engine::Vec3A: x, y, z padded to 32 bytes, aligned) as one 256-bit vector, and
 // back; the fourth double is padding, whatever it holds is never read as a force. A template
 // so that only a padded record compiles (a Vec3 would be read 8 bytes past its end).
@@ -517,12 +519,8 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
         // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
         const bool full = lanes == 8;
-        const __m256i vi1 =
-            full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pi_.data() + p0))
-                 : _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
-        const __m256i vj1 =
-            full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pj_.data() + p0))
-                 : _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+        const __m256i vi1 = LoadIndices8(pi_.data() + p0, full, mvalid);
+        const __m256i vj1 = LoadIndices8(pj_.data() + p0, full, mvalid);
         alignas(32) uint32_t bond[8];
         M8 mbonded = 0;
         uint32_t cross_lanes = 0;
@@ -641,12 +639,8 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
       // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
       const bool full = lanes == 8;
-      const __m256i vi1 =
-          full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pi_.data() + p0))
-               : _mm256_maskz_loadu_epi32(mvalid, pi_.data() + p0);
-      const __m256i vj1 =
-          full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pj_.data() + p0))
-               : _mm256_maskz_loadu_epi32(mvalid, pj_.data() + p0);
+      const __m256i vi1 = LoadIndices8(pi_.data() + p0, full, mvalid);
+      const __m256i vj1 = LoadIndices8(pj_.data() + p0, full, mvalid);
       alignas(32) int32_t i1[8], j1[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
       _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);

@@ -411,6 +411,44 @@ TEST(EngineTest, SameResultForAnyThreadCount) {
   omp_set_num_threads(omp_get_num_procs());
 }
 
+// What a run of the bit-agreement tests below leaves, to compare with the scalar (or one-Run)
+// reference. f and t only where a test records them (empty otherwise).
+struct SimdRun {
+  std::string kernel;
+  std::vector<Vec3> x, v, w, f, t;
+  int64_t broken = 0;
+  size_t pairs = 0, cross = 0, slabs = 0, bonds = 0;
+  Energy en;
+};
+
+// Positions, velocities, spins (forces and torques where recorded), bonds broken and every
+// energy term equal bit for bit.
+void ExpectSameBits(const SimdRun& ref, const SimdRun& r) {
+  EXPECT_EQ(ref.broken, r.broken);
+  ASSERT_EQ(ref.x.size(), r.x.size());
+  ASSERT_EQ(ref.f.size(), r.f.size());
+  for (size_t i = 0; i < ref.x.size(); ++i) {
+    for (int c = 0; c < 3; ++c) {
+      ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
+      ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
+      ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
+      if (!ref.f.empty()) {
+        ASSERT_EQ(ref.f[i][c], r.f[i][c]) << "ball " << i;
+        ASSERT_EQ(ref.t[i][c], r.t[i][c]) << "ball " << i;
+      }
+    }
+  }
+  EXPECT_EQ(ref.en.gravity_work, r.en.gravity_work);
+  EXPECT_EQ(ref.en.friction, r.en.friction);
+  EXPECT_EQ(ref.en.viscous, r.en.viscous);
+  EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
+  EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
+  EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
+  EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
+  EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
+  EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
+}
+
 TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
   // Inside a Run, each step's integration also does the next step's half kick and drift
   // (GatherIntegrate with drift), except before a check and at the end of the Run; with
@@ -421,11 +459,6 @@ TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
   // integration: 4101 balls (three blocks, two slabs with cross-slab pairs, a tail of five
   // balls after the last group of eight), bonds half kept (bonds outside the list too, after
   // rebuilds), gravity, local damping, a driven ball, walls, checks every 50 steps.
-  struct Result {
-    std::vector<Vec3> x, v, w, f, t;
-    Energy en;
-    std::string kernel;
-  };
   auto run = [](const char* simd, int piece, bool energy) {
     setenv("CT2DEM_DEM_SIMD", simd, 1);
     EngineOptions o;
@@ -466,8 +499,14 @@ TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
     for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
     for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
     for (int done = 0; done < 420; done += piece) e.Run(std::min(piece, 420 - done));
-    Result r{e.positions(), e.velocities(),    e.angular_velocities(), e.forces(),
-             e.torques(),   e.ComputeEnergy(), std::string(e.kernel())};
+    SimdRun r;
+    r.kernel = std::string(e.kernel());
+    r.x = e.positions();
+    r.v = e.velocities();
+    r.w = e.angular_velocities();
+    r.f = e.forces();
+    r.t = e.torques();
+    r.en = e.ComputeEnergy();
     EXPECT_GT(e.rebuilds(), 1);
     EXPECT_GT(e.num_cross_pairs(), 0u);
     EXPECT_EQ(e.num_slabs(), 2u);
@@ -475,7 +514,7 @@ TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
   };
   omp_set_num_threads(1);
   for (bool energy : {false, true}) {
-    const Result ref = run("0", 420, energy);
+    const SimdRun ref = run("0", 420, energy);
     EXPECT_EQ(ref.kernel, "scalar");
     if (energy) {
       EXPECT_GT(ref.en.local_damping, 0.0);  // the damping branch with energy is exercised
@@ -484,58 +523,11 @@ TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
       for (int piece : {420, 7, 1}) {
         if (piece == 420 && simd[0] == '0') continue;
         SCOPED_TRACE(fmt::format("CT2DEM_DEM_SIMD={}, Run({}), energy {}", simd, piece, energy));
-        const Result r = run(simd, piece, energy);
-        ASSERT_EQ(r.x.size(), ref.x.size());
-        for (size_t i = 0; i < ref.x.size(); ++i) {
-          for (int c = 0; c < 3; ++c) {
-            ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
-            ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
-            ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
-            ASSERT_EQ(ref.f[i][c], r.f[i][c]) << "ball " << i;
-            ASSERT_EQ(ref.t[i][c], r.t[i][c]) << "ball " << i;
-          }
-        }
-        EXPECT_EQ(ref.en.gravity_work, r.en.gravity_work);
-        EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
-        EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
-        EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
-        EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
-        EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
-        EXPECT_EQ(ref.en.friction, r.en.friction);
+        ExpectSameBits(ref, run(simd, piece, energy));
       }
     }
   }
   omp_set_num_threads(omp_get_num_procs());
-}
-
-// What a run of the two SIMD-agreement tests below leaves, to compare with the scalar pass.
-struct SimdRun {
-  std::string kernel;
-  std::vector<Vec3> x, v, w;
-  int64_t broken = 0;
-  size_t pairs = 0, cross = 0, slabs = 0, bonds = 0;
-  Energy en;
-};
-
-// Positions, velocities, spins, bonds broken and every energy term equal bit for bit.
-void ExpectSameBits(const SimdRun& ref, const SimdRun& r) {
-  EXPECT_EQ(ref.broken, r.broken);
-  ASSERT_EQ(ref.x.size(), r.x.size());
-  for (size_t i = 0; i < ref.x.size(); ++i) {
-    for (int c = 0; c < 3; ++c) {
-      ASSERT_EQ(ref.x[i][c], r.x[i][c]) << "ball " << i;
-      ASSERT_EQ(ref.v[i][c], r.v[i][c]) << "ball " << i;
-      ASSERT_EQ(ref.w[i][c], r.w[i][c]) << "ball " << i;
-    }
-  }
-  EXPECT_EQ(ref.en.friction, r.en.friction);
-  EXPECT_EQ(ref.en.viscous, r.en.viscous);
-  EXPECT_EQ(ref.en.local_damping, r.en.local_damping);
-  EXPECT_EQ(ref.en.boundary_work, r.en.boundary_work);
-  EXPECT_EQ(ref.en.bond_released, r.en.bond_released);
-  EXPECT_EQ(ref.en.contact_strain, r.en.contact_strain);
-  EXPECT_EQ(ref.en.bond_strain, r.en.bond_strain);
-  EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
 }
 
 TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
