@@ -3,8 +3,10 @@
 #include <fmt/format.h>
 #include <xxhash.h>
 
+#include <algorithm>
+#include <filesystem>
 #include <fstream>
-#include <vector>
+#include <memory>
 
 #include "core/error.h"
 
@@ -36,10 +38,16 @@ std::string HashFile(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw IoError(fmt::format("{}: cannot open for hashing", path.string()));
   Hasher hasher;
-  std::vector<char> buffer(4u << 20);
+  // A buffer no larger than the file (at most 1 MiB) and not zero-filled: hashing a small
+  // provenance file or PNG touches a few pages instead of faulting in 4 MiB of zeros.
+  std::error_code ec;
+  const uintmax_t size = std::filesystem::file_size(path, ec);
+  const size_t capacity =
+      static_cast<size_t>(std::clamp<uintmax_t>(ec ? (1u << 20) : size, 1, 1u << 20));
+  const auto buffer = std::make_unique_for_overwrite<char[]>(capacity);
   while (in) {
-    in.read(buffer.data(), static_cast<std::streamsize>(buffer.size()));
-    hasher.Update(buffer.data(), static_cast<size_t>(in.gcount()));
+    in.read(buffer.get(), static_cast<std::streamsize>(capacity));
+    hasher.Update(buffer.get(), static_cast<size_t>(in.gcount()));
   }
   if (in.bad()) throw IoError(fmt::format("{}: read error while hashing", path.string()));
   return hasher.Digest();

@@ -88,10 +88,15 @@ TEST(Provenance, RefusesWrongSchemaAndNewerMajor) {
 
 TEST(Hash, StreamsFilesAndMatchesBytes) {
   TempDir dir;
-  std::string big(9u << 20, 'x');  // larger than the 4 MiB read block
+  std::string big(9u << 20, 'x');  // several 1 MiB read blocks and a partial last one
   big[5u << 20] = 'y';
   std::ofstream(dir / "big.bin", std::ios::binary) << big;
   EXPECT_EQ(HashFile(dir / "big.bin"), HashText(big));
+  // The read block is sized to the file: an empty and a 3-byte file hash as their bytes.
+  std::ofstream(dir / "empty.bin", std::ios::binary).flush();
+  EXPECT_EQ(HashFile(dir / "empty.bin"), HashText(""));
+  std::ofstream(dir / "small.bin", std::ios::binary) << "abc";
+  EXPECT_EQ(HashFile(dir / "small.bin"), HashText("abc"));
   EXPECT_NE(HashText(big), HashText(std::string(9u << 20, 'x')));
   EXPECT_EQ(HashText("").substr(0, 9), "xxh3-128:");
   EXPECT_THROW(HashFile(dir / "missing"), IoError);
