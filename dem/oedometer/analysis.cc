@@ -146,6 +146,23 @@ Grading GradingFromParticles(std::span<const double> diameters, std::span<const 
 
 double EquivalentDiameter(double volume) { return std::cbrt(6.0 * volume / kPi); }
 
+double SingleBallFraction(std::span<const uint32_t> fragment, std::span<const double> volumes) {
+  if (fragment.size() != volumes.size()) {
+    Bad(fmt::format("single-ball fraction: {} fragment ids for {} ball volumes", fragment.size(),
+                    volumes.size()));
+  }
+  uint32_t nf = 0;
+  for (uint32_t f : fragment) nf = std::max(nf, f + 1);
+  std::vector<uint32_t> count(nf, 0);
+  for (uint32_t f : fragment) ++count[f];
+  double single = 0, total = 0;
+  for (size_t b = 0; b < fragment.size(); ++b) {
+    total += volumes[b];
+    if (count[fragment[b]] == 1) single += volumes[b];
+  }
+  return total > 0 ? single / total : 0;
+}
+
 Grading FractalGrading(double d_min, double d_max, double fractal_dimension, int points) {
   if (!(d_min > 0) || !(d_max > d_min)) {
     Bad(fmt::format("fractal grading: need 0 < d_min < d_max, got {} and {}", d_min, d_max));

@@ -73,6 +73,12 @@ Grading GradingFromParticles(std::span<const double> diameters, std::span<const 
 /// Equivalent diameter of a volume, (6 V / π)^(1/3) (m³ → m).
 double EquivalentDiameter(double volume);
 
+/// Mass fraction of the solid that sits in fragments of a single ball: material broken down to
+/// the agglomerates' resolution, which cannot break further and piles up at the ball size of the
+/// grading curve. `fragment[b]` is ball b's fragment, `volumes[b]` its volume (or any
+/// mass-proportional weight). 0 for no balls. Throws InvalidArgument when the lengths differ.
+double SingleBallFraction(std::span<const uint32_t> fragment, std::span<const double> volumes);
+
 /// Einav's (2007) ultimate fractal grading F_u(d) = (d^(3−D) − d_m^(3−D)) / (d_M^(3−D) −
 /// d_m^(3−D)) on [d_m, d_M], sampled at `points` log-spaced sizes (piecewise log-linear between
 /// them; 400 points keep the area error below 1e-5 of the total). Requires 0 < d_m < d_M,

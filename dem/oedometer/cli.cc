@@ -47,6 +47,7 @@ SeriesTable MakeSeries(const std::vector<OutputRow>& rows) {
       {"coordination_ball", "", [](const OutputRow& r) { return r.coordination_ball; }},
       {"coordination_grain", "", [](const OutputRow& r) { return r.coordination_grain; }},
       {"fragments", "", [](const OutputRow& r) { return static_cast<double>(r.fragments); }},
+      {"single_ball_fraction", "", [](const OutputRow& r) { return r.single_ball_fraction; }},
       {"breakage_hardin", "", [](const OutputRow& r) { return r.breakage_hardin; }},
       {"breakage_einav", "", [](const OutputRow& r) { return r.breakage_einav; }},
       {"unbalanced_ratio", "", [](const OutputRow& r) { return r.unbalanced_ratio; }},

@@ -234,6 +234,7 @@ class Scene {
       res_.summary["initial_void_ratio"] = res_.rows.front().void_ratio;
       res_.summary["breakage_hardin"] = last.breakage_hardin;
       res_.summary["breakage_einav"] = last.breakage_einav;
+      res_.summary["single_ball_fraction"] = last.single_ball_fraction;
       res_.summary["bonds_broken"] = last.broken_tension + last.broken_shear;
       double worst = 0;
       for (const auto& r : res_.rows) {
@@ -832,8 +833,14 @@ class Scene {
 
     // Fragments, grading, breakage.
     std::vector<double> d, v;
-    Fragments(nullptr, &d, &v);
+    std::vector<uint32_t> frag;
+    Fragments(&frag, &d, &v);
     row.fragments = static_cast<int64_t>(d.size());
+    {
+      std::vector<double> ball_volume(r.size());
+      for (size_t b = 0; b < r.size(); ++b) ball_volume[b] = SphereVolume(r[b]);
+      row.single_ball_fraction = SingleBallFraction(frag, ball_volume);
+    }
     const Grading g = GradingFromParticles(d, v);
     row.breakage_hardin =
         HardinBreakage(res_.initial_grading.size.empty() ? g : res_.initial_grading, g,

@@ -144,6 +144,8 @@ struct OutputRow {
   int64_t broken_tension = 0, broken_shear = 0, bonds_intact = 0;
   double coordination_ball = 0, coordination_grain = 0;
   int64_t fragments = 0;
+  /// Mass fraction of the balls in single-ball fragments (broken to the resolution limit).
+  double single_ball_fraction = 0;
   double breakage_hardin = 0, breakage_einav = 0;
   double unbalanced_ratio = 0;
   // Energies since the start of compression (J).

@@ -97,6 +97,19 @@ TEST(GradingTest, FromParticlesIsMassWeightedStep) {
                InvalidArgument);
 }
 
+TEST(GradingTest, SingleBallFractionCountsFragmentsOfOneBall) {
+  // Fragments {0: balls 0, 1}, {1: ball 2}, {2: balls 3, 4, 5}, {3: ball 6}: the singletons are
+  // balls 2 and 6, so the fraction is (3 + 7) / (1 + 2 + ... + 7) = 10 / 28.
+  const std::vector<uint32_t> frag{0, 0, 1, 2, 2, 2, 3};
+  const std::vector<double> v{1, 2, 3, 4, 5, 6, 7};
+  EXPECT_DOUBLE_EQ(SingleBallFraction(frag, v), 10.0 / 28.0);
+  // All bonded together: none; all apart: all; no balls: 0.
+  EXPECT_EQ(SingleBallFraction(std::vector<uint32_t>(7, 0), v), 0);
+  EXPECT_DOUBLE_EQ(SingleBallFraction(std::vector<uint32_t>{6, 5, 4, 3, 2, 1, 0}, v), 1);
+  EXPECT_EQ(SingleBallFraction(std::vector<uint32_t>{}, std::vector<double>{}), 0);
+  EXPECT_THROW(SingleBallFraction(frag, std::vector<double>{1, 2}), InvalidArgument);
+}
+
 TEST(GradingTest, AreaOfLogLinearCurveIsExact) {
   // F rises linearly in log10 d from 0 at 1 mm to 1 at 10 mm: the area over [1, 10] mm is 0.5
   // decade, and over [0.1, 100] mm it is 0.5 + 1 (F = 1 over the last decade).

@@ -106,6 +106,13 @@ TEST(SceneTest, FragmentVolumesSumToTheBallVolume) {
   EXPECT_NEAR(v / r.sample.BallVolume(), 1, 1e-12);
   EXPECT_EQ(r.fragment_of_ball.size(), r.sample.radii.size());
   EXPECT_GE(static_cast<int64_t>(r.fragment_volume.size()), r.rows.back().fragments);
+  // Broken bonds never re-form, so fragments only split: their number and the mass in
+  // single-ball fragments never decrease from row to row.
+  for (size_t k = 1; k < r.rows.size(); ++k) {
+    EXPECT_GE(r.rows[k].fragments, r.rows[k - 1].fragments) << k;
+    EXPECT_GE(r.rows[k].single_ball_fraction, r.rows[k - 1].single_ball_fraction) << k;
+    EXPECT_LE(r.rows[k].single_ball_fraction, 1) << k;
+  }
 }
 
 TEST(SceneTest, EnergyBudgetCloses) {
@@ -130,6 +137,7 @@ TEST(SceneTest, UnbreakableBondsGiveNoBreakageAndAreDeterministic) {
   for (const OutputRow& row : a.rows) {
     EXPECT_EQ(row.broken_tension + row.broken_shear, 0);
     EXPECT_EQ(row.fragments, 6);
+    EXPECT_EQ(row.single_ball_fraction, 0);
     EXPECT_EQ(row.breakage_hardin, 0);
     EXPECT_EQ(row.breakage_einav, 0);
   }
