@@ -341,8 +341,16 @@ void Engine::Initialize(uint64_t seed) {
 
   // Bonds: geometry, stiffness, strengths (one seeded generator, drawn in bond order).
   const size_t nb = bi_.size();
-  bc_.resize(nb);
-  bs_.assign(nb, {});
+  // Slots: the bonds sorted by (i, j), ties in b order (see engine.h).
+  bpub_.resize(nb);
+  for (size_t b = 0; b < nb; ++b) bpub_[b] = static_cast<uint32_t>(b);
+  std::stable_sort(bpub_.begin(), bpub_.end(), [&](uint32_t a, uint32_t b) {
+    return bi_[a] != bi_[b] ? bi_[a] < bi_[b] : bj_[a] < bj_[b];
+  });
+  bslot_.resize(nb);
+  for (size_t s = 0; s < nb; ++s) bslot_[bpub_[s]] = static_cast<uint32_t>(s);
+  bstride_ = (nb + 8 + 7) / 8 * 8;
+  bsoa_.assign(kBondFields * bstride_, 0.0);
   bout_.assign(nb, {});
   bstate_.assign(nb, 0);
   bbreak_.assign(nb, -1);
@@ -375,16 +383,16 @@ void Engine::Initialize(uint64_t seed) {
     const double polar = 2 * inertia;
     const double kn = bond_.modulus / (r_[bi_[b]] + r_[bj_[b]]);
     const double ks = kn / bond_.stiffness_ratio;
-    BondConst& c = bc_[b];
-    c.kn_a = kn * area;
-    c.ks_a = ks * area;
-    c.kn_i = kn * inertia;
-    c.ks_j = ks * polar;
-    c.inv_area = 1 / area;
-    c.r_over_i = rb / inertia;
-    c.r_over_j = rb / polar;
-    c.sigma_c = draw(bond_.tensile);
-    c.tau_c = draw(bond_.shear);
+    const size_t s = bslot_[b];
+    BondField(kKnA)[s] = kn * area;
+    BondField(kKsA)[s] = ks * area;
+    BondField(kKnI)[s] = kn * inertia;
+    BondField(kKsJ)[s] = ks * polar;
+    BondField(kInvArea)[s] = 1 / area;
+    BondField(kROverI)[s] = rb / inertia;
+    BondField(kROverJ)[s] = rb / polar;
+    BondField(kSigmaC)[s] = draw(bond_.tensile);
+    BondField(kTauC)[s] = draw(bond_.shear);
   }
 
   linear_beta_ = LinearDampingRatio(contact_.restitution);
@@ -480,6 +488,8 @@ void Engine::BuildBondGather() {
   // bond pass and the bond gather cover.
   const size_t n = x_.size();
   const size_t np = pi_.size();
+  // In b order (the first of duplicate bonds gets the pair; orphans in b order, so the bond
+  // gather adds them in b order); pbond_ and orphan_ hold slots.
   pbond_.assign(bi_.empty() ? 0 : np, kNoBond);
   orphan_.clear();
   for (size_t b = 0; b < bi_.size(); ++b) {
@@ -489,22 +499,22 @@ void Engine::BuildBondGather() {
     const auto it = std::lower_bound(pj_.begin() + lo, pj_.begin() + hi, j);
     const size_t p = static_cast<size_t>(it - pj_.begin());
     if (p < hi && pj_[p] == j && pbond_[p] == kNoBond) {
-      pbond_[p] = static_cast<uint32_t>(b);
+      pbond_[p] = bslot_[b];
     } else {
-      orphan_.push_back(static_cast<uint32_t>(b));
+      orphan_.push_back(bslot_[b]);
     }
   }
   bgather_off_.assign(n + 1, 0);
-  for (uint32_t b : orphan_) {
-    ++bgather_off_[bi_[b] + 1];
-    ++bgather_off_[bj_[b] + 1];
+  for (uint32_t s : orphan_) {
+    ++bgather_off_[bi_[bpub_[s]] + 1];
+    ++bgather_off_[bj_[bpub_[s]] + 1];
   }
   for (size_t i = 0; i < n; ++i) bgather_off_[i + 1] += bgather_off_[i];
   bgather_idx_.resize(bgather_off_[n]);
   std::vector<uint32_t> cursor(bgather_off_.begin(), bgather_off_.end() - 1);
-  for (uint32_t b : orphan_) {
-    bgather_idx_[cursor[bi_[b]]++] = b << 1;
-    bgather_idx_[cursor[bj_[b]]++] = (b << 1) | 1;
+  for (uint32_t s : orphan_) {
+    bgather_idx_[cursor[bi_[bpub_[s]]]++] = s << 1;
+    bgather_idx_[cursor[bj_[bpub_[s]]]++] = (s << 1) | 1;
   }
 }
 
@@ -870,7 +880,7 @@ void Engine::BuildNeighbors() {
       return c.radius - Norm(rel - Dot(rel, c.axis) * c.axis);
     });
   }
-  if (bc_.size() == bi_.size()) BuildBondGather();
+  if (bstate_.size() == bi_.size()) BuildBondGather();
   x_build_ = x_;
   plane_build_.resize(planes_.size());
   for (size_t k = 0; k < planes_.size(); ++k) plane_build_[k] = planes_[k].point;
@@ -917,11 +927,11 @@ double Engine::ComputeCriticalTimeStep() const {
   };
   // Bonded neighbours also touch: their contact law is counted with the bond.
   for (size_t b = 0; b < bi_.size(); ++b) {
-    if (bstate_[b] != 0) continue;
+    if (bstate_[BondSlot(b)] != 0) continue;
     const uint32_t i = bi_[b], j = bj_[b];
     double ks = 0;
     const double kn = contact_k(i, j, 0, ks);
-    const BondConst& c = bc_[b];
+    const BondConst c = LoadBondConst(BondSlot(b));
     add(i, kn + c.kn_a, ks + c.ks_a, r_[i]);
     add(j, kn + c.kn_a, ks + c.ks_a, r_[j]);
     kr[i] += c.kn_i + c.ks_j;
@@ -1119,6 +1129,25 @@ void Engine::WallPass() {
 // vn and vs, relative rotation dth = (ω_j − ω_i) dt. Returns 0 (intact; st holds the new
 // forces), 1 (broken in tension) or 2 (broken in shear). Shared by the fused pair pass and the
 // pass over bonds whose balls are not in the Verlet list, so both give identical numbers.
+Engine::BondConst Engine::LoadBondConst(size_t s) const {
+  return {BondField(kKnA)[s],    BondField(kKsA)[s],     BondField(kKnI)[s],
+          BondField(kKsJ)[s],    BondField(kInvArea)[s], BondField(kROverI)[s],
+          BondField(kROverJ)[s], BondField(kSigmaC)[s],  BondField(kTauC)[s]};
+}
+Engine::BondForce Engine::LoadBondForce(size_t s) const {
+  return {BondField(kFn)[s], BondField(kMt)[s], BondVec(kFsX, s), BondVec(kMbX, s)};
+}
+void Engine::StoreBondForce(size_t s, const BondForce& st) {
+  BondField(kFn)[s] = st.fn;
+  BondField(kMt)[s] = st.mt;
+  BondField(kFsX)[s] = st.fs.x;
+  BondField(kFsY)[s] = st.fs.y;
+  BondField(kFsZ)[s] = st.fs.z;
+  BondField(kMbX)[s] = st.mb.x;
+  BondField(kMbY)[s] = st.mb.y;
+  BondField(kMbZ)[s] = st.mb.z;
+}
+
 inline int Engine::UpdateBond(const BondConst& c, BondForce& st, const Vec3& n, double vn,
                               const Vec3& vs, const Vec3& dth, double dt, bool breakable) {
   const double fn = st.fn + c.kn_a * vn * dt;
@@ -1282,8 +1311,10 @@ void Engine::PairPass() {
           tj = -lj * nxf;
         }
         if (bonded) {
-          BondForce& st = bs_[b];
-          const int broke = UpdateBond(bc_[b], st, n, vn, vs, (w_[j] - wi) * dt, dt, breakable);
+          BondForce st = LoadBondForce(b);
+          const int broke =
+              UpdateBond(LoadBondConst(b), st, n, vn, vs, (w_[j] - wi) * dt, dt, breakable);
+          StoreBondForce(b, st);
           if (broke != 0) {
             bstate_[b] = static_cast<uint8_t>(broke);
             bbreak_[b] = step_;
@@ -1340,6 +1371,10 @@ void Engine::PairPass() {
 #if CT2DEM_DEM_X86
 #pragma GCC push_options
 #pragma GCC target("avx2,fma")
+// GCC 12 warns about the undefined first operand of the gather intrinsics' builtins (a header
+// false positive, as in dem/pair_avx512.cc).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 namespace {
 
 using D4 = __m256d;
@@ -1446,9 +1481,8 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
   const double* R = r_.data();
   const double* SH = pshear_.empty() ? nullptr : &pshear_.data()->x;
   const double* PC = pc_.empty() ? nullptr : &pc_.data()->a;
-  const double* BC = reinterpret_cast<const double*>(bc_.data());
-  double* BS = reinterpret_cast<double*>(bs_.data());
-  static_assert(sizeof(BondConst) == 9 * sizeof(double) && sizeof(BondForce) == 8 * sizeof(double));
+  double* BF = bsoa_.data();  // bond fields (structure of arrays, slot order; engine.h)
+  const size_t bstride = bstride_;
   static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
   const D4 zero = _mm256_setzero_pd();
   const D4 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
@@ -1468,21 +1502,6 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
       const uint32_t i = pi_[p], j = pj_[p];
       bool on = false;
       if constexpr (kBonds) {
-        // The bond records of the pair kAhead further on: a group of four is a long dependency
-        // chain and the out-of-order window does not reach the next group's loads (which miss
-        // L2: 8 MB of bond records in the 10k agglomerate), so they are fetched ahead.
-        constexpr uint32_t kAhead = 16;
-        if (p + kAhead < last) {
-          const uint32_t b = pbond_[p + kAhead];
-          if (b != kNoBond) {
-            const char* c = reinterpret_cast<const char*>(&bc_[b]);
-            const char* f = reinterpret_cast<const char*>(&bs_[b]);
-            _mm_prefetch(c, _MM_HINT_T0);
-            _mm_prefetch(c + sizeof(BondConst) - 1, _MM_HINT_T0);
-            _mm_prefetch(f, _MM_HINT_T0);
-            _mm_prefetch(f + sizeof(BondForce) - 1, _MM_HINT_T0);
-          }
-        }
         const uint32_t b = pbond_[p];
         on = b != kNoBond && bstate_[b] == 0;
       }
@@ -1500,7 +1519,7 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
     }
     for (uint32_t o = 0; o < na; o += 4) {
       const uint32_t lanes = std::min(4u, na - o);
-      alignas(16) int32_t i1[4], j1[4], i3[4], j3[4], q3[4], q4[4], b8[4], b9[4];
+      alignas(16) int32_t i1[4], j1[4], i3[4], j3[4], q3[4], q4[4], b1[4];
       alignas(32) int64_t valid[4], bonded[4];
       uint32_t bond[4];
       for (uint32_t l = 0; l < 4; ++l) {
@@ -1520,8 +1539,7 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
           const bool on = l < lanes && b != kNoBond && bstate_[b] == 0;
           bond[l] = on ? b : kNoBond;
           bonded[l] = on ? -1 : 0;
-          b8[l] = static_cast<int32_t>(8 * (on ? b : 0));
-          b9[l] = static_cast<int32_t>(9 * (on ? b : 0));
+          b1[l] = static_cast<int32_t>(on ? b : 0);
         }
       }
       const __m128i vi1 = _mm_load_si128(reinterpret_cast<const __m128i*>(i1));
@@ -1593,20 +1611,14 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
       if constexpr (kBonds) {
         mbonded = _mm256_castsi256_pd(_mm256_load_si256(reinterpret_cast<const __m256i*>(bonded)));
         if (_mm256_movemask_pd(mbonded) != 0) {
-          const double* crec[4];
-          double* frec[4];
-          for (uint32_t l = 0; l < 4; ++l) {
-            crec[l] = BC + b9[l];
-            frec[l] = BS + b8[l];
-          }
-          // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c, tau_c.
-          D4 kn_a, ks_a, kn_i, ks_j;
-          LoadFields4(crec, 0, kn_a, ks_a, kn_i, ks_j);
-          // BondForce: fn, mt, fs, mb.
-          D4 sfn, smt;
-          V4 sfs, smb;
-          LoadFields4(frec, 0, sfn, smt, sfs.x, sfs.y);
-          LoadFields4(frec, 4, sfs.z, smb.x, smb.y, smb.z);
+          // The bond fields of the lanes (slot b1[l]; slot 0 for the lanes without a bond,
+          // whose values are not used), one gather per field.
+          const __m128i vb = _mm_load_si128(reinterpret_cast<const __m128i*>(b1));
+          auto field = [&](int k) { return _mm256_i32gather_pd(BF + k * bstride, vb, 8); };
+          const D4 kn_a = field(kKnA), ks_a = field(kKsA), kn_i = field(kKnI), ks_j = field(kKsJ);
+          const D4 sfn = field(kFn), smt = field(kMt);
+          const V4 sfs{field(kFsX), field(kFsY), field(kFsZ)};
+          const V4 smb{field(kMbX), field(kMbY), field(kMbZ)};
           const V4 dth = Mul4(Sub4(wj, wi), vdt);
           const D4 bfn = sfn + kn_a * vn * vdt;
           const V4 bfs = Sub4(ToPlane4(sfs, n), Mul4(vs, ks_a * vdt));
@@ -1616,9 +1628,8 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
           const V4 bmb = Sub4(ToPlane4(smb, n), Mul4(dtb, kn_i));
           D4 tension = zero, shear = zero;
           if (breakable) {
-            D4 inv_area, r_over_i, r_over_j, sigma_c;
-            LoadFields4(crec, 4, inv_area, r_over_i, r_over_j, sigma_c);
-            const D4 tau_c = _mm256_setr_pd(crec[0][8], crec[1][8], crec[2][8], crec[3][8]);
+            const D4 inv_area = field(kInvArea), r_over_i = field(kROverI),
+                     r_over_j = field(kROverJ), sigma_c = field(kSigmaC), tau_c = field(kTauC);
             const D4 rsg = sigma_c - bfn * inv_area;
             tension = Or(Le(rsg, zero), Ge(Dot4(bmb, bmb) * (r_over_i * r_over_i), rsg * rsg));
             const D4 rt = tau_c - Abs(bmt) * r_over_j;
@@ -1632,17 +1643,20 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
           ti = Sel4(intact, Add4(ti, Sub4(Mul4(bnxf, -li), moment)), ti);
           tj = Sel4(intact, Add4(tj, Add4(Mul4(bnxf, -lj), moment)), tj);
           // The new bond state (stored even when the bond broke: FinishBreaks reads it).
-          D4 r0 = bfn, r1 = bmt, r2 = bfs.x, r3 = bfs.y, r4 = bfs.z, r5 = bmb.x, r6 = bmb.y,
-             r7 = bmb.z;
-          Transpose4(r0, r1, r2, r3);
-          Transpose4(r4, r5, r6, r7);
-          const D4 rows[4][2] = {{r0, r4}, {r1, r5}, {r2, r6}, {r3, r7}};
+          alignas(32) double st[kBondStateFields][4];
+          Store4(bfn, st[0]);
+          Store4(bmt, st[1]);
+          Store4(bfs.x, st[2]);
+          Store4(bfs.y, st[3]);
+          Store4(bfs.z, st[4]);
+          Store4(bmb.x, st[5]);
+          Store4(bmb.y, st[6]);
+          Store4(bmb.z, st[7]);
           const int tmask = _mm256_movemask_pd(tension), smask = _mm256_movemask_pd(shear);
           for (uint32_t l = 0; l < lanes; ++l) {
             const uint32_t b = bond[l];
             if (b == kNoBond) continue;
-            _mm256_storeu_pd(frec[l], rows[l][0]);
-            _mm256_storeu_pd(frec[l] + 4, rows[l][1]);
+            for (int k = 0; k < kBondStateFields; ++k) BF[(kFn + k) * bstride + b] = st[k][l];
             const int broke = (tmask >> l) & 1 ? 1 : ((smask >> l) & 1 ? 2 : 0);
             if (broke != 0) {
               bstate_[b] = static_cast<uint8_t>(broke);
@@ -1712,20 +1726,23 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
 }
 template int64_t Engine::PairSlabAvx2<true, false>(size_t, double, double, bool);
 template int64_t Engine::PairSlabAvx2<true, true>(size_t, double, double, bool);
+#pragma GCC diagnostic pop
 #pragma GCC pop_options
 #endif  // CT2DEM_DEM_X86
 
 void Engine::FinishBreaks() {
+  // In b order: the released energies are added as before the slots existed.
   for (size_t b = 0; b < bi_.size(); ++b) {
-    if (bbreak_[b] != step_ || bstate_[b] == 0) continue;
-    if (bstate_[b] == 1) {
+    const size_t s = BondSlot(b);
+    if (bbreak_[s] != step_ || bstate_[s] == 0) continue;
+    if (bstate_[s] == 1) {
       ++broken_tension_;
     } else {
       ++broken_shear_;
     }
     if (first_break_step_ < 0) first_break_step_ = step_;
-    acc_energy_.bond_released += BondEnergy(b);
-    bs_[b] = {};
+    acc_energy_.bond_released += BondEnergy(s);
+    StoreBondForce(s, {});
   }
 }
 
@@ -1739,10 +1756,10 @@ void Engine::BondPass() {
   int64_t newly_broken = 0;
 #pragma omp parallel for schedule(static) reduction(+ : newly_broken) if (no > kBlock)
   for (size_t k = 0; k < no; ++k) {
-    const uint32_t b = orphan_[k];
+    const uint32_t b = orphan_[k];  // a slot
     if (bstate_[b] != 0) continue;
-    const uint32_t i = bi_[b], j = bj_[b];
-    BondForce& st = bs_[b];
+    const uint32_t i = bi_[bpub_[b]], j = bj_[bpub_[b]];
+    BondForce st = LoadBondForce(b);
     const Vec3 d = x_[j] - x_[i];
     const double dist = Norm(d);
     const Vec3 n = d * (1.0 / dist);
@@ -1751,7 +1768,9 @@ void Engine::BondPass() {
     const Vec3 vrel = (v_[j] - Cross(w_[j], lj * n)) - (v_[i] + Cross(w_[i], li * n));
     const double vn = Dot(vrel, n);
     const Vec3 vs = vrel - vn * n;
-    const int broke = UpdateBond(bc_[b], st, n, vn, vs, (w_[j] - w_[i]) * dt, dt, breakable);
+    const int broke =
+        UpdateBond(LoadBondConst(b), st, n, vn, vs, (w_[j] - w_[i]) * dt, dt, breakable);
+    StoreBondForce(b, st);
     if (broke != 0) {
       bstate_[b] = static_cast<uint8_t>(broke);
       bbreak_[b] = step_;
@@ -1766,9 +1785,9 @@ void Engine::BondPass() {
   if (newly_broken > 0) FinishBreaks();
 }
 
-double Engine::BondEnergy(size_t b) const {
-  const BondConst& c = bc_[b];
-  const BondForce& st = bs_[b];
+double Engine::BondEnergy(size_t s) const {
+  const BondConst c = LoadBondConst(s);
+  const BondForce st = LoadBondForce(s);
   return 0.5 * (st.fn * st.fn / c.kn_a + Norm2(st.fs) / c.ks_a + st.mt * st.mt / c.ks_j +
                 Norm2(st.mb) / c.kn_i);
 }
@@ -2292,7 +2311,7 @@ void Engine::SaveGood() {
   good_.plane_force = plane_force_;
   good_.cyl_force = cyl_force_;
   good_.cyl_normal_sum = cyl_normal_sum_;
-  good_.bs = bs_;
+  good_.bs.assign(BondField(kFn), BondField(kFn) + kBondStateFields * bstride_);
   good_.bstate = bstate_;
   good_.bbreak = bbreak_;
   good_.broken_tension = broken_tension_;
@@ -2326,7 +2345,7 @@ void Engine::RestoreGood() {
   plane_force_ = good_.plane_force;
   cyl_force_ = good_.cyl_force;
   cyl_normal_sum_ = good_.cyl_normal_sum;
-  bs_ = good_.bs;
+  std::copy(good_.bs.begin(), good_.bs.end(), BondField(kFn));
   bstate_ = good_.bstate;
   bbreak_ = good_.bbreak;
   broken_tension_ = good_.broken_tension;
@@ -2378,9 +2397,9 @@ void Engine::Check() {
         "to step {}",
         bad_step, what, dt_, dt_crit_, step_));
   };
-  for (size_t b = 0; b < bs_.size(); ++b) {
-    const BondForce& st = bs_[b];
-    if (bstate_[b] == 0 &&
+  for (size_t b = 0; b < bi_.size(); ++b) {
+    const BondForce st = LoadBondForce(BondSlot(b));
+    if (bstate_[BondSlot(b)] == 0 &&
         !(std::isfinite(st.fn) && std::isfinite(st.mt) && Finite(st.fs) && Finite(st.mb))) {
       fail(fmt::format("bond {} (balls {}, {}): force", b, id_[bi_[b]], id_[bj_[b]]));
     }
@@ -2418,8 +2437,8 @@ void Engine::Check() {
 // --- diagnostics ---
 
 std::array<double, 2> Engine::BondStresses(size_t b) const {
-  const BondConst& c = bc_[b];
-  const BondForce& st = bs_[b];
+  const BondConst c = LoadBondConst(BondSlot(b));
+  const BondForce st = LoadBondForce(BondSlot(b));
   return {st.fn * c.inv_area + Norm(st.mb) * c.r_over_i,
           Norm(st.fs) * c.inv_area + std::abs(st.mt) * c.r_over_j};
 }
@@ -2486,8 +2505,9 @@ Energy Engine::ComputeEnergy() const {
   e.contact_strain = strain;
   double bstrain = 0;
   for (size_t b = 0; b < bi_.size(); ++b) {
-    if (bstate_[b] != 0) continue;
-    bstrain += BondEnergy(b);
+    const size_t s = BondSlot(b);
+    if (bstate_[s] != 0) continue;
+    bstrain += BondEnergy(s);
   }
   e.bond_strain = bstrain;
   return e;

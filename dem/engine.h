@@ -239,18 +239,18 @@ class Engine {
   size_t num_bonds() const { return bi_.size(); }
   /// Ball indices of bond b.
   std::array<uint32_t, 2> bond_balls(size_t b) const { return {bi_[b], bj_[b]}; }
-  BondStatus bond_status(size_t b) const { return static_cast<BondStatus>(bstate_[b]); }
-  int64_t bond_break_step(size_t b) const { return bbreak_[b]; }
+  BondStatus bond_status(size_t b) const { return static_cast<BondStatus>(bstate_[BondSlot(b)]); }
+  int64_t bond_break_step(size_t b) const { return bbreak_[BondSlot(b)]; }
   /// Bond force state: normal force (N, tension > 0), shear force (N, on ball j), twisting
   /// moment (N·m), bending moment (N·m, on ball j).
-  double bond_normal_force(size_t b) const { return bs_[b].fn; }
-  Vec3 bond_shear_force(size_t b) const { return bs_[b].fs; }
-  double bond_twist_moment(size_t b) const { return bs_[b].mt; }
-  Vec3 bond_bending_moment(size_t b) const { return bs_[b].mb; }
+  double bond_normal_force(size_t b) const { return BondField(kFn)[BondSlot(b)]; }
+  Vec3 bond_shear_force(size_t b) const { return BondVec(kFsX, BondSlot(b)); }
+  double bond_twist_moment(size_t b) const { return BondField(kMt)[BondSlot(b)]; }
+  Vec3 bond_bending_moment(size_t b) const { return BondVec(kMbX, BondSlot(b)); }
   /// Bond geometry: radius R̄ (m), area Ā, Ī, J̄; strengths σ̄_c, τ̄_c (Pa).
   double bond_radius(size_t b) const { return brad_[b]; }
-  double bond_tensile_strength(size_t b) const { return bc_[b].sigma_c; }
-  double bond_shear_strength(size_t b) const { return bc_[b].tau_c; }
+  double bond_tensile_strength(size_t b) const { return BondField(kSigmaC)[BondSlot(b)]; }
+  double bond_shear_strength(size_t b) const { return BondField(kTauC)[BondSlot(b)]; }
   /// Stresses σ_max and τ_max of bond b now (Pa), as in the failure criterion.
   std::array<double, 2> BondStresses(size_t b) const;
   int64_t broken_tension() const { return broken_tension_; }
@@ -347,7 +347,7 @@ class Engine {
   void SaveGood();
   void RestoreGood();
   double WallContactStiffness(double r, double m, double& ks, double factor = 1) const;
-  double BondEnergy(size_t b) const;
+  double BondEnergy(size_t s) const;  // s: a slot
 
   ContactParams contact_;
   BondParams bond_;
@@ -436,9 +436,19 @@ class Engine {
     std::vector<std::vector<uint32_t>> found;
   } scratch_;
 
-  // Bonds.
+  // Bonds. bi_, bj_, brad_ are in the order of AddBond (the public bond index b). Everything
+  // else per bond is in *slot* order: the bonds sorted by (i, j), stable (Initialize), which is
+  // the order in which the Verlet list (rows of ball i in index order, then j) meets them, so
+  // that the bonded pairs of eight consecutive list pairs have (usually) eight consecutive
+  // slots and the SIMD pair passes read and write their fields with plain vector loads and
+  // stores. bslot_[b] is b's slot, bpub_[s] the bond in slot s; the accessors take b.
+  // Loops over all bonds that add something up (energies, stiffness, break counts) run in b
+  // order, as before the slots existed (the same sums, the same bits).
   std::vector<uint32_t> bi_, bj_;
-  // Packed per bond (one stream each, for the bond pass): constants, force state, output.
+  std::vector<double> brad_;
+  std::vector<uint32_t> bslot_, bpub_;
+  size_t BondSlot(size_t b) const { return bslot_.empty() ? b : bslot_[b]; }
+  // A bond's constants and force state, as the scalar code uses them (UpdateBond).
   struct BondConst {
     double kn_a, ks_a, kn_i, ks_j;        // k̄n Ā, k̄s Ā, k̄n Ī, k̄s J̄
     double inv_area, r_over_i, r_over_j;  // 1/Ā, R̄/Ī, R̄/J̄
@@ -448,16 +458,47 @@ class Engine {
     double fn = 0, mt = 0;  // tension-positive normal force, twisting moment
     Vec3 fs, mb;            // shear force and bending moment on ball j
   };
-  std::vector<double> brad_;
-  std::vector<BondConst> bc_;
-  std::vector<BondForce> bs_;
+  // Stored as structure of arrays: field k of slot s at bsoa_[k * bstride_ + s], the fields in
+  // the order of BondConst then BondForce. bstride_ ≥ bonds + 8, so an eight-lane load from
+  // any slot stays inside its field's array (the padding holds zeros, never a bond's value).
+  enum BondFieldId : int {
+    kKnA,
+    kKsA,
+    kKnI,
+    kKsJ,
+    kInvArea,
+    kROverI,
+    kROverJ,
+    kSigmaC,
+    kTauC,  // constants
+    kFn,
+    kMt,
+    kFsX,
+    kFsY,
+    kFsZ,
+    kMbX,
+    kMbY,
+    kMbZ,  // force state
+    kBondFields
+  };
+  static constexpr int kBondConstFields = kFn, kBondStateFields = kBondFields - kFn;
+  std::vector<double> bsoa_;
+  size_t bstride_ = 0;
+  const double* BondField(int k) const { return bsoa_.data() + k * bstride_; }
+  double* BondField(int k) { return bsoa_.data() + k * bstride_; }
+  Vec3 BondVec(int k, size_t s) const {
+    return {BondField(k)[s], BondField(k + 1)[s], BondField(k + 2)[s]};
+  }
+  BondConst LoadBondConst(size_t s) const;
+  BondForce LoadBondForce(size_t s) const;
+  void StoreBondForce(size_t s, const BondForce& st);
   std::vector<Out> bout_;
   std::vector<uint8_t> bstate_;
   std::vector<int64_t> bbreak_;
-  std::vector<uint32_t> bgather_off_, bgather_idx_;  // over orphan_ only
+  std::vector<uint32_t> bgather_off_, bgather_idx_;  // over orphan_ only (slots)
   static constexpr uint32_t kNoBond = 0xffffffffu;
-  std::vector<uint32_t> pbond_;   // per pair: its bond (updated in the pair pass) or kNoBond
-  std::vector<uint32_t> orphan_;  // bonds whose balls are not in the pair list
+  std::vector<uint32_t> pbond_;   // per pair: its bond's slot (updated in the pair pass) or kNoBond
+  std::vector<uint32_t> orphan_;  // slots of the bonds whose balls are not in the pair list
   static int UpdateBond(const BondConst& c, BondForce& st, const Vec3& n, double vn, const Vec3& vs,
                         const Vec3& dth, double dt, bool breakable);
   int64_t broken_tension_ = 0, broken_shear_ = 0, first_break_step_ = -1;
@@ -507,7 +548,7 @@ class Engine {
     Energy energy;
     std::vector<Vec3> f, t, plane_force, cyl_force;
     std::vector<double> cyl_normal_sum;
-    std::vector<BondForce> bs;
+    std::vector<double> bs;  // the force-state fields of bsoa_
     std::vector<uint8_t> bstate;
     std::vector<int64_t> bbreak;
     int64_t broken_tension = 0, broken_shear = 0, first_break_step = -1;

@@ -6,8 +6,8 @@
 /// select picks the value the scalar branch computes and never adds a zero the scalar code
 /// does not add). What AVX-512 changes against the AVX2 pass: eight lanes, 32 registers (the
 /// four-lane pass spills), mask registers for the branches (no blend masks in vector
-/// registers), masked loads and stores of the 24-byte Vec3 records, and 8×8 transposes of the
-/// bond records with vpermt2pd / vshuff64x2.
+/// registers), masked loads and stores of the 24-byte Vec3 records, and the bond fields
+/// (structure of arrays in the list's order, engine.h) as plain vector loads and stores.
 
 #include "dem/engine.h"
 
@@ -154,28 +154,6 @@ inline void StoreV8(double* const rec[8], const V8& v, M8 m) {
   }
 }
 
-// 8×8 transpose (its own inverse): r[l] = the eight doubles of lane l's record in, one field
-// of the eight lanes out. Moves only.
-inline void Transpose8(D8 r[8]) {
-  D8 t[8], u[8];
-  for (int k = 0; k < 4; ++k) {
-    t[2 * k] = _mm512_unpacklo_pd(r[2 * k], r[2 * k + 1]);
-    t[2 * k + 1] = _mm512_unpackhi_pd(r[2 * k], r[2 * k + 1]);
-  }
-  // u[0] = [r0.0 r1.0 r0.4 r1.4 r2.0 r3.0 r2.4 r3.4], u[1] fields 1/5, u[2] 2/6, u[3] 3/7;
-  // u[4..7] the same for records 4..7.
-  for (int h = 0; h < 2; ++h) {
-    u[4 * h + 0] = _mm512_shuffle_f64x2(t[4 * h + 0], t[4 * h + 2], 0x88);
-    u[4 * h + 1] = _mm512_shuffle_f64x2(t[4 * h + 1], t[4 * h + 3], 0x88);
-    u[4 * h + 2] = _mm512_shuffle_f64x2(t[4 * h + 0], t[4 * h + 2], 0xdd);
-    u[4 * h + 3] = _mm512_shuffle_f64x2(t[4 * h + 1], t[4 * h + 3], 0xdd);
-  }
-  for (int k = 0; k < 4; ++k) {
-    r[k] = _mm512_shuffle_f64x2(u[k], u[k + 4], 0x88);
-    r[k + 4] = _mm512_shuffle_f64x2(u[k], u[k + 4], 0xdd);
-  }
-}
-
 }  // namespace
 
 namespace {
@@ -315,9 +293,8 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   double* SH = pshear_.empty() ? nullptr : &pshear_.data()->x;
   double* FN = pfn_.data();
   const double* PC = pc_.empty() ? nullptr : &pc_.data()->a;
-  const double* BC = reinterpret_cast<const double*>(bc_.data());
-  double* BS = reinterpret_cast<double*>(bs_.data());
-  static_assert(sizeof(BondConst) == 9 * sizeof(double) && sizeof(BondForce) == 8 * sizeof(double));
+  double* BF = bsoa_.data();  // bond fields (structure of arrays, slot order; engine.h)
+  const size_t bstride = bstride_;
   static_assert(sizeof(PairConst) == 4 * sizeof(double) && sizeof(Vec3) == 3 * sizeof(double));
   const D8 vdt = Splat(dt), vmu = Splat(mu), half = Splat(0.5);
   const __m256i three = _mm256_set1_epi32(3);
@@ -433,36 +410,58 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     }
     if constexpr (kBonds) {
       if (mbonded != 0) {
-        const double* crec[8];
-        double* frec[8];
-        for (int l = 0; l < 8; ++l) {
-          const bool on = (mbonded >> l) & 1;
-          crec[l] = BC + 9 * static_cast<size_t>(on ? bond[l] : 0);
-          frec[l] = BS + 8 * static_cast<size_t>(on ? bond[l] : 0);
-        }
-        // BondConst: kn_a, ks_a, kn_i, ks_j, inv_area, r_over_i, r_over_j, sigma_c (tau_c).
-        D8 c[8], f[8];
-        for (int l = 0; l < 8; ++l) {
-          c[l] = _mm512_loadu_pd(crec[l]);
-          f[l] = _mm512_loadu_pd(frec[l]);
-        }
-        Transpose8(c);
-        // BondForce: fn, mt, fs, mb.
-        Transpose8(f);
-        const D8 kn_a = c[0], ks_a = c[1], kn_i = c[2], ks_j = c[3];
-        const V8 sfs{f[2], f[3], f[4]}, smb{f[5], f[6], f[7]};
+        // The bond fields of the bonded lanes (slots bond[l]), one vector per field. Slots
+        // follow the list (engine.h), so usually every lane is bonded and the slots are
+        // consecutive (the agglomerate: a plain load per field), or the bonded lanes' slots
+        // are consecutive (a list with unbonded pairs: a load per field spread over those
+        // lanes); otherwise (a bond broken or outside the list in between) one gather each.
+        const __m256i vb = _mm256_load_si256(reinterpret_cast<const __m256i*>(bond));
+        const __m256i iota8 = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        const __m256i vbc = _mm256_maskz_compress_epi32(mbonded, vb);
+        const uint32_t s0 = static_cast<uint32_t>(_mm_cvtsi128_si32(_mm256_castsi256_si128(vbc)));
+        const uint32_t nbonded = static_cast<uint32_t>(__builtin_popcount(mbonded));
+        const M8 first_n = static_cast<M8>((1u << nbonded) - 1);
+        const bool consecutive =
+            _mm256_mask_cmpneq_epi32_mask(
+                first_n, vbc,
+                _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(s0)), iota8)) == 0;
+        const bool all = mbonded == mvalid;
+        auto load = [&](int k) -> D8 {
+          const double* base = BF + static_cast<size_t>(k) * bstride;
+          if (consecutive) {
+            // Slots s0 .. s0 + 7 lie inside the field's array (bstride_ ≥ bonds + 8).
+            const D8 a = _mm512_loadu_pd(base + s0);
+            return all ? a : _mm512_maskz_expand_pd(mbonded, a);
+          }
+          return _mm512_mask_i32gather_pd(Zero(), mbonded, vb, base, 8);
+        };
+        auto store = [&](int k, D8 a) {
+          double* base = BF + static_cast<size_t>(k) * bstride;
+          if (consecutive) {
+            if (all && lanes == 8) {
+              _mm512_storeu_pd(base + s0, a);
+            } else {
+              _mm512_mask_storeu_pd(base + s0, first_n,
+                                    all ? a : _mm512_maskz_compress_pd(mbonded, a));
+            }
+          } else {
+            _mm512_mask_i32scatter_pd(base, mbonded, vb, a, 8);
+          }
+        };
+        const D8 kn_a = load(kKnA), ks_a = load(kKsA), kn_i = load(kKnI), ks_j = load(kKsJ);
+        const D8 sfn = load(kFn), smt = load(kMt);
+        const V8 sfs{load(kFsX), load(kFsY), load(kFsZ)}, smb{load(kMbX), load(kMbY), load(kMbZ)};
         const V8 dth = Mul8(Sub8(wj, wi), vdt);
-        const D8 bfn = f[0] + kn_a * vn * vdt;
+        const D8 bfn = sfn + kn_a * vn * vdt;
         const V8 bfs = Sub8(ToPlane8(sfs, n, mbonded), Mul8(vs, ks_a * vdt));
         const D8 dtt = Dot8(dth, n);
         const V8 dtb = Sub8(dth, Mul8(n, dtt));
-        const D8 bmt = f[1] - ks_j * dtt;
+        const D8 bmt = smt - ks_j * dtt;
         const V8 bmb = Sub8(ToPlane8(smb, n, mbonded), Mul8(dtb, kn_i));
         M8 tension = 0, shear_fail = 0;
         if (breakable) {
-          const D8 inv_area = c[4], r_over_i = c[5], r_over_j = c[6], sigma_c = c[7];
-          const D8 tau_c = _mm512_setr_pd(crec[0][8], crec[1][8], crec[2][8], crec[3][8],
-                                          crec[4][8], crec[5][8], crec[6][8], crec[7][8]);
+          const D8 inv_area = load(kInvArea), r_over_i = load(kROverI), r_over_j = load(kROverJ),
+                   sigma_c = load(kSigmaC), tau_c = load(kTauC);
           const D8 rsg = sigma_c - bfn * inv_area;
           tension = Le(rsg, Zero()) | Ge(Dot8(bmb, bmb) * (r_over_i * r_over_i), rsg * rsg);
           const D8 rt = tau_c - Abs(bmt) * r_over_j;
@@ -476,11 +475,14 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         ti = Sel8(intact, Add8(ti, Sub8(Mul8(bnxf, -li), moment)), ti);
         tj = Sel8(intact, Add8(tj, Add8(Mul8(bnxf, -lj), moment)), tj);
         // The new bond state (stored even when the bond broke: FinishBreaks reads it).
-        D8 s[8] = {bfn, bmt, bfs.x, bfs.y, bfs.z, bmb.x, bmb.y, bmb.z};
-        Transpose8(s);
-        for (int l = 0; l < 8; ++l) {
-          if ((mbonded >> l) & 1) _mm512_storeu_pd(frec[l], s[l]);
-        }
+        store(kFn, bfn);
+        store(kMt, bmt);
+        store(kFsX, bfs.x);
+        store(kFsY, bfs.y);
+        store(kFsZ, bfs.z);
+        store(kMbX, bmb.x);
+        store(kMbY, bmb.y);
+        store(kMbZ, bmb.z);
         const M8 broke = mbonded & (tension | shear_fail);
         if (broke != 0) {
           for (uint32_t l = 0; l < lanes; ++l) {
@@ -529,16 +531,17 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           const bool on = b != kNoBond && bstate_[b] == 0;
           bond[l] = on ? b : kNoBond;
           mbonded |= static_cast<M8>(on ? 1u << l : 0u);
-          if (on) {
-            // Its records are read in step (2), a chunk later at most.
-            const char* cr = reinterpret_cast<const char*>(&bc_[b]);
-            const char* fr = reinterpret_cast<const char*>(&bs_[b]);
-            _mm_prefetch(cr, _MM_HINT_T0);
-            _mm_prefetch(cr + sizeof(BondConst) - 1, _MM_HINT_T0);
-            _mm_prefetch(fr, _MM_HINT_T0);
-            _mm_prefetch(fr + sizeof(BondForce) - 1, _MM_HINT_T0);
-          }
           if (l < lanes) cross_lanes |= static_cast<uint32_t>(slab_of_[pj_[p0 + l]] != sl) << l;
+        }
+        if (mbonded != 0) {
+          // The bond fields of these slots are read in step (2), a chunk later at most: 17
+          // streams, more than the hardware prefetcher follows (measured: without this the
+          // loads stalled, 10-20 % slower). The line of the group's last slot: with slots
+          // consecutive along the list, the group before fetched the line of the first.
+          const uint32_t b1 = bond[31 - __builtin_clz(mbonded)];
+          for (int k = 0; k < kBondFields; ++k) {
+            _mm_prefetch(reinterpret_cast<const char*>(BF + k * bstride + b1), _MM_HINT_T0);
+          }
         }
         M8 active = mbonded;
         if (mbonded != mvalid) {

@@ -5,7 +5,9 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
+#include <map>
 #include <memory>
 #include <random>
 #include <string>
@@ -715,6 +717,132 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
                  << compared << " runs)";
   }
   EXPECT_EQ(compared, 4);
+}
+
+// The engine keeps the bonds' fields in slot order (sorted by ball indices, the order in which
+// the Verlet list meets them) and maps the bond index of AddBond to its slot. The same bonds
+// added in another order (shuffled, and with i and j swapped) must give the same motion bit for
+// bit and, bond by bond (matched by its balls), the same accessors: status, break step,
+// forces, moments, strengths, stresses. Blocks of bonded balls are driven into each other so
+// that bonds break (slots of broken bonds between intact ones: the passes' gathered path) and
+// compared in the scalar, AVX2 and AVX-512 passes.
+TEST(EngineTest, BondAccessorsFollowTheBondWhateverTheOrderOfAddBond) {
+  struct Result {
+    std::string kernel;
+    std::vector<Vec3> x, w;
+    int64_t broken = 0;
+    Energy en;
+    std::map<std::pair<uint32_t, uint32_t>, std::vector<double>> bonds;
+  };
+  auto run = [](const char* simd, bool shuffle) {
+    setenv("CT2DEM_DEM_SIMD", simd, 1);
+    EngineOptions o;
+    o.skin = 1.0;
+    o.local_damping = 0.3;
+    BondParams b = Bond(1.2e6);
+    b.shear.mean = 2.4e6;
+    Engine e(Contact(ContactModel::kLinear, 0.5), b, o);
+    unsetenv("CT2DEM_DEM_SIMD");
+    std::mt19937_64 rng(5);
+    std::uniform_real_distribution<double> size(0.97, 1.0);
+    const Vec3 pitch = Vec3{5, 4, 4} * (2 * kR) + Vec3{0.1, 0.1, 0.1} * kR;
+    std::vector<std::pair<uint32_t, uint32_t>> bonds;
+    for (int c = 0; c < 8; ++c) {
+      const Vec3 corner{(c % 2) * pitch.x, (c / 2 % 2) * pitch.y, (c / 4) * pitch.z};
+      const uint32_t base = static_cast<uint32_t>(e.num_balls());
+      for (int k = 0; k < 80; ++k) {
+        const Vec3 p = corner + Vec3{1.0 * (k % 5), 1.0 * (k / 5 % 4), 1.0 * (k / 20)} * (2 * kR);
+        e.AddBall(p, kR * size(rng), kRho);
+      }
+      for (uint32_t i = 0; i < 80; ++i) {
+        for (uint32_t j = i + 1; j < 80; ++j) {
+          const double d = Norm(e.positions()[base + i] - e.positions()[base + j]);
+          if (std::abs(d - 2 * kR) < 1e-9) bonds.emplace_back(base + i, base + j);
+        }
+      }
+    }
+    if (shuffle) {
+      std::mt19937_64 order(17);
+      std::shuffle(bonds.begin(), bonds.end(), order);
+    }
+    for (size_t k = 0; k < bonds.size(); ++k) {
+      const auto [i, j] = bonds[k];
+      if (shuffle && k % 3 == 0) {
+        e.AddBond(j, i);
+      } else {
+        e.AddBond(i, j);
+      }
+    }
+    e.Initialize(1);
+    const Vec3 centre = Vec3{pitch.x, pitch.y, pitch.z} - Vec3{1, 1, 1} * kR;
+    std::uniform_real_distribution<double> u(-0.3, 0.3);
+    for (uint32_t i = 0; i < e.num_balls(); ++i) {
+      e.mutable_velocities()[i] =
+          (e.positions()[i] - centre) * -300.0 + Vec3{u(rng), u(rng), u(rng)};
+    }
+    for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
+    e.Run(300);
+    Result r;
+    r.kernel = std::string(e.kernel());
+    r.x = e.positions();
+    r.w = e.angular_velocities();
+    r.broken = e.broken_tension() + e.broken_shear();
+    r.en = e.ComputeEnergy();
+    for (size_t k = 0; k < e.num_bonds(); ++k) {
+      const auto balls = e.bond_balls(k);
+      const Vec3 fs = e.bond_shear_force(k), mb = e.bond_bending_moment(k);
+      const auto st = e.BondStresses(k);
+      r.bonds[{balls[0], balls[1]}] = {static_cast<double>(e.bond_status(k)),
+                                       static_cast<double>(e.bond_break_step(k)),
+                                       e.bond_normal_force(k),
+                                       fs.x,
+                                       fs.y,
+                                       fs.z,
+                                       e.bond_twist_moment(k),
+                                       mb.x,
+                                       mb.y,
+                                       mb.z,
+                                       e.bond_tensile_strength(k),
+                                       e.bond_shear_strength(k),
+                                       e.bond_radius(k),
+                                       st[0],
+                                       st[1]};
+    }
+    return r;
+  };
+  omp_set_num_threads(1);
+  int compared = 0;
+  for (const char* simd : {"0", "avx2", "1"}) {
+    SCOPED_TRACE(simd);
+    const Result a = run(simd, false), b = run(simd, true);
+    EXPECT_EQ(a.kernel, b.kernel);
+    // Some bonds broke, not all.
+    EXPECT_GT(a.broken, 20);
+    EXPECT_LT(a.broken, static_cast<int64_t>(a.bonds.size()) / 2);
+    EXPECT_EQ(a.broken, b.broken);
+    ASSERT_EQ(a.bonds.size(), b.bonds.size());
+    for (const auto& [balls, fields] : a.bonds) {
+      const auto it = b.bonds.find(balls);
+      ASSERT_NE(it, b.bonds.end());
+      for (size_t f = 0; f < fields.size(); ++f) {
+        ASSERT_EQ(fields[f], it->second[f])
+            << "bond (" << balls.first << ", " << balls.second << "), field " << f;
+      }
+    }
+    ASSERT_EQ(a.x.size(), b.x.size());
+    for (size_t i = 0; i < a.x.size(); ++i) {
+      ASSERT_EQ(a.x[i].x, b.x[i].x) << i;
+      ASSERT_EQ(a.x[i].y, b.x[i].y) << i;
+      ASSERT_EQ(a.x[i].z, b.x[i].z) << i;
+      ASSERT_EQ(a.w[i].x, b.w[i].x) << i;
+    }
+    EXPECT_EQ(a.en.kinetic, b.en.kinetic);
+    // Bond strain summed in AddBond order: the same terms in another order (rounding only).
+    EXPECT_NEAR(a.en.bond_strain, b.en.bond_strain, 1e-12 * std::abs(a.en.bond_strain));
+    EXPECT_NEAR(a.en.bond_released, b.en.bond_released, 1e-12 * std::abs(a.en.bond_released));
+    ++compared;
+  }
+  EXPECT_EQ(compared, 3);
 }
 
 TEST(EngineTest, TimingsCoverTheRunAndChangeNoResult) {
