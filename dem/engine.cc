@@ -488,8 +488,20 @@ void Engine::BuildBondGather() {
   // bond pass and the bond gather cover.
   const size_t n = x_.size();
   const size_t np = pi_.size();
+  // Per pair: its ball j lies in another slab (the pair passes read this instead of slab_of_[j]
+  // per lane; 8 bytes of padding for vector loads).
+  pcross_.assign(np + 8, 0);
+  for (size_t sl = 0; sl + 1 < slab_row_.size(); ++sl) {
+    for (uint32_t p = row_[slab_row_[sl]]; p < row_[slab_row_[sl + 1]]; ++p) {
+      pcross_[p] = slab_of_[pj_[p]] != sl;
+    }
+  }
   // In b order (the first of duplicate bonds gets the pair; orphans in b order, so the bond
-  // gather adds them in b order); pbond_ and orphan_ hold slots.
+  // gather adds them in b order); pbond_ and orphan_ hold slots. A broken bond keeps its pair
+  // (a duplicate after it stays an orphan, as before) but its pair's pbond_ is kNoBond: only
+  // intact bonds are linked, so the passes take a pair's bond from pbond_ alone (and set it to
+  // kNoBond when the bond breaks).
+  constexpr uint32_t kBroken = kNoBond - 1;
   pbond_.assign(bi_.empty() ? 0 : np, kNoBond);
   orphan_.clear();
   for (size_t b = 0; b < bi_.size(); ++b) {
@@ -499,11 +511,12 @@ void Engine::BuildBondGather() {
     const auto it = std::lower_bound(pj_.begin() + lo, pj_.begin() + hi, j);
     const size_t p = static_cast<size_t>(it - pj_.begin());
     if (p < hi && pj_[p] == j && pbond_[p] == kNoBond) {
-      pbond_[p] = bslot_[b];
+      pbond_[p] = bstate_[bslot_[b]] == 0 ? bslot_[b] : kBroken;
     } else {
       orphan_.push_back(bslot_[b]);
     }
   }
+  for (uint32_t& s : pbond_) s = s == kBroken ? kNoBond : s;
   bgather_off_.assign(n + 1, 0);
   for (uint32_t s : orphan_) {
     ++bgather_off_[bi_[bpub_[s]] + 1];
@@ -1318,6 +1331,7 @@ void Engine::PairPass() {
           if (broke != 0) {
             bstate_[b] = static_cast<uint8_t>(broke);
             bbreak_[b] = step_;
+            pbond_[p] = kNoBond;
             ++newly_broken;
           } else {
             const Vec3 moment = st.mt * n + st.mb;
@@ -1661,6 +1675,7 @@ int64_t Engine::PairSlabAvx2(size_t sl, double dt, double mu, bool breakable) {
             if (broke != 0) {
               bstate_[b] = static_cast<uint8_t>(broke);
               bbreak_[b] = step_;
+              pbond_[c0 + act[o + l]] = kNoBond;
               ++newly_broken;
             }
           }

@@ -497,7 +497,10 @@ class Engine {
   std::vector<int64_t> bbreak_;
   std::vector<uint32_t> bgather_off_, bgather_idx_;  // over orphan_ only (slots)
   static constexpr uint32_t kNoBond = 0xffffffffu;
-  std::vector<uint32_t> pbond_;   // per pair: its bond's slot (updated in the pair pass) or kNoBond
+  // Per pair: the slot of its intact bond (updated in the pair pass), or kNoBond (no bond, or
+  // broken: the pass that breaks it clears the link; BuildBondGather).
+  std::vector<uint32_t> pbond_;
+  std::vector<uint8_t> pcross_;   // per pair: 1 when its ball j lies in another slab (+ 8 padding)
   std::vector<uint32_t> orphan_;  // slots of the bonds whose balls are not in the pair list
   static int UpdateBond(const BondConst& c, BondForce& st, const Vec3& n, double vn, const Vec3& vs,
                         const Vec3& dth, double dt, bool breakable);

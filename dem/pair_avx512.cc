@@ -237,6 +237,12 @@ inline __m256i LoadIndices8(const uint32_t* p, bool full, M8 mvalid) {
   return full ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p))
               : _mm256_maskz_loadu_epi32(mvalid, p);
 }
+// The lanes in `mvalid` whose flag byte (eight consecutive pairs' pcross_, padded: the load
+// stays inside the array) is set.
+inline uint32_t CrossLanes(const uint8_t* flags, M8 mvalid) {
+  const __m128i f = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(flags));
+  return static_cast<uint32_t>(_mm_test_epi8_mask(f, f) & mvalid);
+}
 // An accumulator (Engine::Vec3A: x, y, z padded to 32 bytes, aligned) as one 256-bit vector, and
 // back; the fourth double is padding, whatever it holds is never read as a force. A template
 // so that only a padded record compiles (a Vec3 would be read 8 bytes past its end).
@@ -292,6 +298,7 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
   const double* R = r_.data();
   double* SH = pshear_.empty() ? nullptr : &pshear_.data()->x;
   double* FN = pfn_.data();
+  const uint8_t* PX = pcross_.data();  // per pair: ball j in another slab (+ 8 bytes padding)
   const double* PC = pc_.empty() ? nullptr : &pc_.data()->a;
   double* BF = bsoa_.data();  // bond fields (structure of arrays, slot order; engine.h)
   const size_t bstride = bstride_;
@@ -490,6 +497,7 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
             const uint32_t b = bond[l];
             bstate_[b] = static_cast<uint8_t>((tension >> l) & 1 ? 1 : 2);
             bbreak_[b] = step_;
+            pbond_[kContig ? p0 + l : static_cast<uint32_t>(q[l])] = kNoBond;
             ++newly_broken;
           }
         }
@@ -523,16 +531,15 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         const bool full = lanes == 8;
         const __m256i vi1 = LoadIndices8(pi_.data() + p0, full, mvalid);
         const __m256i vj1 = LoadIndices8(pj_.data() + p0, full, mvalid);
+        // The pairs' intact bonds (pbond_ links only those) and cross-slab flags.
+        const __m256i vb =
+            _mm256_mask_mov_epi32(_mm256_set1_epi32(static_cast<int32_t>(kNoBond)), mvalid,
+                                  LoadIndices8(pbond_.data() + p0, full, mvalid));
         alignas(32) uint32_t bond[8];
-        M8 mbonded = 0;
-        uint32_t cross_lanes = 0;
-        for (uint32_t l = 0; l < 8; ++l) {
-          const uint32_t b = l < lanes ? pbond_[p0 + l] : kNoBond;
-          const bool on = b != kNoBond && bstate_[b] == 0;
-          bond[l] = on ? b : kNoBond;
-          mbonded |= static_cast<M8>(on ? 1u << l : 0u);
-          if (l < lanes) cross_lanes |= static_cast<uint32_t>(slab_of_[pj_[p0 + l]] != sl) << l;
-        }
+        _mm256_store_si256(reinterpret_cast<__m256i*>(bond), vb);
+        const M8 mbonded =
+            _mm256_cmpneq_epi32_mask(vb, _mm256_set1_epi32(static_cast<int32_t>(kNoBond)));
+        const uint32_t cross_lanes = CrossLanes(PX + p0, mvalid);
         if (mbonded != 0) {
           // The bond fields of these slots are read in step (2), a chunk later at most: 17
           // streams, more than the hardware prefetcher follows (measured: without this the
@@ -561,7 +568,6 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
             _mm512_mask_storeu_pd(FN + p0, idle, Zero());
           }
         }
-        const __m256i vb = _mm256_load_si256(reinterpret_cast<const __m256i*>(bond));
         const __m256i vp = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(p0)), iota);
         _mm256_storeu_si256(reinterpret_cast<__m256i*>(ai + na),
                             _mm256_maskz_compress_epi32(active, vi1));
@@ -647,10 +653,8 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       alignas(32) int32_t i1[8], j1[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
       _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);
-      uint32_t cross_lanes = 0;  // lanes whose ball j lies in another slab (outputs to a slot)
-      for (uint32_t l = 0; l < lanes; ++l) {
-        cross_lanes |= static_cast<uint32_t>(slab_of_[static_cast<uint32_t>(j1[l])] != sl) << l;
-      }
+      // Lanes whose ball j lies in another slab (outputs to a slot).
+      const uint32_t cross_lanes = CrossLanes(PX + p0, mvalid);
       const M8 active =
           group.template operator()<true>(p0, nullptr, lanes, mvalid, vi1, vj1, 0, nullptr, 0);
       // 39 % of the bed's pairs do nothing (a branch per lane on it is not predictable): the
