@@ -11,6 +11,13 @@
 #include <cmath>
 #include <memory>
 #include <numbers>
+#include <utility>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#define CT2DEM_SHAPE_X86 1
+#else
+#define CT2DEM_SHAPE_X86 0
+#endif
 
 #include "core/error.h"
 #include "core/log.h"
@@ -164,6 +171,97 @@ struct Field {
   }
 };
 
+#if CT2DEM_SHAPE_X86
+#pragma GCC push_options
+#pragma GCC target("avx2")
+// Field::Sample at four points (x, y, z of lanes 0–3): the same float and double operations lane
+// by lane (no FMA: the target is AVX2 without it, and -ffp-contract is off in ISO C++ anyway),
+// so the same values; the eight corners are gathered. Lanes outside the box read voxel 0 and
+// give kOutside.
+__m128 SampleFour(const Field& f, __m256d x, __m256d y, __m256d z) {
+  const __m256d zero = _mm256_setzero_pd();
+  __m256d in =
+      _mm256_and_pd(_mm256_cmp_pd(x, zero, _CMP_GE_OQ), _mm256_cmp_pd(y, zero, _CMP_GE_OQ));
+  in = _mm256_and_pd(in, _mm256_cmp_pd(z, zero, _CMP_GE_OQ));
+  in = _mm256_and_pd(in,
+                     _mm256_cmp_pd(x, _mm256_set1_pd(static_cast<double>(f.nx - 1)), _CMP_LE_OQ));
+  in = _mm256_and_pd(in,
+                     _mm256_cmp_pd(y, _mm256_set1_pd(static_cast<double>(f.ny - 1)), _CMP_LE_OQ));
+  in = _mm256_and_pd(in,
+                     _mm256_cmp_pd(z, _mm256_set1_pd(static_cast<double>(f.nz - 1)), _CMP_LE_OQ));
+  x = _mm256_and_pd(x, in);  // 0 in the lanes outside (their result is replaced below)
+  y = _mm256_and_pd(y, in);
+  z = _mm256_and_pd(z, in);
+  auto corner = [](__m256d c, int64_t n) {
+    return _mm_min_epi32(_mm256_cvttpd_epi32(c),
+                         _mm_set1_epi32(static_cast<int>(n - 2 < 0 ? 0 : n - 2)));
+  };
+  const __m128i x0 = corner(x, f.nx), y0 = corner(y, f.ny), z0 = corner(z, f.nz);
+  const __m128 fx = _mm256_cvtpd_ps(_mm256_sub_pd(x, _mm256_cvtepi32_pd(x0)));
+  const __m128 fy = _mm256_cvtpd_ps(_mm256_sub_pd(y, _mm256_cvtepi32_pd(y0)));
+  const __m128 fz = _mm256_cvtpd_ps(_mm256_sub_pd(z, _mm256_cvtepi32_pd(z0)));
+  const __m128i nx = _mm_set1_epi32(static_cast<int>(f.nx)),
+                ny = _mm_set1_epi32(static_cast<int>(f.ny));
+  const __m128i k =
+      _mm_add_epi32(_mm_mullo_epi32(_mm_add_epi32(_mm_mullo_epi32(z0, ny), y0), nx), x0);
+  const int sx = f.nx > 1 ? 1 : 0, sy = f.ny > 1 ? static_cast<int>(f.nx) : 0,
+            sz = f.nz > 1 ? static_cast<int>(f.nx * f.ny) : 0;
+  const float* v = f.v.data();
+  auto at = [&](int off) { return _mm_i32gather_ps(v, _mm_add_epi32(k, _mm_set1_epi32(off)), 4); };
+  auto lerp = [](__m128 a, __m128 b, __m128 t) {
+    return _mm_add_ps(a, _mm_mul_ps(t, _mm_sub_ps(b, a)));  // a + t·(b − a), as Sample
+  };
+  const __m128 c00 = lerp(at(0), at(sx), fx), c10 = lerp(at(sy), at(sy + sx), fx);
+  const __m128 c01 = lerp(at(sz), at(sz + sx), fx), c11 = lerp(at(sz + sy), at(sz + sy + sx), fx);
+  const __m128 r = lerp(lerp(c00, c10, fy), lerp(c01, c11, fy), fz);
+  const __m128 in4 = _mm_castsi128_ps(_mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+      _mm256_castpd_si256(in), _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0))));
+  return _mm_blendv_ps(_mm_set1_ps(kOutside), r, in4);
+}
+
+// The Illinois refinement of FitGrain for four rays (see there), in AVX2: lane l does exactly
+// the scalar loop's operations for ray[l], so `root` receives the same values.
+void RefineFour(const Field& f, const double q0[3], const double* ray_dq, const double* t_in,
+                const double* t_out, const size_t ray[4], double root[4]) {
+  auto gather = [&](const double* base, size_t stride, size_t off) {
+    return _mm256_setr_pd(base[stride * ray[0] + off], base[stride * ray[1] + off],
+                          base[stride * ray[2] + off], base[stride * ray[3] + off]);
+  };
+  const __m256d dx = gather(ray_dq, 3, 0), dy = gather(ray_dq, 3, 1), dz = gather(ray_dq, 3, 2);
+  const __m256d ox = _mm256_set1_pd(q0[0]), oy = _mm256_set1_pd(q0[1]), oz = _mm256_set1_pd(q0[2]);
+  auto f_at = [&](__m256d t) {
+    return _mm256_cvtps_pd(SampleFour(f, _mm256_add_pd(ox, _mm256_mul_pd(t, dx)),
+                                      _mm256_add_pd(oy, _mm256_mul_pd(t, dy)),
+                                      _mm256_add_pd(oz, _mm256_mul_pd(t, dz))));
+  };
+  const __m256d zero = _mm256_setzero_pd(), half = _mm256_set1_pd(0.5);
+  __m256d a = gather(t_in, 1, 0), b = gather(t_out, 1, 0);
+  __m256d fa = f_at(a), fb = f_at(b);
+  fa = _mm256_blendv_pd(_mm256_set1_pd(1e-30), fa, _mm256_cmp_pd(fa, zero, _CMP_GT_OQ));
+  fb = _mm256_blendv_pd(fb, zero, _mm256_cmp_pd(fb, zero, _CMP_GT_OQ));
+  __m256d last_pos = zero, last_neg = zero;  // side == −1, side == 1
+  auto secant = [&] {
+    return _mm256_div_pd(_mm256_sub_pd(_mm256_mul_pd(fa, b), _mm256_mul_pd(fb, a)),
+                         _mm256_sub_pd(fa, fb));
+  };
+  for (int it = 0; it < 6; ++it) {
+    const __m256d m = secant();
+    const __m256d fm = f_at(m);
+    const __m256d pos = _mm256_cmp_pd(fm, zero, _CMP_GT_OQ);
+    const __m256d fa_halved = _mm256_blendv_pd(fa, _mm256_mul_pd(fa, half), last_neg);
+    const __m256d fb_halved = _mm256_blendv_pd(fb, _mm256_mul_pd(fb, half), last_pos);
+    a = _mm256_blendv_pd(a, m, pos);
+    b = _mm256_blendv_pd(m, b, pos);
+    fa = _mm256_blendv_pd(fa_halved, fm, pos);
+    fb = _mm256_blendv_pd(fm, fb_halved, pos);
+    last_pos = pos;
+    last_neg = _mm256_xor_pd(pos, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
+  }
+  _mm256_storeu_pd(root, secant());
+}
+#pragma GCC pop_options
+#endif
+
 // Sign classes of the cells of a field (cell (x0, y0, z0) has corners x0..x0+1, …; index
 // (z0·ny + y0)·nx + x0 as the field's voxels): +1 when all eight corners exceed eps, −1 when all
 // are below −eps, 0 otherwise. Trilinear interpolation is a convex combination of the corners,
@@ -289,26 +387,71 @@ void SignBounds(const std::vector<int8_t>& cls, int64_t nx, int64_t ny, int64_t 
   far = std::sqrt(static_cast<double>(far2));
 }
 
+// out[x] = k[0]·a[0][x] + … + k[N−1]·a[N−1][x], summed in this order from +0: the float
+// operations, and so the result, of accumulating `out[x] += k[j]·a[j][x]` into a zeroed `out`
+// for j = 0 … N−1, without storing and reloading `out` N times (the blur's loops did that; 5 % of
+// the whole command's CPU in session 9's profile). N is a template parameter so that the sum is
+// unrolled and the loop over x vectorises.
+template <int N>
+void WeightedRows(float* __restrict out, const float* const* a, const float* k, int64_t width) {
+  const float* r[N];
+  float w[N];
+  for (int j = 0; j < N; ++j) {
+    r[j] = a[j];
+    w[j] = k[j];
+  }
+  for (int64_t x = 0; x < width; ++x) {
+    float s = 0.0f;
+    for (int j = 0; j < N; ++j) s += w[j] * r[j][x];
+    out[x] = s;
+  }
+}
+
+using WeightedRowsFn = void (*)(float* __restrict, const float* const*, const float*, int64_t);
+constexpr int kMaxTaps = 2 * 9 + 1;  // BoxMargin's radius ceil(3σ) ≤ 9 for σ ≤ 3 (Validate)
+
+template <size_t... I>
+constexpr std::array<WeightedRowsFn, sizeof...(I)> WeightedRowsTable(std::index_sequence<I...>) {
+  return {&WeightedRows<static_cast<int>(I) + 1>...};
+}
+constexpr auto kWeightedRows = WeightedRowsTable(std::make_index_sequence<kMaxTaps>{});
+
 // Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
 // from the box edge, except at the volume border, where outside is background anyway). Every
-// axis is done as whole contiguous rows scaled and added (x: along the row; y, z: rows of
-// neighbouring lines or planes), so the inner loops vectorise; `tmp` is scratch of v's size.
+// output value is Σ_j kernel[j]·in[i + j − radius] over the taps inside the box, summed from +0
+// in ascending j (the same result as the scaled-and-added rows this replaced); x rows are summed
+// along the row (the edges term by term), y and z as whole contiguous rows of neighbouring lines
+// or planes, so the loops vectorise. `tmp` is scratch of v's size.
 void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<int64_t, 3>& n,
               int axis, const std::vector<float>& kernel) {
   const int64_t radius = static_cast<int64_t>(kernel.size() / 2);
+  if (2 * radius + 1 > kMaxTaps) {
+    throw Error(fmt::format("shape: blur kernel of {} taps (at most {})", kernel.size(), kMaxTaps));
+  }
   const int64_t nx = n[0], ny = n[1], nz = n[2];
-  tmp.assign(v.size(), 0.0f);
+  tmp.resize(v.size());  // every element is written below
   float* out = tmp.data();
   const float* in = v.data();
+  const float* kern = kernel.data();
+  const float* rows[kMaxTaps];
   if (axis == 0) {
+    const int64_t lo_i = std::min(radius, nx), hi_i = std::max(lo_i, nx - radius);
     for (int64_t row = 0; row < ny * nz; ++row) {
       const float* a = in + row * nx;
       float* b = out + row * nx;
-      for (int64_t j = -radius; j <= radius; ++j) {
-        const float k = kernel[static_cast<size_t>(j + radius)];
-        const int64_t lo = std::max<int64_t>(0, -j), hi = std::min<int64_t>(nx, nx - j);
-        for (int64_t i = lo; i < hi; ++i) b[i] += k * a[i + j];
+      auto edge = [&](int64_t i) {
+        float s = 0.0f;
+        for (int64_t j = -radius; j <= radius; ++j) {
+          if (i + j >= 0 && i + j < nx) s += kern[j + radius] * a[i + j];
+        }
+        b[i] = s;
+      };
+      for (int64_t i = 0; i < lo_i; ++i) edge(i);
+      if (hi_i > lo_i) {
+        for (int64_t j = 0; j <= 2 * radius; ++j) rows[j] = a + j;
+        kWeightedRows[static_cast<size_t>(2 * radius)](b + radius, rows, kern, hi_i - lo_i);
       }
+      for (int64_t i = hi_i; i < nx; ++i) edge(i);
     }
   } else {
     // Lines of `len` rows of `width` contiguous floats, `outer` times.
@@ -320,11 +463,8 @@ void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<i
         float* b = out + (o * len + i) * width;
         const int64_t lo = std::max<int64_t>(-radius, -i),
                       hi = std::min<int64_t>(radius, len - 1 - i);
-        for (int64_t j = lo; j <= hi; ++j) {
-          const float k = kernel[static_cast<size_t>(j + radius)];
-          const float* a = in + (o * len + i + j) * width;
-          for (int64_t x = 0; x < width; ++x) b[x] += k * a[x];
-        }
+        for (int64_t j = lo; j <= hi; ++j) rows[j - lo] = in + (o * len + i + j) * width;
+        kWeightedRows[static_cast<size_t>(hi - lo)](b, rows, kern + (lo + radius), width);
       }
     }
   }
@@ -764,7 +904,24 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   // samples depend on each other (and which side a sample falls on is a coin toss for the
   // branch predictor), four rays' do not; each ray's arithmetic is the same as alone.
   constexpr size_t kLanes = 4;
+#if CT2DEM_SHAPE_X86
+  // The same refinement in AVX2 where the CPU has it (the same values, see RefineFour): the
+  // eight samples of four rays as vectors, ~2x faster.
+  static const bool kAvx2 = __builtin_cpu_supports("avx2");
+  if (kAvx2 && nx * ny * nz < (int64_t{1} << 31)) {
+    for (size_t r0 = 0; r0 < n_rays; r0 += kLanes) {
+      size_t ray[kLanes];
+      double root[kLanes];
+      for (size_t l = 0; l < kLanes; ++l) ray[l] = std::min(r0 + l, n_rays - 1);
+      RefineFour(field, q0, ray_dq.data(), ray_in.data(), ray_out.data(), ray, root);
+      for (size_t l = 0; l < kLanes && r0 + l < n_rays; ++l) samples[r0 + l] = root[l];
+    }
+  }
+  for (size_t r0 = kAvx2 && nx * ny * nz < (int64_t{1} << 31) ? n_rays : 0; r0 < n_rays;
+       r0 += kLanes) {
+#else
   for (size_t r0 = 0; r0 < n_rays; r0 += kLanes) {
+#endif
     size_t ray[kLanes];
     double a[kLanes], b[kLanes], fa[kLanes], fb[kLanes];
     int side[kLanes];
