@@ -326,7 +326,26 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     // Plain 4-double loads of the ball records unless a lane holds the last ball.
     const bool plain =
         (_mm256_cmpge_epu32_mask(vi1, last_ball) | _mm256_cmpge_epu32_mask(vj1, last_ball)) == 0;
-    const V8 xi = LoadV8(X, i3, plain), xj = LoadV8(X, j3, plain);
+    // Ball i's records: a group spans a few rows (the list is ordered by i), so when the lanes'
+    // balls i lie within five of the first one's, their records are inside the 16 doubles
+    // from its own: two loads and a permute per component instead of a load per lane and a
+    // transpose.
+    const uint32_t i0 = static_cast<uint32_t>(_mm256_cvtsi256_si32(vi1));
+    const __m256i di = _mm256_sub_epi32(vi1, _mm256_set1_epi32(static_cast<int32_t>(i0)));
+    const bool window = _mm256_mask_cmpgt_epu32_mask(mvalid, di, _mm256_set1_epi32(4)) == 0 &&
+                        size_t{i0} + 6 <= nball;
+    const __m512i d64 = _mm512_cvtepu32_epi64(_mm256_maskz_mov_epi32(mvalid, di));
+    const __m512i ix = _mm512_add_epi64(_mm512_slli_epi64(d64, 1), d64);
+    const __m512i iy = _mm512_add_epi64(ix, _mm512_set1_epi64(1));
+    const __m512i iz = _mm512_add_epi64(ix, _mm512_set1_epi64(2));
+    auto load_i = [&](const double* base) -> V8 {
+      if (!window) return LoadV8(base, i3, plain);
+      const double* b = base + 3 * static_cast<size_t>(i0);
+      const D8 lo = _mm512_loadu_pd(b), hi = _mm512_loadu_pd(b + 8);
+      return {_mm512_permutex2var_pd(lo, ix, hi), _mm512_permutex2var_pd(lo, iy, hi),
+              _mm512_permutex2var_pd(lo, iz, hi)};
+    };
+    const V8 xi = load_i(X), xj = LoadV8(X, j3, plain);
     const D8 ri = _mm512_i32gather_pd(vi1, R, 8), rj = _mm512_i32gather_pd(vj1, R, 8);
     const V8 d = Sub8(xj, xi);
     const D8 rs = ri + rj;
@@ -353,8 +372,8 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     const V8 n = Mul8(d, Splat(1.0) / dist);
     const D8 delta = rs - dist;
     const D8 li = ri - half * delta, lj = rj - half * delta;
-    const V8 vi = LoadV8(V, i3, plain), vj = LoadV8(V, j3, plain);
-    const V8 wi = LoadV8(W, i3, plain), wj = LoadV8(W, j3, plain);
+    const V8 vi = load_i(V), vj = LoadV8(V, j3, plain);
+    const V8 wi = load_i(W), wj = LoadV8(W, j3, plain);
     const V8 vrel = Sub8(Sub8(vj, Cross8(wj, Mul8(n, lj))), Add8(vi, Cross8(wi, Mul8(n, li))));
     const D8 vn = Dot8(vrel, n);
     const V8 vs = Sub8(vrel, Mul8(n, vn));
