@@ -9,8 +9,10 @@
 #include <malloc.h>
 #endif
 #include <cmath>
+#include <cstdlib>
 #include <memory>
 #include <numbers>
+#include <string_view>
 #include <utility>
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -99,11 +101,20 @@ void PrincipalFrame(const std::vector<std::array<double, 3>>& points,
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   for (const auto& p : points) mean += Eigen::Vector3d(p[0], p[1], p[2]);
   mean /= static_cast<double>(points.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  // The six distinct sums of d dᵀ (d_i d_j = d_j d_i exactly: the matrix is the one the full
+  // outer product gave).
+  double c00 = 0, c01 = 0, c02 = 0, c11 = 0, c12 = 0, c22 = 0;
   for (const auto& p : points) {
-    const Eigen::Vector3d d = Eigen::Vector3d(p[0], p[1], p[2]) - mean;
-    cov.noalias() += d * d.transpose();
+    const double d0 = p[0] - mean(0), d1 = p[1] - mean(1), d2 = p[2] - mean(2);
+    c00 += d0 * d0;
+    c01 += d0 * d1;
+    c02 += d0 * d2;
+    c11 += d1 * d1;
+    c12 += d1 * d2;
+    c22 += d2 * d2;
   }
+  Eigen::Matrix3d cov;
+  cov << c00, c01, c02, c01, c11, c12, c02, c12, c22;
   cov /= static_cast<double>(points.size());
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
   Eigen::Matrix3d axes;
@@ -145,9 +156,43 @@ namespace {
 
 constexpr float kOutside = -0.5f;
 
+// The AVX2 loops of FitGrain (the same values as the scalar ones) when the CPU has AVX2, unless
+// CT2DEM_SHAPE_SIMD=0 asks for the scalar ones (for comparing them; tests do).
+bool UseSimd() {
+#if CT2DEM_SHAPE_X86
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  const char* want = std::getenv("CT2DEM_SHAPE_SIMD");
+  return avx2 && !(want && std::string_view(want) == "0");
+#else
+  return false;
+#endif
+}
+
+// Leaves new elements uninitialised (vector::resize would zero them): the field and the blur's
+// scratch are written whole before they are read, and zeroing them was ~1 % of the command.
+template <typename T>
+struct UninitialisedAllocator : std::allocator<T> {
+  template <typename U>
+  struct rebind {
+    using other = UninitialisedAllocator<U>;
+  };
+  UninitialisedAllocator() = default;
+  template <typename U>
+  explicit UninitialisedAllocator(const UninitialisedAllocator<U>&) noexcept {}
+  template <typename U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <typename U, typename... A>
+  void construct(U* p, A&&... a) {
+    ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
+  }
+};
+using FloatBuffer = std::vector<float, UninitialisedAllocator<float>>;
+
 struct Field {
   int64_t nx, ny, nz;
-  std::vector<float> v;
+  FloatBuffer v;
   float At(int64_t x, int64_t y, int64_t z) const {
     return v[static_cast<size_t>((z * ny + y) * nx + x)];
   }
@@ -174,6 +219,15 @@ struct Field {
 #if CT2DEM_SHAPE_X86
 #pragma GCC push_options
 #pragma GCC target("avx2")
+// Lanes 0–3: base[stride · ray[l] + off].
+inline __m256d Gather4(const double* base, size_t stride, size_t off, const size_t ray[4]) {
+  return _mm256_setr_pd(base[stride * ray[0] + off], base[stride * ray[1] + off],
+                        base[stride * ray[2] + off], base[stride * ray[3] + off]);
+}
+
+// 32-bit lane masks to 64-bit ones.
+inline __m256d To64(__m128i m) { return _mm256_castsi256_pd(_mm256_cvtepi32_epi64(m)); }
+
 // Field::Sample at four points (x, y, z of lanes 0–3): the same float and double operations lane
 // by lane (no FMA: the target is AVX2 without it, and -ffp-contract is off in ISO C++ anyway),
 // so the same values; the eight corners are gathered. Lanes outside the box read voxel 0 and
@@ -223,11 +277,8 @@ __m128 SampleFour(const Field& f, __m256d x, __m256d y, __m256d z) {
 // the scalar loop's operations for ray[l], so `root` receives the same values.
 void RefineFour(const Field& f, const double q0[3], const double* ray_dq, const double* t_in,
                 const double* t_out, const size_t ray[4], double root[4]) {
-  auto gather = [&](const double* base, size_t stride, size_t off) {
-    return _mm256_setr_pd(base[stride * ray[0] + off], base[stride * ray[1] + off],
-                          base[stride * ray[2] + off], base[stride * ray[3] + off]);
-  };
-  const __m256d dx = gather(ray_dq, 3, 0), dy = gather(ray_dq, 3, 1), dz = gather(ray_dq, 3, 2);
+  const __m256d dx = Gather4(ray_dq, 3, 0, ray), dy = Gather4(ray_dq, 3, 1, ray),
+                dz = Gather4(ray_dq, 3, 2, ray);
   const __m256d ox = _mm256_set1_pd(q0[0]), oy = _mm256_set1_pd(q0[1]), oz = _mm256_set1_pd(q0[2]);
   auto f_at = [&](__m256d t) {
     return _mm256_cvtps_pd(SampleFour(f, _mm256_add_pd(ox, _mm256_mul_pd(t, dx)),
@@ -235,7 +286,7 @@ void RefineFour(const Field& f, const double q0[3], const double* ray_dq, const 
                                       _mm256_add_pd(oz, _mm256_mul_pd(t, dz))));
   };
   const __m256d zero = _mm256_setzero_pd(), half = _mm256_set1_pd(0.5);
-  __m256d a = gather(t_in, 1, 0), b = gather(t_out, 1, 0);
+  __m256d a = Gather4(t_in, 1, 0, ray), b = Gather4(t_out, 1, 0, ray);
   __m256d fa = f_at(a), fb = f_at(b);
   fa = _mm256_blendv_pd(_mm256_set1_pd(1e-30), fa, _mm256_cmp_pd(fa, zero, _CMP_GT_OQ));
   fb = _mm256_blendv_pd(fb, zero, _mm256_cmp_pd(fb, zero, _CMP_GT_OQ));
@@ -258,6 +309,77 @@ void RefineFour(const Field& f, const double q0[3], const double* ray_dq, const 
     last_neg = _mm256_xor_pd(pos, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
   }
   _mm256_storeu_pd(root, secant());
+}
+
+// The march of FitGrain for four rays (see there) in AVX2: lane l takes ray[l]'s steps
+// k = k_first … steps at t = k dt with the same positions, cell classes and interpolations as
+// the scalar loop (SampleFour where a cell straddles the surface or the point is outside the
+// box), so it finds the same crossings. `cls` needs 3 bytes of padding (4-byte gathers).
+void MarchFour(const Field& f, const int8_t* cls, const double q0[3], const double* ray_dq,
+               const double* ray_dt, const int* ray_k0, const int* ray_steps, const size_t ray[4],
+               bool inside0, int crossings[4], double t_in[4], double t_out[4]) {
+  const __m256d dx = Gather4(ray_dq, 3, 0, ray), dy = Gather4(ray_dq, 3, 1, ray),
+                dz = Gather4(ray_dq, 3, 2, ray);
+  const __m256d dt = Gather4(ray_dt, 1, 0, ray);
+  const __m256d ox = _mm256_set1_pd(q0[0]), oy = _mm256_set1_pd(q0[1]), oz = _mm256_set1_pd(q0[2]);
+  const __m256d zero = _mm256_setzero_pd();
+  const __m256d ex = _mm256_set1_pd(static_cast<double>(f.nx - 1)),
+                ey = _mm256_set1_pd(static_cast<double>(f.ny - 1)),
+                ez = _mm256_set1_pd(static_cast<double>(f.nz - 1));
+  const __m128i cx = _mm_set1_epi32(static_cast<int>(f.nx - 2)),
+                cy = _mm_set1_epi32(static_cast<int>(f.ny - 2)),
+                cz = _mm_set1_epi32(static_cast<int>(f.nz - 2));
+  const __m128i nx = _mm_set1_epi32(static_cast<int>(f.nx)),
+                ny = _mm_set1_epi32(static_cast<int>(f.ny));
+  const __m128i ones = _mm_set1_epi32(-1), zero32 = _mm_setzero_si128();
+  __m128i k = _mm_setr_epi32(ray_k0[ray[0]], ray_k0[ray[1]], ray_k0[ray[2]], ray_k0[ray[3]]);
+  const __m128i last =
+      _mm_setr_epi32(ray_steps[ray[0]], ray_steps[ray[1]], ray_steps[ray[2]], ray_steps[ray[3]]);
+  __m256d inside = inside0 ? _mm256_castsi256_pd(_mm256_set1_epi64x(-1)) : zero;
+  __m128i cross = zero32;
+  __m256d tin = zero, tout = zero;
+  for (;;) {
+    const __m128i act32 = _mm_xor_si128(_mm_cmpgt_epi32(k, last), ones);  // k ≤ steps
+    if (_mm_movemask_ps(_mm_castsi128_ps(act32)) == 0) break;
+    const __m256d t = _mm256_mul_pd(_mm256_cvtepi32_pd(k), dt);
+    const __m256d x = _mm256_add_pd(ox, _mm256_mul_pd(t, dx));
+    const __m256d y = _mm256_add_pd(oy, _mm256_mul_pd(t, dy));
+    const __m256d z = _mm256_add_pd(oz, _mm256_mul_pd(t, dz));
+    __m256d in =
+        _mm256_and_pd(_mm256_cmp_pd(x, zero, _CMP_GE_OQ), _mm256_cmp_pd(y, zero, _CMP_GE_OQ));
+    in = _mm256_and_pd(in, _mm256_cmp_pd(z, zero, _CMP_GE_OQ));
+    in = _mm256_and_pd(in, _mm256_cmp_pd(x, ex, _CMP_LE_OQ));
+    in = _mm256_and_pd(in, _mm256_cmp_pd(y, ey, _CMP_LE_OQ));
+    in = _mm256_and_pd(in, _mm256_cmp_pd(z, ez, _CMP_LE_OQ));
+    const __m128i x0 = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_and_pd(x, in)), cx);
+    const __m128i y0 = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_and_pd(y, in)), cy);
+    const __m128i z0 = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_and_pd(z, in)), cz);
+    const __m128i idx =
+        _mm_add_epi32(_mm_mullo_epi32(_mm_add_epi32(_mm_mullo_epi32(z0, ny), y0), nx), x0);
+    const __m128i word = _mm_i32gather_epi32(reinterpret_cast<const int*>(cls), idx, 1);
+    const __m128i c = _mm_srai_epi32(_mm_slli_epi32(word, 24), 24);  // the cell's int8 class
+    const __m128i in32 = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+        _mm256_castpd_si256(in), _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+    const __m128i need =
+        _mm_and_si128(act32, _mm_or_si128(_mm_xor_si128(in32, ones), _mm_cmpeq_epi32(c, zero32)));
+    __m128i now = _mm_cmpgt_epi32(c, zero32);
+    if (_mm_movemask_ps(_mm_castsi128_ps(need)) != 0) {
+      const __m128i pos = _mm_castps_si128(_mm_cmpgt_ps(SampleFour(f, x, y, z), _mm_setzero_ps()));
+      now = _mm_blendv_epi8(now, pos, need);
+    }
+    const __m256d now64 = To64(now), act64 = To64(act32);
+    const __m256d trans64 = _mm256_and_pd(act64, _mm256_andnot_pd(now64, inside));
+    const __m128i trans32 = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+        _mm256_castpd_si256(trans64), _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+    cross = _mm_sub_epi32(cross, trans32);
+    tin = _mm256_blendv_pd(tin, _mm256_sub_pd(t, dt), trans64);
+    tout = _mm256_blendv_pd(tout, t, trans64);
+    inside = _mm256_blendv_pd(inside, now64, act64);
+    k = _mm_add_epi32(k, _mm_set1_epi32(1));
+  }
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(crossings), cross);
+  _mm256_storeu_pd(t_in, tin);
+  _mm256_storeu_pd(t_out, tout);
 }
 #pragma GCC pop_options
 #endif
@@ -309,7 +431,7 @@ void ClassifyCells(const Field& f, std::vector<int8_t>& cls) {
       hi[k] = std::max(hi[k], hi[k + sy]);
     }
   };
-  cls.assign(n, 0);
+  cls.assign(n + 4, 0);  // + 4: MarchFour gathers 4 bytes at a cell
   xy(0, lo0, hi0);
   for (int64_t z = 0; z + 1 < nz; ++z) {
     xy(z + 1, lo1, hi1);
@@ -416,15 +538,49 @@ constexpr std::array<WeightedRowsFn, sizeof...(I)> WeightedRowsTable(std::index_
 }
 constexpr auto kWeightedRows = WeightedRowsTable(std::make_index_sequence<kMaxTaps>{});
 
+#if CT2DEM_SHAPE_X86
+#pragma GCC push_options
+#pragma GCC target("avx2")
+// WeightedRows compiled for AVX2 (8 floats per instruction; the same operations per element).
+template <int N>
+void WeightedRowsAvx2(float* __restrict out, const float* const* a, const float* k, int64_t width) {
+  const float* r[N];
+  float w[N];
+  for (int j = 0; j < N; ++j) {
+    r[j] = a[j];
+    w[j] = k[j];
+  }
+  for (int64_t x = 0; x < width; ++x) {
+    float s = 0.0f;
+    for (int j = 0; j < N; ++j) s += w[j] * r[j][x];
+    out[x] = s;
+  }
+}
+#pragma GCC pop_options
+
+template <size_t... I>
+constexpr std::array<WeightedRowsFn, sizeof...(I)> WeightedRowsAvx2Table(
+    std::index_sequence<I...>) {
+  return {&WeightedRowsAvx2<static_cast<int>(I) + 1>...};
+}
+constexpr auto kWeightedRowsAvx2 = WeightedRowsAvx2Table(std::make_index_sequence<kMaxTaps>{});
+#endif
+
 // Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
 // from the box edge, except at the volume border, where outside is background anyway). Every
 // output value is Σ_j kernel[j]·in[i + j − radius] over the taps inside the box, summed from +0
 // in ascending j (the same result as the scaled-and-added rows this replaced); x rows are summed
 // along the row (the edges term by term), y and z as whole contiguous rows of neighbouring lines
 // or planes, so the loops vectorise. `tmp` is scratch of v's size.
-void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<int64_t, 3>& n,
-              int axis, const std::vector<float>& kernel) {
+void BlurAxis(FloatBuffer& v, FloatBuffer& tmp, const std::array<int64_t, 3>& n, int axis,
+              const std::vector<float>& kernel, bool simd) {
   const int64_t radius = static_cast<int64_t>(kernel.size() / 2);
+#if CT2DEM_SHAPE_X86
+  const auto& weighted_rows = simd ? kWeightedRowsAvx2 : kWeightedRows;
+#else
+  const auto& weighted_rows = kWeightedRows;
+  (void)simd;
+#endif
   if (2 * radius + 1 > kMaxTaps) {
     throw Error(fmt::format("shape: blur kernel of {} taps (at most {})", kernel.size(), kMaxTaps));
   }
@@ -449,7 +605,7 @@ void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<i
       for (int64_t i = 0; i < lo_i; ++i) edge(i);
       if (hi_i > lo_i) {
         for (int64_t j = 0; j <= 2 * radius; ++j) rows[j] = a + j;
-        kWeightedRows[static_cast<size_t>(2 * radius)](b + radius, rows, kern, hi_i - lo_i);
+        weighted_rows[static_cast<size_t>(2 * radius)](b + radius, rows, kern, hi_i - lo_i);
       }
       for (int64_t i = hi_i; i < nx; ++i) edge(i);
     }
@@ -464,7 +620,7 @@ void BlurAxis(std::vector<float>& v, std::vector<float>& tmp, const std::array<i
         const int64_t lo = std::max<int64_t>(-radius, -i),
                       hi = std::min<int64_t>(radius, len - 1 - i);
         for (int64_t j = lo; j <= hi; ++j) rows[j - lo] = in + (o * len + i + j) * width;
-        kWeightedRows[static_cast<size_t>(hi - lo)](b, rows, kern + (lo + radius), width);
+        weighted_rows[static_cast<size_t>(hi - lo)](b, rows, kern + (lo + radius), width);
       }
     }
   }
@@ -626,6 +782,7 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
 
 GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache& transforms) {
   const uint32_t id = box.id;
+  const bool simd = UseSimd();
   double t0 = Seconds();
   const int64_t nx = box.size[0], ny = box.size[1], nz = box.size[2];
   const size_t n = static_cast<size_t>(nx * ny * nz);
@@ -712,7 +869,7 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   fit.info.analysis_degree = analysis_degree;
 
   // Scalar field, > 0 inside, < 0 outside, surface at 0.
-  Field field{nx, ny, nz, std::vector<float>(n)};
+  Field field{nx, ny, nz, FloatBuffer(n)};  // every value is written below
   if (!box.gray.empty()) {
     // NaN or infinity has all exponent bits set, and then (exponent bits + 1) carries into the
     // sign bit: tested on the bits of every value (a loop that vectorises); the offending voxel
@@ -774,8 +931,10 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
     }
     // Zero padding would pull the field towards 0 at the box edge: the field was shifted above
     // so that outside is 0.
-    std::vector<float> scratch;
-    for (int axis = 0; axis < 3; ++axis) BlurAxis(field.v, scratch, box.size, axis, kernel);
+    FloatBuffer scratch;
+    for (int axis = 0; axis < 3; ++axis) {
+      BlurAxis(field.v, scratch, box.size, axis, kernel, simd);
+    }
     for (float& v : field.v) v += kOutside;
   }
 
@@ -824,7 +983,10 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
   // time (below), so that the refinements' chains of dependent samples overlap.
   const size_t n_rays = grid.size();
   const auto n_phi = static_cast<size_t>(grid.n_phi());
-  std::vector<double> ray_dq(3 * n_rays), ray_in(n_rays), ray_out(n_rays);
+  std::vector<double> ray_dq(3 * n_rays), ray_in(n_rays), ray_out(n_rays), ray_dt(n_rays);
+  std::vector<int> ray_k0(n_rays), ray_steps(n_rays);
+#if CT2DEM_SHAPE_X86
+#endif
   std::vector<double> cos_phi(n_phi), sin_phi(n_phi);
   for (size_t j = 0; j < n_phi; ++j) {
     cos_phi[j] = std::cos(grid.phi(static_cast<int>(j)));
@@ -850,23 +1012,6 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
         if (dq[a] > 0) t_max = std::min(t_max, (extent[a] - q0[a]) / dq[a]);
         if (dq[a] < 0) t_max = std::min(t_max, -q0[a] / dq[a]);
       }
-      // f(t) > 0, looking at the cell's sign class first (ClassifyCells): the same answer,
-      // but most steps lie in cells wholly inside or outside and need no interpolation.
-      auto inside_at = [&](double t) {
-        const double x = q0[0] + t * dq[0], y = q0[1] + t * dq[1], z = q0[2] + t * dq[2];
-        if (!cls.empty() && x >= 0 && y >= 0 && z >= 0 && x <= nx - 1 && y <= ny - 1 &&
-            z <= nz - 1) {
-          const int64_t x0 = std::min<int64_t>(static_cast<int64_t>(x), nx - 2);
-          const int64_t y0 = std::min<int64_t>(static_cast<int64_t>(y), ny - 2);
-          const int64_t z0 = std::min<int64_t>(static_cast<int64_t>(z), nz - 2);
-          const int8_t c = cls[static_cast<size_t>((z0 * ny + y0) * nx + x0)];
-          if (c != 0) return c > 0;
-        }
-        return field.Sample(x, y, z) > 0;
-      };
-      bool inside = !centre_outside;
-      int crossings = 0;
-      double t_in = 0, t_out = 0;
       int steps = static_cast<int>(std::ceil(t_max / dt)) + 1;
       // Steps closer than `safe` are inside; after the first step beyond `far` all are outside
       // (SignBounds), so neither can add a crossing. The 1e-3-voxel slack covers rounding
@@ -876,26 +1021,74 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       if (std::isfinite(far)) {
         steps = std::min(steps, static_cast<int>(std::floor((far + 1e-3) / step_len)) + 1);
       }
-      for (int k = k_first; k <= steps; ++k) {
-        const double t = k * dt;
-        const bool now_inside = inside_at(t);
-        if (inside && !now_inside) {
-          ++crossings;
-          t_in = t - dt;
-          t_out = t;
-        }
-        inside = now_inside;
-      }
-      if (crossings == 0) {
-        throw NumericalError(fmt::format(
-            "shape: grain {}: a ray from the centroid never leaves the grain's surface (the "
-            "centroid lies outside the grain)",
-            id));
-      }
-      if (crossings > 1 || centre_outside) ++multi;
-      ray_in[ray] = t_in;
-      ray_out[ray] = t_out;
+      ray_dt[ray] = dt;
+      ray_k0[ray] = k_first;
+      ray_steps[ray] = steps;
     }
+  }
+  // The march: every step k = k_first … steps at t = k dt, a crossing at each inside → outside
+  // change; the last one's bracket is kept.
+  std::vector<int> ray_crossings(n_rays);
+  size_t marched = 0;
+#if CT2DEM_SHAPE_X86
+  // Four rays at a time in AVX2 where the CPU has it (MarchFour: the same crossings).
+  if (simd && !cls.empty() && nx * ny * nz < (int64_t{1} << 31)) {
+    for (; marched < n_rays; marched += 4) {
+      size_t ray[4];
+      int cr[4];
+      double ti[4], to[4];
+      for (size_t l = 0; l < 4; ++l) ray[l] = std::min(marched + l, n_rays - 1);
+      MarchFour(field, cls.data(), q0, ray_dq.data(), ray_dt.data(), ray_k0.data(),
+                ray_steps.data(), ray, !centre_outside, cr, ti, to);
+      for (size_t l = 0; l < 4 && marched + l < n_rays; ++l) {
+        ray_crossings[marched + l] = cr[l];
+        ray_in[marched + l] = ti[l];
+        ray_out[marched + l] = to[l];
+      }
+    }
+  }
+#endif
+  for (size_t ray = marched; ray < n_rays; ++ray) {
+    const double* dq = ray_dq.data() + 3 * ray;
+    const double dt = ray_dt[ray];
+    // f(t) > 0, looking at the cell's sign class first (ClassifyCells): the same answer,
+    // but most steps lie in cells wholly inside or outside and need no interpolation.
+    auto inside_at = [&](double t) {
+      const double x = q0[0] + t * dq[0], y = q0[1] + t * dq[1], z = q0[2] + t * dq[2];
+      if (!cls.empty() && x >= 0 && y >= 0 && z >= 0 && x <= nx - 1 && y <= ny - 1 && z <= nz - 1) {
+        const int64_t x0 = std::min<int64_t>(static_cast<int64_t>(x), nx - 2);
+        const int64_t y0 = std::min<int64_t>(static_cast<int64_t>(y), ny - 2);
+        const int64_t z0 = std::min<int64_t>(static_cast<int64_t>(z), nz - 2);
+        const int8_t c = cls[static_cast<size_t>((z0 * ny + y0) * nx + x0)];
+        if (c != 0) return c > 0;
+      }
+      return field.Sample(x, y, z) > 0;
+    };
+    bool inside = !centre_outside;
+    int crossings = 0;
+    double t_in = 0, t_out = 0;
+    for (int k = ray_k0[ray]; k <= ray_steps[ray]; ++k) {
+      const double t = k * dt;
+      const bool now_inside = inside_at(t);
+      if (inside && !now_inside) {
+        ++crossings;
+        t_in = t - dt;
+        t_out = t;
+      }
+      inside = now_inside;
+    }
+    ray_crossings[ray] = crossings;
+    ray_in[ray] = t_in;
+    ray_out[ray] = t_out;
+  }
+  for (size_t ray = 0; ray < n_rays; ++ray) {
+    if (ray_crossings[ray] == 0) {
+      throw NumericalError(fmt::format(
+          "shape: grain {}: a ray from the centroid never leaves the grain's surface (the "
+          "centroid lies outside the grain)",
+          id));
+    }
+    if (ray_crossings[ray] > 1 || centre_outside) ++multi;
   }
   // Root in each half-voxel bracket by the Illinois variant of regula falsi (superlinear on the
   // smooth blurred field, never leaves the bracket, and fa > 0 ≥ fb keeps fa − fb > 0), then a
@@ -907,8 +1100,7 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
 #if CT2DEM_SHAPE_X86
   // The same refinement in AVX2 where the CPU has it (the same values, see RefineFour): the
   // eight samples of four rays as vectors, ~2x faster.
-  static const bool kAvx2 = __builtin_cpu_supports("avx2");
-  if (kAvx2 && nx * ny * nz < (int64_t{1} << 31)) {
+  if (simd && nx * ny * nz < (int64_t{1} << 31)) {
     for (size_t r0 = 0; r0 < n_rays; r0 += kLanes) {
       size_t ray[kLanes];
       double root[kLanes];
@@ -917,7 +1109,7 @@ GrainFit FitGrain(const GrainBox& box, const FitOptions& options, TransformCache
       for (size_t l = 0; l < kLanes && r0 + l < n_rays; ++l) samples[r0 + l] = root[l];
     }
   }
-  for (size_t r0 = kAvx2 && nx * ny * nz < (int64_t{1} << 31) ? n_rays : 0; r0 < n_rays;
+  for (size_t r0 = simd && nx * ny * nz < (int64_t{1} << 31) ? n_rays : 0; r0 < n_rays;
        r0 += kLanes) {
 #else
   for (size_t r0 = 0; r0 < n_rays; r0 += kLanes) {

@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <numbers>
+#include <string>
+#include <vector>
 
 #include "core/error.h"
 #include "core/sh_basis.h"
@@ -269,6 +272,92 @@ TEST(FitGrain, CentroidOutsideGrainUsesMostInteriorOrigin) {
   EXPECT_LT(std::abs(f.info.volume_vs_voxels), 0.05);
   EXPECT_TRUE(std::isfinite(f.record.sphericity));
   EXPECT_GT(f.record.sphericity, 0.0);
+}
+
+// The AVX2 loops of FitGrain (blur rows, ray march, refinement) do the scalar loops' float and
+// double operations lane by lane, so the fits are the same to the bit: compared here against
+// CT2DEM_SHAPE_SIMD=0 (the scalar loops) on grains that take every path: the mask and grey
+// fields, other blur widths, rays leaving the box, several crossings (a cup) and rays from a
+// moved origin (a C, whose centroid is outside). On a CPU without AVX2 both runs are scalar.
+TEST(FitGrain, SimdLoopsGiveTheScalarLoopsResults) {
+  struct Case {
+    std::string name;
+    GrainBox box;
+    FitOptions options;
+  };
+  std::vector<Case> cases;
+  {
+    const std::array<uint64_t, 3> shape{44, 46, 48};
+    SyntheticGrain g;
+    g.id = 5;
+    g.coefficients = testing::RandomGrainCoefficients(8, 17.0, 0.12, 4);
+    g.centre = {23.6, 22.1, 21.4};
+    g.rotation = Rotation({1.0, 2.0, 0.5}, 0.9);
+    std::vector<float> gray;
+    const auto labels = Rasterize(shape, {g}, &gray);
+    cases.push_back({"mask", BoxOf(shape, labels, 5), FitOptions{}});
+    cases.push_back({"gray", BoxOf(shape, labels, 5, &gray), FitOptions{}});
+    FitOptions wide;
+    wide.smoothing = 1.3;  // 11 taps instead of 7
+    cases.push_back({"gray, smoothing 1.3", BoxOf(shape, labels, 5, &gray), wide});
+  }
+  {
+    // A ball cut by the box (rays leave it) with a slot into it (several crossings).
+    const std::array<uint64_t, 3> shape{40, 40, 40};
+    std::vector<uint32_t> labels(shape[0] * shape[1] * shape[2], 0);
+    for (uint64_t z = 0; z < shape[0]; ++z)
+      for (uint64_t y = 0; y < shape[1]; ++y)
+        for (uint64_t x = 0; x < shape[2]; ++x) {
+          const double dx = x - 21.5, dy = y - 20.5, dz = z - 19.5;
+          const bool ball = dx * dx + dy * dy + dz * dz <= 17.5 * 17.5;
+          const bool slot = dx > 5 && std::abs(dy) < 3 && std::abs(dz) < 10;
+          if (ball && !slot) labels[(z * shape[1] + y) * shape[2] + x] = 9;
+        }
+    FitOptions opt;
+    opt.smoothing = 0.5;  // 5 taps
+    cases.push_back({"cup", BoxOf(shape, labels, 9), opt});
+  }
+  {
+    const std::array<uint64_t, 3> shape{24, 50, 50};
+    std::vector<uint32_t> labels(shape[0] * shape[1] * shape[2], 0);
+    for (uint64_t z = 0; z < shape[0]; ++z)
+      for (uint64_t y = 0; y < shape[1]; ++y)
+        for (uint64_t x = 0; x < shape[2]; ++x) {
+          const double dx = x - 24.5, dy = y - 24.5, dz = z - 11.5;
+          const double rho = std::hypot(dx, dy);
+          if ((rho - 13) * (rho - 13) + dz * dz <= 36 &&
+              std::abs(std::atan2(dy, dx)) <= 2 * std::numbers::pi / 3)
+            labels[(z * shape[1] + y) * shape[2] + x] = 4;
+        }
+    FitOptions opt;
+    opt.degree = 8;
+    cases.push_back({"C", BoxOf(shape, labels, 4), opt});
+  }
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    TransformCache cache;
+    ASSERT_EQ(unsetenv("CT2DEM_SHAPE_SIMD"), 0);
+    const GrainFit simd = FitGrain(c.box, c.options, cache);
+    ASSERT_EQ(setenv("CT2DEM_SHAPE_SIMD", "0", 1), 0);
+    const GrainFit scalar = FitGrain(c.box, c.options, cache);
+    ASSERT_EQ(unsetenv("CT2DEM_SHAPE_SIMD"), 0);
+    const ShapeRecord &a = simd.record, &b = scalar.record;
+    EXPECT_EQ(simd.info.multi_crossing_rays, scalar.info.multi_crossing_rays);
+    EXPECT_EQ(simd.info.origin_moved, scalar.info.origin_moved);
+    EXPECT_EQ(a.star_shaped, b.star_shaped);
+    EXPECT_EQ(a.coefficients, b.coefficients);  // exactly: the same rays, the same roots
+    EXPECT_EQ(a.fit_rms, b.fit_rms);
+    EXPECT_EQ(a.volume, b.volume);
+    EXPECT_EQ(a.convexity, b.convexity);
+    EXPECT_EQ(a.mesh.vertices, b.mesh.vertices);
+    // The paths meant to be taken are taken.
+    if (c.name == "cup") {
+      EXPECT_GT(scalar.info.multi_crossing_rays, 0);
+    }
+    if (c.name == "C") {
+      EXPECT_TRUE(scalar.info.origin_moved);
+    }
+  }
 }
 
 TEST(FitGrain, RejectsBadGrains) {
