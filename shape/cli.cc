@@ -772,7 +772,10 @@ int RunShape(int argc, char** argv) {
               }
               std::vector<Vertex>().swap(mesh.vertices);
             }
-            if (mesh.faces == sphere.faces) {
+            // FitGrain's meshes are BuildShMesh's, whose faces are the level's icosphere's by
+            // construction (FinishRecord relies on it too, IsRadialShMeshOnIcosphere): the
+            // count is checked, not the 61 kB of faces again for every grain (~0.5 % of the CPU).
+            if (mesh.faces.size() == sphere.faces.size()) {
               std::vector<Face>().swap(mesh.faces);
               shared_faces[slot] = 1;
             }

@@ -751,7 +751,7 @@ void FinishRecord(ShapeRecord& rec, const FitOptions& options, TransformCache& t
 
   // Mesh, checked before it can be written.
   rec.mesh = BuildShMesh(c, options.mesh_level);
-  if (!IsRadialShMesh(rec.mesh, options.mesh_level)) {
+  if (!IsRadialShMeshOnIcosphere(rec.mesh, options.mesh_level)) {  // BuildShMesh's faces
     throw NumericalError(fmt::format(
         "shape: grain {}: the mesh of the SH surface folds over (a face turns away from the "
         "centroid); try a lower --degree or a finer --mesh-level",

@@ -312,8 +312,16 @@ bool IsRadialGraph(const TriangleMesh& mesh) {
 
 bool IsRadialShMesh(const TriangleMesh& mesh, int level) {
   CheckLevel(level);
+  if (mesh.faces != GetMeshBasis(level, 0).sphere.faces) return false;
+  return IsRadialShMeshOnIcosphere(mesh, level);
+}
+
+bool IsRadialShMeshOnIcosphere(const TriangleMesh& mesh, int level) {
+  CheckLevel(level);
   const TriangleMesh& sphere = GetMeshBasis(level, 0).sphere;
-  if (mesh.vertices.size() != sphere.vertices.size() || mesh.faces != sphere.faces) return false;
+  if (mesh.vertices.size() != sphere.vertices.size() || mesh.faces.size() != sphere.faces.size()) {
+    return false;
+  }
   for (size_t i = 0; i < mesh.vertices.size(); ++i) {
     const Vec3& v = mesh.vertices[i];
     const Vec3& u = sphere.vertices[i];

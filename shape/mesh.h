@@ -75,6 +75,11 @@ bool IsRadialGraph(const TriangleMesh& mesh);
 /// (which tests/shape checks against it). False for any other mesh.
 bool IsRadialShMesh(const TriangleMesh& mesh, int level);
 
+/// IsRadialShMesh for a mesh whose faces are known to be the level's icosphere faces (as
+/// BuildShMesh(·, level) returns them): the same answer without comparing the 20 · 4^level
+/// faces again (FinishRecord; ~0.5 % of the whole command's CPU at level 4).
+bool IsRadialShMeshOnIcosphere(const TriangleMesh& mesh, int level);
+
 /// Signed volume enclosed by a closed mesh (> 0 when outward).
 double MeshVolume(const TriangleMesh& mesh);
 
