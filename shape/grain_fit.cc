@@ -232,7 +232,8 @@ inline __m256d To64(__m128i m) { return _mm256_castsi256_pd(_mm256_cvtepi32_epi6
 // by lane (no FMA: the target is AVX2 without it, and -ffp-contract is off in ISO C++ anyway),
 // so the same values; the eight corners are gathered. Lanes outside the box read voxel 0 and
 // give kOutside.
-__m128 SampleFour(const Field& f, __m256d x, __m256d y, __m256d z) {
+__attribute__((always_inline)) inline __m128 SampleFour(const Field& f, __m256d x, __m256d y,
+                                                        __m256d z) {
   const __m256d zero = _mm256_setzero_pd();
   __m256d in =
       _mm256_and_pd(_mm256_cmp_pd(x, zero, _CMP_GE_OQ), _mm256_cmp_pd(y, zero, _CMP_GE_OQ));
