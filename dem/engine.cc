@@ -14,9 +14,11 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <limits>
 #include <numeric>
 #include <random>
+#include <string_view>
 
 #include "core/error.h"
 #include "core/log.h"
@@ -30,8 +32,20 @@ constexpr size_t kBlock = 2048;
 
 size_t NumBlocks(size_t n) { return (n + kBlock - 1) / kBlock; }
 
-// Seconds on the monotonic clock (pass timings only: read a few times per step).
+// Seconds on the monotonic clock (pass timings only: read a few times per step), or CPU
+// seconds of the process when the environment variable CT2DEM_DEM_TIMINGS is "cpu" (read once):
+// on a shared machine the wall-clock pass timings measure the other users too. A CPU-clock read
+// may be a system call (3.5 µs each in a loop here), so the mode is for measurements only.
 inline double Now() {
+  static const bool cpu = [] {
+    const char* env = std::getenv("CT2DEM_DEM_TIMINGS");
+    return env != nullptr && std::string_view(env) == "cpu";
+  }();
+  if (cpu) {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+  }
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 

@@ -150,9 +150,11 @@ struct Energy {
   double bond_released = 0;   ///< strain energy of bonds at the step they broke
 };
 
-/// Wall-clock seconds spent in Engine::Run, per pass (as LAMMPS's "MPI task timing breakdown"),
-/// accumulated with one steady_clock read at each pass boundary of a step (never per pair or
-/// per ball; the cost is a few clock reads per step and nothing here changes a result).
+/// Wall-clock seconds (CPU seconds of the process when the environment variable
+/// CT2DEM_DEM_TIMINGS is "cpu": for measuring on a shared machine) spent in Engine::Run, per pass
+/// (as LAMMPS's "MPI task timing breakdown"), accumulated with one steady_clock read at each pass
+/// boundary of a step (never per pair or per ball; the cost is a few clock reads per step and
+/// nothing here changes a result).
 ///   pair      ball–ball contacts and the bonds updated with them, plus the bonds outside the
 ///             Verlet list (PairPass + BondPass)
 ///   walls     ball–plane and ball–cylinder contacts (WallPass)
