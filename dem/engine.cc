@@ -620,9 +620,7 @@ void Engine::BuildNeighbors() {
                         old_row[n] == old_pj.size() && old_shear.size() == old_pj.size() &&
                         !old_pj.empty();
 
-  pi_.clear();
-  pj_.clear();
-  pshear_.clear();
+  // pi_, pj_ and pshear_ are not cleared: every element is written below (no zero-fill pass).
   // One slab and one row per ball until the cell sort below (n ≤ 1).
   order_.resize(n);
   std::iota(order_.begin(), order_.end(), 0u);
@@ -790,11 +788,15 @@ void Engine::BuildNeighbors() {
       }
     }
   }
+  if (n <= 1) {
+    pi_.clear();
+    pj_.clear();
+  }
   for (size_t q = 0; q < n; ++q) row_of_[order_[q]] = static_cast<uint32_t>(q);
   const size_t np = pi_.size();
   pkey_.resize(np);
-  pshear_.assign(np, {});
-  pfn_.assign(np, 0);
+  pshear_.resize(np);  // each element set by the merge below (found: old history, else 0)
+  pfn_.resize(np);
   pc_.resize(np);
   const double lin_mod = contact_.modulus * M_PI, inv_kappa = 1.0 / contact_.stiffness_ratio;
   const double beta = linear_beta_, alpha = hertz_alpha_;
@@ -819,7 +821,8 @@ void Engine::BuildNeighbors() {
       pkey_[p] = a < b ? (a << 32) | b : (b << 32) | a;
       while (o < oe && old_pj[o] < j) ++o;
       const bool found = o < oe && old_pj[o] == j;
-      if (found) pshear_[p] = old_shear[o];
+      pshear_[p] = found ? old_shear[o] : Vec3{};
+      pfn_[p] = 0;
       PairConst& k = pc_[p];
       if (found && have_old_pc) {
         k = old_pc[o];
