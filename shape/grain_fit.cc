@@ -514,9 +514,11 @@ void SignBounds(const std::vector<int8_t>& cls, int64_t nx, int64_t ny, int64_t 
 // operations, and so the result, of accumulating `out[x] += k[j]·a[j][x]` into a zeroed `out`
 // for j = 0 … N−1, without storing and reloading `out` N times (the blur's loops did that; 5 % of
 // the whole command's CPU in session 9's profile). N is a template parameter so that the sum is
-// unrolled and the loop over x vectorises.
+// unrolled and the loop over x vectorises. Always inlined: the AVX2 entry below compiles this
+// one body for its target (the same operations per element).
 template <int N>
-void WeightedRows(float* __restrict out, const float* const* a, const float* k, int64_t width) {
+[[gnu::always_inline]] inline void WeightedRowsBody(float* __restrict out, const float* const* a,
+                                                    const float* k, int64_t width) {
   const float* r[N];
   float w[N];
   for (int j = 0; j < N; ++j) {
@@ -533,38 +535,34 @@ void WeightedRows(float* __restrict out, const float* const* a, const float* k, 
 using WeightedRowsFn = void (*)(float* __restrict, const float* const*, const float*, int64_t);
 constexpr int kMaxTaps = 2 * 9 + 1;  // BoxMargin's radius ceil(3σ) ≤ 9 for σ ≤ 3 (Validate)
 
-template <size_t... I>
-constexpr std::array<WeightedRowsFn, sizeof...(I)> WeightedRowsTable(std::index_sequence<I...>) {
-  return {&WeightedRows<static_cast<int>(I) + 1>...};
-}
-constexpr auto kWeightedRows = WeightedRowsTable(std::make_index_sequence<kMaxTaps>{});
-
+struct WeightedRowsPlain {
+  template <int N>
+  static void Run(float* __restrict out, const float* const* a, const float* k, int64_t width) {
+    WeightedRowsBody<N>(out, a, k, width);
+  }
+};
 #if CT2DEM_SHAPE_X86
 #pragma GCC push_options
 #pragma GCC target("avx2")
-// WeightedRows compiled for AVX2 (8 floats per instruction; the same operations per element).
-template <int N>
-void WeightedRowsAvx2(float* __restrict out, const float* const* a, const float* k, int64_t width) {
-  const float* r[N];
-  float w[N];
-  for (int j = 0; j < N; ++j) {
-    r[j] = a[j];
-    w[j] = k[j];
+struct WeightedRowsAvx2 {
+  template <int N>
+  static void Run(float* __restrict out, const float* const* a, const float* k, int64_t width) {
+    WeightedRowsBody<N>(out, a, k, width);
   }
-  for (int64_t x = 0; x < width; ++x) {
-    float s = 0.0f;
-    for (int j = 0; j < N; ++j) s += w[j] * r[j][x];
-    out[x] = s;
-  }
-}
+};
 #pragma GCC pop_options
+#endif
 
-template <size_t... I>
-constexpr std::array<WeightedRowsFn, sizeof...(I)> WeightedRowsAvx2Table(
-    std::index_sequence<I...>) {
-  return {&WeightedRowsAvx2<static_cast<int>(I) + 1>...};
+// Run<1> … Run<kMaxTaps> of one of the two, by tap count − 1.
+template <typename Kernel, size_t... I>
+constexpr std::array<WeightedRowsFn, sizeof...(I)> WeightedRowsTable(std::index_sequence<I...>) {
+  return {&Kernel::template Run<static_cast<int>(I) + 1>...};
 }
-constexpr auto kWeightedRowsAvx2 = WeightedRowsAvx2Table(std::make_index_sequence<kMaxTaps>{});
+constexpr auto kWeightedRows =
+    WeightedRowsTable<WeightedRowsPlain>(std::make_index_sequence<kMaxTaps>{});
+#if CT2DEM_SHAPE_X86
+constexpr auto kWeightedRowsAvx2 =
+    WeightedRowsTable<WeightedRowsAvx2>(std::make_index_sequence<kMaxTaps>{});
 #endif
 
 // Separable Gaussian blur along one axis, zero beyond the box (the margin keeps the grain away
