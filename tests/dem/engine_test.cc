@@ -613,6 +613,31 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   EXPECT_EQ(compared, 4 + 8);
 }
 
+// `blocks` blocks of 5 × 4 × 4 balls (radii 0.97–1 r drawn from `rng`, on a lattice of 2 r),
+// `across` blocks to a row in x and in y, 0.1 r between the blocks' faces. Returns the block
+// pitch; `bonds` gets every lattice neighbour pair (at 2 r) of each block, block by block, i < j.
+Vec3 AddBlocks(Engine& e, int blocks, int across, std::mt19937_64& rng,
+               std::vector<std::pair<uint32_t, uint32_t>>& bonds) {
+  std::uniform_real_distribution<double> size(0.97, 1.0);
+  const Vec3 pitch = Vec3{5, 4, 4} * (2 * kR) + Vec3{0.1, 0.1, 0.1} * kR;
+  for (int c = 0; c < blocks; ++c) {
+    const Vec3 corner{(c % across) * pitch.x, (c / across % across) * pitch.y,
+                      (c / (across * across)) * pitch.z};
+    const uint32_t base = static_cast<uint32_t>(e.num_balls());
+    for (int k = 0; k < 80; ++k) {
+      const Vec3 p = corner + Vec3{1.0 * (k % 5), 1.0 * (k / 5 % 4), 1.0 * (k / 20)} * (2 * kR);
+      e.AddBall(p, kR * size(rng), kRho);
+    }
+    for (uint32_t i = 0; i < 80; ++i) {
+      for (uint32_t j = i + 1; j < 80; ++j) {
+        const double d = Norm(e.positions()[base + i] - e.positions()[base + j]);
+        if (std::abs(d - 2 * kR) < 1e-9) bonds.emplace_back(base + i, base + j);
+      }
+    }
+  }
+  return pitch;
+}
+
 TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
   // The oedometer's lists mix bonded grains with contact candidates that do not touch (between
   // grains, and pairs whose bond broke). Here: 64 bonded blocks of 5×4×4 balls (radii 0.97–1 r
@@ -639,24 +664,11 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
     Engine e(Contact(ContactModel::kLinear, 0.5), b, o);
     unsetenv("CT2DEM_DEM_SIMD");
     std::mt19937_64 rng(11);
-    std::uniform_real_distribution<double> size(0.97, 1.0);
-    // 63 blocks of 5 × 4 × 4 balls: the slab boundary (ball 2520) falls inside block 31, so
-    // bonded pairs reach across it too. 0.1 r between the blocks' faces.
-    const Vec3 pitch = Vec3{5, 4, 4} * (2 * kR) + Vec3{0.1, 0.1, 0.1} * kR;
-    for (int c = 0; c < 63; ++c) {
-      const Vec3 corner{(c % 4) * pitch.x, (c / 4 % 4) * pitch.y, (c / 16) * pitch.z};
-      const uint32_t base = static_cast<uint32_t>(e.num_balls());
-      for (int k = 0; k < 80; ++k) {
-        const Vec3 p = corner + Vec3{1.0 * (k % 5), 1.0 * (k / 5 % 4), 1.0 * (k / 20)} * (2 * kR);
-        e.AddBall(p, kR * size(rng), kRho);
-      }
-      for (uint32_t i = 0; i < 80; ++i) {
-        for (uint32_t j = i + 1; j < 80; ++j) {
-          const double d = Norm(e.positions()[base + i] - e.positions()[base + j]);
-          if (std::abs(d - 2 * kR) < 1e-9) e.AddBond(base + i, base + j);
-        }
-      }
-    }
+    // 63 blocks: the slab boundary (ball 2520) falls inside block 31, so bonded pairs reach
+    // across it too.
+    std::vector<std::pair<uint32_t, uint32_t>> bonds;
+    const Vec3 pitch = AddBlocks(e, 63, 4, rng, bonds);
+    for (const auto& [i, j] : bonds) e.AddBond(i, j);
     e.Initialize(1);
     Result r;
     r.kernel = std::string(e.kernel());
@@ -744,23 +756,8 @@ TEST(EngineTest, BondAccessorsFollowTheBondWhateverTheOrderOfAddBond) {
     Engine e(Contact(ContactModel::kLinear, 0.5), b, o);
     unsetenv("CT2DEM_DEM_SIMD");
     std::mt19937_64 rng(5);
-    std::uniform_real_distribution<double> size(0.97, 1.0);
-    const Vec3 pitch = Vec3{5, 4, 4} * (2 * kR) + Vec3{0.1, 0.1, 0.1} * kR;
     std::vector<std::pair<uint32_t, uint32_t>> bonds;
-    for (int c = 0; c < 8; ++c) {
-      const Vec3 corner{(c % 2) * pitch.x, (c / 2 % 2) * pitch.y, (c / 4) * pitch.z};
-      const uint32_t base = static_cast<uint32_t>(e.num_balls());
-      for (int k = 0; k < 80; ++k) {
-        const Vec3 p = corner + Vec3{1.0 * (k % 5), 1.0 * (k / 5 % 4), 1.0 * (k / 20)} * (2 * kR);
-        e.AddBall(p, kR * size(rng), kRho);
-      }
-      for (uint32_t i = 0; i < 80; ++i) {
-        for (uint32_t j = i + 1; j < 80; ++j) {
-          const double d = Norm(e.positions()[base + i] - e.positions()[base + j]);
-          if (std::abs(d - 2 * kR) < 1e-9) bonds.emplace_back(base + i, base + j);
-        }
-      }
-    }
+    const Vec3 pitch = AddBlocks(e, 8, 2, rng, bonds);
     if (shuffle) {
       std::mt19937_64 order(17);
       std::shuffle(bonds.begin(), bonds.end(), order);
