@@ -403,15 +403,20 @@ YieldResult YieldStress(std::span<const double> stress, std::span<const double> 
   // P, with e and log10 σ in their own units (a decade drawn as long as a unit of e).
   const double bisector = std::tan(0.5 * std::atan(r.tangent_slope));
   const double denom = bisector - r.ncl.slope;
-  if (std::abs(denom) < 1e-12) {
-    r.casagrande_stress = std::numeric_limits<double>::quiet_NaN();
-  } else {
+  r.casagrande_stress = std::numeric_limits<double>::quiet_NaN();
+  // The construction assumes the curve concave from P on to the NCL: the NCL then is steeper
+  // than the tangent at P and lies on or above P, so the bisector meets it at or after P. A
+  // curve that steepens and flattens again after its knee (crushing, then the densest packing
+  // approached) breaks that: its fitted NCL is shallower than the tangent or passes below P, and
+  // the bisector meets it far from any yield the curve shows (0.135 MPa against 3.03 MPa by
+  // maximum curvature on the bundled sample, session 9). No answer (NaN) then. P is known to
+  // about the smoothing width, hence the tolerance on "at or after P".
+  if (r.ncl.slope < r.tangent_slope && std::abs(denom) >= 1e-12) {
     const double xc = (r.ncl.intercept - r.e_at_max_curvature + bisector * xp) / denom;
-    // The construction is an interpolation: a bisector meeting the NCL outside the measured
-    // curve (a curve that flattens again after its knee, e.g. at platen lock-up) gives no
+    // And an interpolation: a bisector meeting the NCL outside the measured curve gives no
     // Casagrande yield stress rather than an extrapolated one (1.9e12 Pa was seen).
-    r.casagrande_stress =
-        (xc >= x0 && xc <= x1) ? std::pow(10.0, xc) : std::numeric_limits<double>::quiet_NaN();
+    if (xc >= xp - options.smoothing && xc >= x0 && xc <= x1)
+      r.casagrande_stress = std::pow(10.0, xc);
   }
   return r;
 }

@@ -156,8 +156,10 @@ struct YieldOptions {
 /// Result of the yield analysis.
 struct YieldResult {
   double max_curvature_stress = 0;  ///< Pa, point of maximum curvature of e(log10 σ)
-  double casagrande_stress = 0;     ///< Pa, Casagrande's (1936) construction; NaN when the
-                                    ///< bisector meets the NCL outside the measured stress range
+  double casagrande_stress = 0;     ///< Pa, Casagrande's (1936) construction; NaN when it
+                                    ///< does not apply: the NCL not steeper than the tangent at
+                                    ///< P, the bisector meeting it before P (by more than the
+                                    ///< smoothing width) or outside the measured stress range
   double e_at_max_curvature = 0;
   double tangent_slope = 0;  ///< de/dlog10σ at the point of maximum curvature
   LineFit ncl;               ///< e = intercept + slope·log10 σ fitted for σ ≥ ncl_from

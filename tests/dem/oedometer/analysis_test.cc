@@ -258,6 +258,29 @@ TEST(YieldTest, CasagrandeIsNotExtrapolatedBeyondTheCurve) {
   EXPECT_LT(y.max_curvature_stress, s.back());
 }
 
+TEST(YieldTest, CasagrandeNeedsTheNclAboveTheKnee) {
+  // A knee, then a steep stretch that flattens again inside the range (crushing, then the
+  // densest packing approached as e -> 0: the bundled oedometer sample's shape, session 9). The
+  // line fitted over the last points then passes below the knee P, and the bisector through P
+  // meets it to the left of P, at a stress the curve shows no yield at (the bundled sample gave
+  // 0.135 MPa against 3.03 MPa by maximum curvature). Casagrande's construction assumes the
+  // curve concave from P to the normal compression line, so that the line lies on or above P
+  // and is steeper than the tangent there; otherwise it has no answer (NaN).
+  std::vector<double> s, e;
+  for (int i = 0; i <= 120; ++i) {
+    const double x = 5 + i * 3.0 / 120;
+    double ev = 1.0 - 0.02 * (x - 5);
+    if (x > 6.5) ev -= 0.9 * (std::min(x, 6.9) - 6.5);
+    if (x > 6.9) ev -= 0.43 * (x - 6.9);
+    s.push_back(std::pow(10.0, x));
+    e.push_back(ev);
+  }
+  const YieldResult y = YieldStress(s, e);
+  EXPECT_TRUE(std::isnan(y.casagrande_stress))
+      << y.casagrande_stress << " Pa, maximum curvature at " << y.max_curvature_stress << " Pa";
+  EXPECT_NEAR(std::log10(y.max_curvature_stress), 6.5, 0.1);
+}
+
 TEST(YieldTest, RejectsBadCurves) {
   std::vector<double> s{1, 2, 3}, e{1, 0.9, 0.8};
   EXPECT_THROW(YieldStress(s, e), InvalidArgument);
