@@ -264,9 +264,11 @@ inline void AccStore(Padded& a, __m256d v) {
 // buffer); a pair that does nothing (not touching, no intact bond) is a lane whose outputs are
 // not added, as PairPass's `continue`.
 //
-// Contact-only: eight consecutive pairs of the slab's list per group (their records are
-// contiguous: the shear history, the pair constants, the pair indices and the elastic normal
-// force are plain vector loads and stores), outputs added over the active lanes by a bit scan.
+// Contact-only (session 10): chunks of kChunk consecutive pairs; the distance test on groups
+// of eight consecutive pairs, the touching ones compacted (with their d, |d|², r_i, r_j), the
+// contact law on groups of eight touching pairs (the bed: 52 % touch, so about half the groups
+// of the law that eight consecutive pairs took), the history back to the pairs' contiguous
+// records, the outputs added in list order (details at the code below).
 //
 // Bonded: chunks of kChunk consecutive pairs in three steps. (1) Which pairs do anything: an
 // intact bond makes a pair active without a look at its geometry (a group of bonded pairs, all of
@@ -283,8 +285,8 @@ template <bool kBonds, bool kEnergy>
 int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) {
   // Per output column (a pair): force, torque on i, torque on j as three records of four
   // doubles (kAos apart), and with kEnergy friction and dashpot work (rows of `ework`).
-  constexpr uint32_t kChunk = 64;  // pairs per chunk of the bonded pass (a multiple of 8)
-  constexpr uint32_t kCols = kBonds ? kChunk : 8;
+  constexpr uint32_t kChunk = 64;  // pairs per chunk (a multiple of 8; masks of 64 bits)
+  constexpr uint32_t kCols = kChunk;
   constexpr uint32_t kAos = 12;
   alignas(64) double out[kCols * kAos];
   alignas(64) double ework[kEnergy ? 2 : 1][kCols];
@@ -662,39 +664,232 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
       AccStore(acc_t_[row_ball], ti_sum);
     }
   } else {
-    for (uint32_t p0 = first; p0 < last; p0 += 8) {
-      const uint32_t lanes = std::min(8u, last - p0);
-      const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
-      // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
-      const bool full = lanes == 8;
-      const __m256i vi1 = LoadIndices8(pi_.data() + p0, full, mvalid);
-      const __m256i vj1 = LoadIndices8(pj_.data() + p0, full, mvalid);
-      alignas(32) int32_t i1[8], j1[8];
-      _mm256_store_si256(reinterpret_cast<__m256i*>(i1), vi1);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(j1), vj1);
-      // Lanes whose ball j lies in another slab (outputs to a slot).
-      const uint32_t cross_lanes = CrossLanes(PX + p0, mvalid);
-      const M8 active =
-          group.template operator()<true>(p0, nullptr, lanes, mvalid, vi1, vj1, 0, nullptr, 0);
-      // 39 % of the bed's pairs do nothing (a branch per lane on it is not predictable): the
-      // additions in list order over the active lanes only. Ball i's sums go straight to
-      // acc_f_[i], acc_t_[i]: the same additions in the same order as sums held over the row
-      // (nothing else adds into ball i during its row: j > i, rows in ascending index order).
-      // A pair whose ball j is in another slab writes its slot (slots in list order: slot + the
-      // cross-slab lanes before it), zeros when it does nothing.
-      for (uint32_t m = active; m != 0; m &= m - 1) {
-        const uint32_t l = static_cast<uint32_t>(__builtin_ctz(m));
-        const uint32_t i = static_cast<uint32_t>(i1[l]), j = static_cast<uint32_t>(j1[l]);
-        const double* o = out + kAos * l;
+    // Contact-only, chunks of kChunk consecutive pairs in three steps (the bonded pass's
+    // outline, without its bond fields, and without recomputing the geometry). (1) Per group of
+    // eight consecutive pairs the distance test (the same operations as `group`'s); the
+    // touching pairs' balls, pair index, d, |d|², r_i, r_j compacted in list order into the
+    // chunk's buffers (vcompress into a register, then a plain store). (2) Groups of eight
+    // touching pairs: the contact law from the buffers (the operations of `group` after the
+    // test, on every lane), the new history and the outputs to dense buffers. Then per group of
+    // (1) the history of its eight pairs by contiguous stores, expanded from the dense buffers
+    // (zeros where a pair does not touch: the clearing). (3) The outputs added in list order
+    // over the touching pairs, ball i's sums in registers over its row.
+    constexpr uint32_t kNone = 0xffffffffu;
+    uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
+    __m256d fi = _mm256_setzero_pd(), ti_sum = _mm256_setzero_pd();
+    // Zero-initialised: a lane past the touching ones reads a valid index (and is masked off).
+    alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
+    alignas(64) double adx[kChunk + 8] = {}, ady[kChunk + 8] = {}, adz[kChunk + 8] = {},
+                       ad2[kChunk + 8] = {}, ari[kChunk + 8] = {}, arj[kChunk + 8] = {};
+    alignas(64) double hx[kChunk + 8] = {}, hy[kChunk + 8] = {}, hz[kChunk + 8] = {},
+                       hn[kChunk + 8] = {};  // new shear spring and elastic normal force
+    uint32_t gstart[kChunk / 8];                 // per group of (1): its first touching pair
+    const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // Ball i's records of eight lanes (balls vi1, i3 = 3 vi1): as `group`'s load_i, the 16
+    // doubles from the first lane's record when the lanes' balls lie within four of it.
+    struct BallI {
+      bool window;
+      size_t off;  // 3 i0
+      __m512i ix, iy, iz;
+    };
+    auto ball_i = [&](__m256i vi1, M8 mvalid) -> BallI {
+      const uint32_t i0 = static_cast<uint32_t>(_mm256_cvtsi256_si32(vi1));
+      const __m256i di = _mm256_sub_epi32(vi1, _mm256_set1_epi32(static_cast<int32_t>(i0)));
+      BallI b;
+      b.window = _mm256_mask_cmpgt_epu32_mask(mvalid, di, _mm256_set1_epi32(4)) == 0 &&
+                 size_t{i0} + 6 <= nball;
+      b.off = 3 * static_cast<size_t>(i0);
+      const __m512i d64 = _mm512_cvtepu32_epi64(_mm256_maskz_mov_epi32(mvalid, di));
+      b.ix = _mm512_add_epi64(_mm512_slli_epi64(d64, 1), d64);
+      b.iy = _mm512_add_epi64(b.ix, _mm512_set1_epi64(1));
+      b.iz = _mm512_add_epi64(b.ix, _mm512_set1_epi64(2));
+      return b;
+    };
+    auto load_i = [&](const BallI& b, const double* base, const int32_t i3[8], bool plain) -> V8 {
+      if (!b.window) return LoadV8(base, i3, plain);
+      const double* w = base + b.off;
+      const D8 lo = _mm512_loadu_pd(w), hi = _mm512_loadu_pd(w + 8);
+      return {_mm512_permutex2var_pd(lo, b.ix, hi), _mm512_permutex2var_pd(lo, b.iy, hi),
+              _mm512_permutex2var_pd(lo, b.iz, hi)};
+    };
+    for (uint32_t c0 = first; c0 < last; c0 += kChunk) {
+      const uint32_t cn = std::min(kChunk, last - c0);
+      uint64_t cross = 0, act = 0;  // per pair of the chunk: ball j in another slab; touching
+      uint32_t na = 0;
+      // (1) The touching pairs.
+      for (uint32_t g = 0; g < cn; g += 8) {
+        const uint32_t p0 = c0 + g;
+        const uint32_t lanes = std::min(8u, cn - g);
+        const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+        // Lanes past the list read pair 0's balls (index 0): harmless, masked off.
+        const bool full = lanes == 8;
+        const __m256i vi1 = LoadIndices8(pi_.data() + p0, full, mvalid);
+        const __m256i vj1 = LoadIndices8(pj_.data() + p0, full, mvalid);
+        const uint32_t cross_lanes = CrossLanes(PX + p0, mvalid);
+        // The group's pair constants and shear springs are read in step (2) by a load per
+        // touching pair (misses that stalled step 2 without these).
+        for (int c = 0; c < 4; ++c) {
+          _mm_prefetch(reinterpret_cast<const char*>(PC + 4 * static_cast<size_t>(p0) + 8 * c),
+                       _MM_HINT_T0);
+        }
+        for (int c = 0; c < 3; ++c) {
+          _mm_prefetch(reinterpret_cast<const char*>(SH + 3 * static_cast<size_t>(p0) + 8 * c),
+                       _MM_HINT_T0);
+        }
+        alignas(32) int32_t i3[8], j3[8];
+        _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
+        _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
+        const bool plain = (_mm256_cmpge_epu32_mask(vi1, last_ball) |
+                            _mm256_cmpge_epu32_mask(vj1, last_ball)) == 0;
+        const BallI bi = ball_i(vi1, mvalid);
+        const V8 xi = load_i(bi, X, i3, plain), xj = LoadV8(X, j3, plain);
+        const D8 ri = _mm512_i32gather_pd(vi1, R, 8), rj = _mm512_i32gather_pd(vj1, R, 8);
+        const V8 d = Sub8(xj, xi);
+        const D8 rs = ri + rj;
+        const D8 dist2 = Dot8(d, d);
+        const M8 touching = mvalid & Lt(dist2, rs * rs);
+        const __m256i vp = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(p0)), iota);
+        const uint32_t nt = static_cast<uint32_t>(__builtin_popcount(touching));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(ai + na),
+                            _mm256_maskz_compress_epi32(touching, vi1));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(aj + na),
+                            _mm256_maskz_compress_epi32(touching, vj1));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(ap + na),
+                            _mm256_maskz_compress_epi32(touching, vp));
+        _mm512_storeu_pd(adx + na, _mm512_maskz_compress_pd(touching, d.x));
+        _mm512_storeu_pd(ady + na, _mm512_maskz_compress_pd(touching, d.y));
+        _mm512_storeu_pd(adz + na, _mm512_maskz_compress_pd(touching, d.z));
+        _mm512_storeu_pd(ad2 + na, _mm512_maskz_compress_pd(touching, dist2));
+        _mm512_storeu_pd(ari + na, _mm512_maskz_compress_pd(touching, ri));
+        _mm512_storeu_pd(arj + na, _mm512_maskz_compress_pd(touching, rj));
+        gstart[g / 8] = na;
+        na += nt;
+        act |= uint64_t{touching} << g;
+        cross |= uint64_t{cross_lanes} << g;
+      }
+      // (2) Groups of eight touching pairs: the contact law, as `group` after its test.
+      for (uint32_t k = 0; k < na; k += 8) {
+        const uint32_t lanes = std::min(8u, na - k);
+        const M8 mvalid = static_cast<M8>((1u << lanes) - 1);
+        const __m256i vi1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(ai + k));
+        const __m256i vj1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(aj + k));
+        const __m256i vq = _mm256_load_si256(reinterpret_cast<const __m256i*>(ap + k));
+        alignas(32) int32_t i3[8], j3[8];
+        _mm256_store_si256(reinterpret_cast<__m256i*>(i3), _mm256_mullo_epi32(vi1, three));
+        _mm256_store_si256(reinterpret_cast<__m256i*>(j3), _mm256_mullo_epi32(vj1, three));
+        const bool plain = (_mm256_cmpge_epu32_mask(vi1, last_ball) |
+                            _mm256_cmpge_epu32_mask(vj1, last_ball)) == 0;
+        const BallI bi = ball_i(vi1, mvalid);
+        const V8 d{_mm512_load_pd(adx + k), _mm512_load_pd(ady + k), _mm512_load_pd(adz + k)};
+        const D8 dist2 = _mm512_load_pd(ad2 + k);
+        const D8 ri = _mm512_load_pd(ari + k), rj = _mm512_load_pd(arj + k);
+        const D8 rs = ri + rj;
+        const D8 dist = _mm512_sqrt_pd(dist2);
+        const V8 n = Mul8(d, Splat(1.0) / dist);
+        const D8 delta = rs - dist;
+        const D8 li = ri - half * delta, lj = rj - half * delta;
+        const V8 vi = load_i(bi, V, i3, plain), vj = LoadV8(V, j3, plain);
+        const V8 wi = load_i(bi, W, i3, plain), wj = LoadV8(W, j3, plain);
+        const V8 vrel = Sub8(Sub8(vj, Cross8(wj, Mul8(n, lj))), Add8(vi, Cross8(wi, Mul8(n, li))));
+        const D8 vn = Dot8(vrel, n);
+        const V8 vs = Sub8(vrel, Mul8(n, vn));
+        // k_n, k_s, c_n, c_s and the shear spring of the lanes' pairs (a record load each).
+        // (The lanes' pair indices from the vector: scalar loads of the buffer just stored by
+        // vector stores would wait for those to retire.)
+        alignas(32) int32_t q[8];
+        _mm256_store_si256(reinterpret_cast<__m256i*>(q), vq);
+        const double* pc_rec[8];
+        const double* sh_rec[8];
+        for (int l = 0; l < 8; ++l) {
+          pc_rec[l] = PC + 4 * static_cast<size_t>(q[l]);
+          sh_rec[l] = SH + 3 * static_cast<size_t>(q[l]);
+        }
+        D8 kn, ks, cnv, csv;
+        LoadRecords4<true>(pc_rec, true, kn, ks, cnv, csv);
+        V8 shear;
+        D8 unused;
+        LoadRecords4<false>(sh_rec, _mm256_cmpge_epu32_mask(vq, last_pair) == 0, shear.x, shear.y,
+                            shear.z, unused);
+        const D8 fne = kn * delta;
+        V8 fs = Sub8(ToPlane8(shear, n, mvalid), Mul8(vs, ks * vdt));
+        const D8 lim = vmu * fne;
+        const D8 fs2 = Dot8(fs, fs);
+        const M8 sliding = Gt(fs2, lim * lim);
+        const M8 slide_t = mvalid & sliding;
+        if (slide_t != 0) {
+          const D8 fs_mag = _mm512_sqrt_pd(fs2);
+          if constexpr (kEnergy) {
+            const D8 fric = (fs_mag - lim) * (fs_mag + lim + ks * vdt * Dot8(vs, fs) / fs_mag) /
+                            (Splat(2) * ks);
+            _mm512_store_pd(&ework[0][k], SelZ(slide_t, fric));
+          }
+          fs = Sel8(sliding, Mul8(fs, lim / fs_mag), fs);
+        } else if constexpr (kEnergy) {
+          _mm512_store_pd(&ework[0][k], Zero());
+        }
+        if constexpr (kEnergy) {
+          const D8 visc =
+              (cnv * vn * vn + SelZ(static_cast<M8>(~sliding), csv * Dot8(vs, vs))) * vdt;
+          _mm512_store_pd(&ework[1][k], visc);
+        }
+        const V8 fs_total = Sel8(sliding, fs, Sub8(fs, Mul8(vs, csv)));
+        const D8 fn_total = fne - cnv * vn;
+        const V8 nxf = Cross8(n, fs_total);
+        StoreAos8(out + kAos * k, Add8(Mul8(n, fn_total), fs_total));
+        StoreAos8(out + kAos * k + 4, Mul8(nxf, -li));
+        StoreAos8(out + kAos * k + 8, Mul8(nxf, -lj));
+        _mm512_store_pd(hx + k, fs.x);
+        _mm512_store_pd(hy + k, fs.y);
+        _mm512_store_pd(hz + k, fs.z);
+        _mm512_store_pd(hn + k, fne);
+      }
+      // The history of the chunk's pairs, group by group of (1).
+      for (uint32_t g = 0; g < cn; g += 8) {
+        const uint32_t p0 = c0 + g;
+        const uint32_t lanes = std::min(8u, cn - g);
+        const M8 touching = static_cast<M8>(act >> g);
+        const uint32_t o = gstart[g / 8];
+        // Dense pairs o .. o + 7 from the two aligned vectors that hold them (a load of each as
+        // it was stored: forwarded), expanded to the group's touching lanes.
+        const uint32_t ob = o & ~7u;
+        const __m512i sh = _mm512_add_epi64(_mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7),
+                                            _mm512_set1_epi64(o & 7));
+        auto take = [&](const double* buf) -> D8 {
+          return _mm512_maskz_expand_pd(
+              touching,
+              _mm512_permutex2var_pd(_mm512_load_pd(buf + ob), sh, _mm512_load_pd(buf + ob + 8)));
+        };
+        StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, V8{take(hx), take(hy), take(hz)});
+        _mm512_mask_storeu_pd(FN + p0, static_cast<M8>((1u << lanes) - 1), take(hn));
+      }
+      // (3) Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot:
+      // slots in list order, slot + the chunk's cross-slab pairs before it; zeros when the pair
+      // does nothing).
+      for (uint32_t k = 0; k < na; ++k) {
+        const uint32_t pos = static_cast<uint32_t>(ap[k]) - c0;
+        const uint32_t i = static_cast<uint32_t>(ai[k]), j = static_cast<uint32_t>(aj[k]);
+        if (i != row_ball) {
+          // A new row: ball i's sums stay in registers over it (no other pair of the row
+          // touches ball i), as in PairPass.
+          if (row_ball != kNone) {
+            AccStore(acc_f_[row_ball], fi);
+            AccStore(acc_t_[row_ball], ti_sum);
+          }
+          row_ball = i;
+          fi = Acc(acc_f_[i]);
+          ti_sum = Acc(acc_t_[i]);
+        }
+        // Componentwise vector adds: the same additions as the Vec3 ones.
+        const double* o = out + kAos * k;
         const __m256d force = _mm256_load_pd(o), tj = _mm256_load_pd(o + 8);
         if constexpr (kEnergy) {
-          e_fric += ework[0][l];
-          e_visc += ework[1][l];
+          e_fric += ework[0][k];
+          e_visc += ework[1][k];
         }
-        AccStore(acc_f_[i], _mm256_sub_pd(Acc(acc_f_[i]), force));
-        AccStore(acc_t_[i], _mm256_add_pd(Acc(acc_t_[i]), _mm256_load_pd(o + 4)));
-        if ((cross_lanes >> l) & 1) {
-          OutJ& oj = cross_out_[slot + __builtin_popcount(cross_lanes & ((1u << l) - 1))];
+        fi = _mm256_sub_pd(fi, force);
+        ti_sum = _mm256_add_pd(ti_sum, _mm256_load_pd(o + 4));
+        if ((cross >> pos) & 1) {
+          OutJ& oj = cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))];
           Store3(oj.f, force);
           Store3(oj.t, tj);
         } else {
@@ -702,11 +897,15 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           AccStore(acc_t_[j], _mm256_add_pd(Acc(acc_t_[j]), tj));
         }
       }
-      for (uint32_t m = cross_lanes & static_cast<uint32_t>(~active); m != 0; m &= m - 1) {
-        const uint32_t l = static_cast<uint32_t>(__builtin_ctz(m));
-        cross_out_[slot + __builtin_popcount(cross_lanes & ((1u << l) - 1))] = {};
+      for (uint64_t m = cross & ~act; m != 0; m &= m - 1) {
+        const uint32_t pos = static_cast<uint32_t>(__builtin_ctzll(m));
+        cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {};
       }
-      slot += static_cast<uint32_t>(__builtin_popcount(cross_lanes));
+      slot += static_cast<uint32_t>(__builtin_popcountll(cross));
+    }
+    if (row_ball != kNone) {
+      AccStore(acc_f_[row_ball], fi);
+      AccStore(acc_t_[row_ball], ti_sum);
     }
   }
   if constexpr (kEnergy) {
