@@ -679,11 +679,13 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     __m256d fi = _mm256_setzero_pd(), ti_sum = _mm256_setzero_pd();
     // Zero-initialised: a lane past the touching ones reads a valid index (and is masked off).
     alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
-    alignas(64) double adx[kChunk + 8] = {}, ady[kChunk + 8] = {}, adz[kChunk + 8] = {},
-                       ad2[kChunk + 8] = {}, ari[kChunk + 8] = {}, arj[kChunk + 8] = {};
-    alignas(64) double hx[kChunk + 8] = {}, hy[kChunk + 8] = {}, hz[kChunk + 8] = {},
-                       hn[kChunk + 8] = {};  // new shear spring and elastic normal force
-    uint32_t gstart[kChunk / 8];                 // per group of (1): its first touching pair
+    // Per touching pair: d, |d|², r_i, r_j (step 1), the new shear spring and elastic normal
+    // force (step 2).
+    alignas(64) double dense[10][kChunk + 8] = {};
+    double *const adx = dense[0], *const ady = dense[1], *const adz = dense[2],
+                  *const ad2 = dense[3], *const ari = dense[4], *const arj = dense[5];
+    double *const hx = dense[6], *const hy = dense[7], *const hz = dense[8], *const hn = dense[9];
+    uint32_t gstart[kChunk / 8];  // per group of step 1: its first touching pair
     const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     // Ball i's records of eight lanes (balls vi1, i3 = 3 vi1): as `group`'s load_i, the 16
     // doubles from the first lane's record when the lanes' balls lie within four of it.
@@ -852,14 +854,15 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
         // Dense pairs o .. o + 7 from the two aligned vectors that hold them (a load of each as
         // it was stored: forwarded), expanded to the group's touching lanes.
         const uint32_t ob = o & ~7u;
-        const __m512i sh = _mm512_add_epi64(_mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7),
-                                            _mm512_set1_epi64(o & 7));
+        const __m512i sh =
+            _mm512_add_epi64(_mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7), _mm512_set1_epi64(o & 7));
         auto take = [&](const double* buf) -> D8 {
           return _mm512_maskz_expand_pd(
               touching,
               _mm512_permutex2var_pd(_mm512_load_pd(buf + ob), sh, _mm512_load_pd(buf + ob + 8)));
         };
-        StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes, V8{take(hx), take(hy), take(hz)});
+        StoreContiguousV8(SH + 3 * static_cast<size_t>(p0), 3 * lanes,
+                          V8{take(hx), take(hy), take(hz)});
         _mm512_mask_storeu_pd(FN + p0, static_cast<M8>((1u << lanes) - 1), take(hn));
       }
       // (3) Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot:
