@@ -11,6 +11,7 @@ add_library(ct2dem_dem
   engine.cc
   pair_avx512.cc
   scene.cc
+  wall_avx512.cc
 )
 add_library(ct2dem::dem ALIAS ct2dem_dem)
 # sqrt of a negative number never happens in the force passes (arguments are squares or

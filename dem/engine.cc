@@ -1017,8 +1017,11 @@ void Engine::WallPass() {
   const bool linear = contact_.model == ContactModel::kLinear;
   const double nu = contact_.poisson;
   const bool energy = options_.track_energy;
-  auto run = [&](WallList& list, double mu, double factor, auto&& geometry, Vec3& total,
-                 double& normal_sum) {
+  // Plane walls of the linear model without energy accounting: eight entries at a time in
+  // AVX-512 when the CPU has it (PlaneWallBlockAvx512, the same results).
+  const bool plane_avx512 = linear && !energy && simd_ >= 2 && CT2DEM_DEM_X86;
+  auto run = [&](WallList& list, double mu, double factor, const PlaneWall* plane, auto&& geometry,
+                 Vec3& total, double& normal_sum) {
     const double modulus = factor * contact_.modulus;
     const double e_star = modulus / (1 - nu * nu);
     const double g_star = modulus / (2 * (1 + nu)) / (2 - nu);
@@ -1041,6 +1044,10 @@ void Engine::WallPass() {
     for (size_t blk = 0; blk < nbk; ++blk) {
       double e_fric = 0, e_visc = 0;
       const size_t end = std::min(nl, (blk + 1) * kBlock);
+      if (plane != nullptr && plane_avx512) {
+        PlaneWallBlockAvx512(list, blk * kBlock, end, *plane, mu, dt);
+        continue;
+      }
       for (size_t k = blk * kBlock; k < end; ++k) {
         const uint32_t i = list.ball[k];
         Vec3 n, vw;
@@ -1124,7 +1131,7 @@ void Engine::WallPass() {
     double nsum = 0;
     const Vec3 f_last = plane_force_[k];  // for the boundary work below
     run(
-        plane_lists_[k], mu, w.stiffness_factor,
+        plane_lists_[k], mu, w.stiffness_factor, &w,
         [&](uint32_t i, Vec3& n, Vec3& vw) {
           n = w.normal;
           vw = w.velocity;
@@ -1141,7 +1148,7 @@ void Engine::WallPass() {
     const CylinderWall& c = cylinders_[k];
     const double mu = c.friction >= 0 ? c.friction : contact_.friction;
     run(
-        cyl_lists_[k], mu, c.stiffness_factor,
+        cyl_lists_[k], mu, c.stiffness_factor, nullptr,
         [&](uint32_t i, Vec3& n, Vec3& vw) {
           const Vec3 rel = x_[i] - c.point;
           const Vec3 rho = rel - Dot(rel, c.axis) * c.axis;

@@ -528,6 +528,13 @@ class Engine {
     double linear_factor = 0;
   };
   std::vector<WallList> plane_lists_, cyl_lists_;
+  // The linear model's contacts of plane wall `wall` with the entries [b, e) of its list
+  // (friction mu, step dt), eight entries per instruction in AVX-512 (dem/wall_avx512.cc; CPU
+  // with AVX-512 only, no energy accounting), bit-identical to WallPass's scalar loop: the
+  // same IEEE operations per entry in the same order, the same stores, one addition per
+  // touching entry into its ball's sums. list.linear must be current (WallPass sets it).
+  void PlaneWallBlockAvx512(WallList& list, size_t b, size_t e, const PlaneWall& wall, double mu,
+                            double dt);
 
   // Time.
   double dt_ = 0, dt_crit_ = 0, time_ = 0;

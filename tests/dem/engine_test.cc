@@ -738,6 +738,116 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
 // forces, moments, strengths, stresses. Blocks of bonded balls are driven into each other so
 // that bonds break (slots of broken bonds between intact ones: the passes' gathered path) and
 // compared in the scalar, AVX2 and AVX-512 passes.
+TEST(EngineTest, AvxAndScalarWallPassesAgreeBitForBit) {
+  // The AVX-512 plane-wall pass (linear model, no energy tracking: eight list entries per
+  // instruction) performs the scalar wall loop's IEEE operations lane by lane, so it must agree
+  // with it exactly. 600 balls (radii 0.9–1 r, on a lattice of 2.2 r) with random (seeded)
+  // velocities and spins in a box of six plane walls: a floor, a tilted side (its normal not
+  // along an axis), a side moving inward, a fixed side and a servo lid; balls hit the walls and
+  // leave them (entries entering and leaving contact, list tails of 1–7 lanes), with a wall
+  // friction of 0.3 (spun balls slide, others stick; the energy-tracked scalar run below shows
+  // the sliding: ball–ball friction is so high that only the walls dissipate friction work).
+  // Positions, velocities, spins, forces, torques and every wall's force compared after each
+  // of 40 Runs of 50 steps.
+  struct Trace {
+    std::vector<SimdRun> runs;
+    std::vector<Vec3> wall;
+    double friction = 0;
+  };
+  auto run = [](const char* simd, bool energy) {
+    if (simd) {
+      setenv("CT2DEM_DEM_SIMD", simd, 1);
+    } else {
+      unsetenv("CT2DEM_DEM_SIMD");
+    }
+    EngineOptions o;
+    o.skin = 0.3;
+    o.track_energy = energy;
+    o.local_damping = 0.1;
+    o.gravity = {0, 0, -9.81};
+    Engine e(Contact(ContactModel::kLinear, 0.5, 1e3), BondParams{}, o);
+    unsetenv("CT2DEM_DEM_SIMD");
+    std::mt19937_64 rng(11);
+    std::uniform_real_distribution<double> size(0.9, 1.0), u(-0.3, 0.3);
+    for (int k = 0; k < 600; ++k) {
+      const Vec3 p = Vec3{1.0 * (k % 10), 1.0 * (k / 10 % 10), 1.0 * (k / 100)} * (2.2 * kR);
+      e.AddBall(p, kR * size(rng), kRho);
+    }
+    const double lo = -kR - 1e-5, hi = 9 * 2.2 * kR + kR + 1e-5;
+    PlaneWall floor;
+    floor.point = {0, 0, lo};
+    e.AddPlane(floor);
+    PlaneWall tilted;  // x = lo at the bottom, leaning outward by 0.1 per unit height
+    tilted.normal = Vec3{1, 0, 0.1} * (1 / std::sqrt(1.01));
+    tilted.point = {lo, 0, 0};
+    e.AddPlane(tilted);
+    PlaneWall moving;
+    moving.normal = {-1, 0, 0};
+    moving.point = {hi, 0, 0};
+    moving.velocity = {-0.05, 0, 0};
+    e.AddPlane(moving);
+    PlaneWall front;
+    front.point = {0, lo, 0};
+    front.normal = {0, 1, 0};
+    e.AddPlane(front);
+    PlaneWall back;
+    back.point = {0, hi, 0};
+    back.normal = {0, -1, 0};
+    e.AddPlane(back);
+    PlaneWall lid;
+    lid.normal = {0, 0, -1};
+    lid.point = {0, 0, 5 * 2.2 * kR + kR + 1e-5};
+    lid.servo = {true, 2e3, (hi - lo) * (hi - lo), 1e-5, 0.05};  // pushes down at 0.05 m/s
+    e.AddPlane(lid);
+    e.SetWallFriction(0.3);
+    e.Initialize(1);
+    for (Vec3& vi : e.mutable_velocities()) vi = {u(rng), u(rng), u(rng)};
+    for (Vec3& wi : e.mutable_angular_velocities()) wi = Vec3{u(rng), u(rng), u(rng)} * (1 / kR);
+    Trace tr;
+    for (int piece = 0; piece < 40; ++piece) {
+      e.Run(50);
+      SimdRun r;
+      r.kernel = std::string(e.kernel());
+      r.x = e.positions();
+      r.v = e.velocities();
+      r.w = e.angular_velocities();
+      r.f = e.forces();
+      r.t = e.torques();
+      tr.runs.push_back(std::move(r));
+      for (size_t k = 0; k < e.num_planes(); ++k) tr.wall.push_back(e.plane_force(k));
+    }
+    tr.friction = e.ComputeEnergy().friction;
+    return tr;
+  };
+  omp_set_num_threads(1);
+  const Trace ref = run("0", false);
+  const Trace vec = run(nullptr, false);
+  omp_set_num_threads(omp_get_num_procs());
+  // The scene exercises the walls: every wall touched at some point, the lid's servo moving.
+  ASSERT_EQ(ref.wall.size(), 40u * 6);
+  for (size_t k = 0; k < 6; ++k) {
+    bool touched = false;
+    for (size_t p = 0; p < 40; ++p) touched = touched || Norm2(ref.wall[6 * p + k]) > 0;
+    EXPECT_TRUE(touched) << "wall " << k;
+  }
+  const Trace energy = run("0", true);
+  EXPECT_GT(energy.friction, 0.0) << "no wall contact slid";
+  ASSERT_EQ(ref.runs.size(), vec.runs.size());
+  for (size_t p = 0; p < ref.runs.size(); ++p) {
+    SCOPED_TRACE(fmt::format("after Run {} of 50 steps, kernel {}", p + 1, vec.runs[p].kernel));
+    ExpectSameBits(ref.runs[p], vec.runs[p]);
+    for (size_t k = 0; k < 6; ++k) {
+      for (int c = 0; c < 3; ++c) {
+        ASSERT_EQ(ref.wall[6 * p + k][c], vec.wall[6 * p + k][c]) << "wall " << k;
+      }
+    }
+  }
+  if (!(__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))) {
+    GTEST_SKIP() << "this CPU has no AVX-512: only the scalar wall pass ran";
+  }
+}
+
 TEST(EngineTest, BondAccessorsFollowTheBondWhateverTheOrderOfAddBond) {
   struct Result {
     std::string kernel;
