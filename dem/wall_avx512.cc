@@ -198,11 +198,15 @@ void Engine::PlaneWallBlockAvx512(WallList& list, size_t b, size_t e, const Plan
   for (size_t k0 = b; k0 < e; k0 += 8) {
     const uint32_t lanes = static_cast<uint32_t>(std::min<size_t>(8, e - k0));
     const M8 valid = static_cast<M8>((1u << lanes) - 1);
-    alignas(32) uint32_t idx[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (uint32_t l = 0; l < lanes; ++l) idx[l] = ball[k0 + l];
+    // The lanes' balls: one vector load (masked for the last group: nothing read past the
+    // list), kept in memory for the per-lane records (the first version stored idx with scalar
+    // stores and loaded it as a vector: the store forwarding failed, 11 % of its samples).
+    const __m256i vi = lanes == 8 ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ball + k0))
+                                  : _mm256_maskz_loadu_epi32(valid, ball + k0);
+    alignas(32) uint32_t idx[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(idx), vi);
     // The list is in ball order: its last valid lane holds the group's largest index.
-    const bool plain = size_t{idx[lanes - 1]} + 1 < nball;
-    const __m256i vi = _mm256_load_si256(reinterpret_cast<const __m256i*>(idx));
+    const bool plain = size_t{ball[k0 + lanes - 1]} + 1 < nball;
     const V8 x = GatherV8(X, idx, plain);
     const D8 r = _mm512_i32gather_pd(vi, R, 8);
     // d = Dot(x − point, normal), delta = r − d.
