@@ -864,13 +864,18 @@ void Engine::BuildNeighbors() {
   slab_cross_[ns] = slots;
   for (size_t i = 0; i < n; ++i) gather_off_[i + 1] += gather_off_[i];
   gather_idx_.resize(slots);
+  gather_ball_.resize(slots);
   cross_out_.resize(slots);
   {
     std::vector<uint32_t> cur(gather_off_.begin(), gather_off_.end() - 1);
     uint32_t slot = 0;
     for (size_t s = 0; s < ns; ++s) {
       for (uint32_t p = row_[slab_row_[s]]; p < row_[slab_row_[s + 1]]; ++p) {
-        if (slab_of_[pj_[p]] != s) gather_idx_[cur[pj_[p]]++] = slot++;
+        if (slab_of_[pj_[p]] != s) {
+          const uint32_t k = cur[pj_[p]]++;
+          gather_idx_[k] = slot++;
+          gather_ball_[k] = pj_[p];
+        }
       }
     }
   }
@@ -2019,8 +2024,27 @@ void Engine::IntegrateBlockAvx512(size_t b, size_t e, bool drift, double& wsum, 
   // one pass before the groups (right before each group, its stores stalled the group's
   // vector loads).
   const size_t e8 = b + (e - b) / 8 * 8;
-  if (gather_off_[b] != gather_off_[e8] || (bonds && bgather_off_[b] != bgather_off_[e8])) {
-    for (size_t i = b; i < e8; ++i) AddOuterOutputs(i, bonds, acc_f_[i], acc_t_[i]);
+  if (bonds) {
+    if (gather_off_[b] != gather_off_[e8] || bgather_off_[b] != bgather_off_[e8]) {
+      for (size_t i = b; i < e8; ++i) AddOuterOutputs(i, bonds, acc_f_[i], acc_t_[i]);
+    }
+  } else {
+    // Without bonds outside the list, AddOuterOutputs of each ball is its cross-slab slots in
+    // gather order: one flat loop over the gather entries of the balls [b, e8) (ball by ball,
+    // each ball's slots in order: the same additions in the same order), with no test per
+    // ball (the per-ball loop took about a quarter of the integration's perf samples on the
+    // bed, bench/dem/RESULTS_session10_B.md). A 256-bit addition per record: the fourth double
+    // lands in the accumulator's padding (the force's from the torque's x, the torque's masked).
+    static_assert(sizeof(OutJ) == 6 * sizeof(double), "an OutJ is f then t, no padding");
+    const uint32_t k1 = gather_off_[e8];
+    for (uint32_t k = gather_off_[b]; k < k1; ++k) {
+      const OutJ& o = cross_out_[gather_idx_[k]];
+      Vec3A& af = acc_f_[gather_ball_[k]];
+      Vec3A& at = acc_t_[gather_ball_[k]];
+      _mm256_store_pd(&af.x, _mm256_add_pd(_mm256_load_pd(&af.x), _mm256_loadu_pd(&o.f.x)));
+      _mm256_store_pd(&at.x,
+                      _mm256_add_pd(_mm256_load_pd(&at.x), _mm256_maskz_loadu_pd(0x7, &o.t.x)));
+    }
   }
   size_t i0 = b;
   for (; i0 < e8; i0 += 8) {

@@ -425,6 +425,7 @@ class Engine {
   std::vector<uint16_t> slab_of_;     // per ball
   std::vector<OutJ> cross_out_;       // one slot per cross-slab pair, in list order
   std::vector<uint32_t> gather_off_, gather_idx_;  // per ball j: its cross-slab slots
+  std::vector<uint32_t> gather_ball_;              // per gather entry k: its ball j
   // Buffers of BuildNeighbors kept between rebuilds (the previous list's rows and shear
   // history, the cell sort, per-block candidate lists): no allocation in a rebuild once the
   // sizes have settled.
