@@ -422,13 +422,66 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     return touching;
   };
 
+  // Both paths compact a chunk's active pairs (balls i, j, pair index in ai, aj, ap, list
+  // order; zero-initialised: a lane past the active ones reads a valid index and is masked off)
+  // and add their outputs (columns 0 .. na − 1 of `out`) by step (3), ball i's sums in
+  // registers over its row (fi, ti_sum of ball row_ball).
+  constexpr uint32_t kNone = 0xffffffffu;
+  uint32_t row_ball = kNone;
+  __m256d fi = _mm256_setzero_pd(), ti_sum = _mm256_setzero_pd();
+  alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
+  // cross, act: per pair of the chunk from c0, ball j in another slab; active.
+  auto add_in_order = [&](uint32_t c0, uint32_t na, uint64_t cross, uint64_t act) {
+    // (3) Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot:
+    // slots in list order, slot + the chunk's cross-slab pairs before it; zeros when the pair
+    // does nothing).
+    for (uint32_t k = 0; k < na; ++k) {
+      const uint32_t pos = static_cast<uint32_t>(ap[k]) - c0;
+      const uint32_t i = static_cast<uint32_t>(ai[k]), j = static_cast<uint32_t>(aj[k]);
+      if (i != row_ball) {
+        // A new row: ball i's sums stay in registers over it (no other pair of the row
+        // touches ball i), as in PairPass.
+        if (row_ball != kNone) {
+          AccStore(acc_f_[row_ball], fi);
+          AccStore(acc_t_[row_ball], ti_sum);
+        }
+        row_ball = i;
+        fi = Acc(acc_f_[i]);
+        ti_sum = Acc(acc_t_[i]);
+      }
+      // Componentwise vector adds: the same additions as the Vec3 ones.
+      const double* o = out + kAos * k;
+      const __m256d force = _mm256_load_pd(o), tj = _mm256_load_pd(o + 8);
+      if constexpr (kEnergy) {
+        e_fric += ework[0][k];
+        e_visc += ework[1][k];
+      }
+      fi = _mm256_sub_pd(fi, force);
+      ti_sum = _mm256_add_pd(ti_sum, _mm256_load_pd(o + 4));
+      if ((cross >> pos) & 1) {
+        OutJ& oj = cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))];
+        Store3(oj.f, force);
+        Store3(oj.t, tj);
+      } else {
+        AccStore(acc_f_[j], _mm256_add_pd(Acc(acc_f_[j]), force));
+        AccStore(acc_t_[j], _mm256_add_pd(Acc(acc_t_[j]), tj));
+      }
+    }
+    for (uint64_t m = cross & ~act; m != 0; m &= m - 1) {
+      const uint32_t pos = static_cast<uint32_t>(__builtin_ctzll(m));
+      cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {};
+    }
+    slot += static_cast<uint32_t>(__builtin_popcountll(cross));
+  };
+  auto flush_row = [&]() {
+    if (row_ball != kNone) {
+      AccStore(acc_f_[row_ball], fi);
+      AccStore(acc_t_[row_ball], ti_sum);
+    }
+  };
+
   if constexpr (kBonds) {
-    constexpr uint32_t kNone = 0xffffffffu;
-    uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
-    __m256d fi = _mm256_setzero_pd(), ti_sum = _mm256_setzero_pd();
-    // The active pairs of a chunk in list order: balls i, j, pair index, bond (kNoBond: none).
-    // Zero-initialised: a lane past the active ones reads a valid index (and is masked off).
-    alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
+    // The active pairs' bonds (kNoBond: none), beside ai, aj, ap.
     alignas(64) uint32_t ab[kChunk + 8] = {};
     const __m256i iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     for (uint32_t c0 = first; c0 < last; c0 += kChunk) {
@@ -510,51 +563,9 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
           group.template operator()<false>(0, ap + k, lanes, mvalid, vi1, vj1, mbonded, ab + k, k);
         }
       }
-      // (3) Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot:
-      // slots in list order, slot + the chunk's cross-slab pairs before it; zeros when the pair
-      // does nothing).
-      for (uint32_t k = 0; k < na; ++k) {
-        const uint32_t pos = static_cast<uint32_t>(ap[k]) - c0;
-        const uint32_t i = static_cast<uint32_t>(ai[k]), j = static_cast<uint32_t>(aj[k]);
-        if (i != row_ball) {
-          // A new row: ball i's sums stay in registers over it (no other pair of the row
-          // touches ball i), as in PairPass.
-          if (row_ball != kNone) {
-            AccStore(acc_f_[row_ball], fi);
-            AccStore(acc_t_[row_ball], ti_sum);
-          }
-          row_ball = i;
-          fi = Acc(acc_f_[i]);
-          ti_sum = Acc(acc_t_[i]);
-        }
-        // Componentwise vector adds: the same additions as the Vec3 ones.
-        const double* o = out + kAos * k;
-        const __m256d force = _mm256_load_pd(o), tj = _mm256_load_pd(o + 8);
-        if constexpr (kEnergy) {
-          e_fric += ework[0][k];
-          e_visc += ework[1][k];
-        }
-        fi = _mm256_sub_pd(fi, force);
-        ti_sum = _mm256_add_pd(ti_sum, _mm256_load_pd(o + 4));
-        if ((cross >> pos) & 1) {
-          OutJ& oj = cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))];
-          Store3(oj.f, force);
-          Store3(oj.t, tj);
-        } else {
-          AccStore(acc_f_[j], _mm256_add_pd(Acc(acc_f_[j]), force));
-          AccStore(acc_t_[j], _mm256_add_pd(Acc(acc_t_[j]), tj));
-        }
-      }
-      for (uint64_t m = cross & ~act; m != 0; m &= m - 1) {
-        const uint32_t pos = static_cast<uint32_t>(__builtin_ctzll(m));
-        cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {};
-      }
-      slot += static_cast<uint32_t>(__builtin_popcountll(cross));
+      add_in_order(c0, na, cross, act);
     }
-    if (row_ball != kNone) {
-      AccStore(acc_f_[row_ball], fi);
-      AccStore(acc_t_[row_ball], ti_sum);
-    }
+    flush_row();
   } else {
     // Contact-only, chunks of kChunk consecutive pairs in three steps (the bonded pass's
     // outline, without its bond fields, and without recomputing the geometry). (1) Per group of
@@ -566,11 +577,6 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
     // (1) the history of its eight pairs by contiguous stores, expanded from the dense buffers
     // (zeros where a pair does not touch: the clearing). (3) The outputs added in list order
     // over the touching pairs, ball i's sums in registers over its row.
-    constexpr uint32_t kNone = 0xffffffffu;
-    uint32_t row_ball = kNone;  // the ball whose sums are in fi, ti_sum
-    __m256d fi = _mm256_setzero_pd(), ti_sum = _mm256_setzero_pd();
-    // Zero-initialised: a lane past the touching ones reads a valid index (and is masked off).
-    alignas(64) int32_t ai[kChunk + 8] = {}, aj[kChunk + 8] = {}, ap[kChunk + 8] = {};
     // Per touching pair: d, |d|², r_i, r_j (step 1), the new shear spring and elastic normal
     // force (step 2).
     alignas(64) double dense[10][kChunk + 8] = {};
@@ -757,51 +763,9 @@ int64_t Engine::PairSlabAvx512(size_t sl, double dt, double mu, bool breakable) 
                           V8{take(hx), take(hy), take(hz)});
         _mm512_mask_storeu_pd(FN + p0, static_cast<M8>((1u << lanes) - 1), take(hn));
       }
-      // (3) Additions in list order, as PairPass: ball i's sums, then ball j's (or j's slot:
-      // slots in list order, slot + the chunk's cross-slab pairs before it; zeros when the pair
-      // does nothing).
-      for (uint32_t k = 0; k < na; ++k) {
-        const uint32_t pos = static_cast<uint32_t>(ap[k]) - c0;
-        const uint32_t i = static_cast<uint32_t>(ai[k]), j = static_cast<uint32_t>(aj[k]);
-        if (i != row_ball) {
-          // A new row: ball i's sums stay in registers over it (no other pair of the row
-          // touches ball i), as in PairPass.
-          if (row_ball != kNone) {
-            AccStore(acc_f_[row_ball], fi);
-            AccStore(acc_t_[row_ball], ti_sum);
-          }
-          row_ball = i;
-          fi = Acc(acc_f_[i]);
-          ti_sum = Acc(acc_t_[i]);
-        }
-        // Componentwise vector adds: the same additions as the Vec3 ones.
-        const double* o = out + kAos * k;
-        const __m256d force = _mm256_load_pd(o), tj = _mm256_load_pd(o + 8);
-        if constexpr (kEnergy) {
-          e_fric += ework[0][k];
-          e_visc += ework[1][k];
-        }
-        fi = _mm256_sub_pd(fi, force);
-        ti_sum = _mm256_add_pd(ti_sum, _mm256_load_pd(o + 4));
-        if ((cross >> pos) & 1) {
-          OutJ& oj = cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))];
-          Store3(oj.f, force);
-          Store3(oj.t, tj);
-        } else {
-          AccStore(acc_f_[j], _mm256_add_pd(Acc(acc_f_[j]), force));
-          AccStore(acc_t_[j], _mm256_add_pd(Acc(acc_t_[j]), tj));
-        }
-      }
-      for (uint64_t m = cross & ~act; m != 0; m &= m - 1) {
-        const uint32_t pos = static_cast<uint32_t>(__builtin_ctzll(m));
-        cross_out_[slot + __builtin_popcountll(cross & ((uint64_t{1} << pos) - 1))] = {};
-      }
-      slot += static_cast<uint32_t>(__builtin_popcountll(cross));
+      add_in_order(c0, na, cross, act);
     }
-    if (row_ball != kNone) {
-      AccStore(acc_f_[row_ball], fi);
-      AccStore(acc_t_[row_ball], ti_sum);
-    }
+    flush_row();
   }
   if constexpr (kEnergy) {
     block_sums_[2 * sl] = e_fric;
