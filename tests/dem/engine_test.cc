@@ -451,6 +451,16 @@ void ExpectSameBits(const SimdRun& ref, const SimdRun& r) {
   EXPECT_EQ(ref.en.kinetic, r.en.kinetic);
 }
 
+// The pass the next Engine constructed chooses (it reads CT2DEM_DEM_SIMD then): "0" the scalar
+// one, "avx2" at most AVX2, nullptr the widest the CPU has.
+void SelectSimd(const char* simd) {
+  if (simd) {
+    setenv("CT2DEM_DEM_SIMD", simd, 1);
+  } else {
+    unsetenv("CT2DEM_DEM_SIMD");
+  }
+}
+
 TEST(EngineTest, IntegrationIsTheSameFusedOrNotAndInAnySimd) {
   // Inside a Run, each step's integration also does the next step's half kick and drift
   // (GatherIntegrate with drift), except before a check and at the end of the Run; with
@@ -543,11 +553,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeBitForBit) {
   // engine is constructed; unset, the widest the CPU has.
   using Result = SimdRun;
   auto run = [](const char* simd, bool bonds, double skin, bool energy) {
-    if (simd) {
-      setenv("CT2DEM_DEM_SIMD", simd, 1);
-    } else {
-      unsetenv("CT2DEM_DEM_SIMD");
-    }
+    SelectSimd(simd);
     // Weak bonds: some break.
     Engine e = Cube(skin, ContactModel::kLinear, 3e5, energy, 0, 1000, 100, bonds);
     unsetenv("CT2DEM_DEM_SIMD");
@@ -650,11 +656,7 @@ TEST(EngineTest, AvxAndScalarPairPassesAgreeOnMixedLists) {
   // scalar pass's numbers bit for bit.
   using Result = SimdRun;
   auto run = [](const char* simd, bool energy) {
-    if (simd) {
-      setenv("CT2DEM_DEM_SIMD", simd, 1);
-    } else {
-      unsetenv("CT2DEM_DEM_SIMD");
-    }
+    SelectSimd(simd);
     EngineOptions o;
     o.skin = 1.0;
     o.track_energy = energy;
@@ -755,11 +757,7 @@ TEST(EngineTest, AvxAndScalarWallPassesAgreeBitForBit) {
     double friction = 0;
   };
   auto run = [](const char* simd, bool energy) {
-    if (simd) {
-      setenv("CT2DEM_DEM_SIMD", simd, 1);
-    } else {
-      unsetenv("CT2DEM_DEM_SIMD");
-    }
+    SelectSimd(simd);
     EngineOptions o;
     o.skin = 0.3;
     o.track_energy = energy;
