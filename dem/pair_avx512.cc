@@ -72,24 +72,6 @@ inline V8 LoadV8(const double* base, const int32_t idx3[8], bool plain) {
   LoadRecords4<false>(rec, plain, v.x, v.y, v.z, unused);
   return v;
 }
-// Lane l's (x, y, z) of v as r[l], four doubles (the fourth a copy of z, not used).
-inline void ToRecords4(const V8& v, __m256d r[8]) {
-  const D8 t0 = _mm512_unpacklo_pd(v.x, v.y), t1 = _mm512_unpackhi_pd(v.x, v.y);
-  const D8 t2 = _mm512_unpacklo_pd(v.z, v.z), t3 = _mm512_unpackhi_pd(v.z, v.z);
-  // r02 = [x0 y0 z0 z0 | x2 y2 z2 z2], and so on.
-  const __m512i lo = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11);
-  const __m512i hi = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
-  const D8 r02 = _mm512_permutex2var_pd(t0, lo, t2), r46 = _mm512_permutex2var_pd(t0, hi, t2);
-  const D8 r13 = _mm512_permutex2var_pd(t1, lo, t3), r57 = _mm512_permutex2var_pd(t1, hi, t3);
-  r[0] = _mm512_castpd512_pd256(r02);
-  r[1] = _mm512_castpd512_pd256(r13);
-  r[2] = _mm512_extractf64x4_pd(r02, 1);
-  r[3] = _mm512_extractf64x4_pd(r13, 1);
-  r[4] = _mm512_castpd512_pd256(r46);
-  r[5] = _mm512_castpd512_pd256(r57);
-  r[6] = _mm512_extractf64x4_pd(r46, 1);
-  r[7] = _mm512_extractf64x4_pd(r57, 1);
-}
 // The inverse of LoadRecords4<false>: lane l's (x, y, z) to rec[l] for the lanes in `m`
 // (masked stores of three doubles; the other lanes write nothing).
 inline void StoreV8(double* const rec[8], const V8& v, M8 m) {
